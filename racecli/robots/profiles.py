@@ -1,0 +1,79 @@
+"""The table of built-in robot profiles.
+
+Each profile names where its kinematics/dynamics come from, which joints are the arm (everything
+else — grippers, fingers — is locked) and the acceleration limits, which URDFs do not carry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    description: str
+    source: str  # "erd:<relative urdf path>" (example-robot-data) or "robosuite:<robot>"
+    arm_joints: tuple[str, ...]
+    acceleration: tuple[float, ...]  # rad/s^2, unscaled
+    acceleration_source: str
+    # Optional overrides of what the model file says (None: take the model file's value).
+    velocity: tuple[float, ...] | None = None
+    effort: tuple[float, ...] | None = None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+# Franka Emika Panda datasheet ("Robot and interface specifications"), max joint acceleration.
+PANDA_ACCEL = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
+PANDA_VEL = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+
+PROFILES: dict[str, Profile] = {
+    "panda": Profile(
+        name="panda",
+        description="Franka Emika Panda, example-robot-data URDF, fingers locked",
+        source="erd:panda_description/urdf/panda.urdf",
+        arm_joints=PANDA_JOINTS,
+        acceleration=PANDA_ACCEL,
+        acceleration_source="Franka Emika Panda datasheet",
+    ),
+    "ur5": Profile(
+        name="ur5",
+        description="Universal Robots UR5, example-robot-data URDF",
+        source="erd:ur_description/urdf/ur5_robot.urdf",
+        arm_joints=(
+            "shoulder_pan_joint",
+            "shoulder_lift_joint",
+            "elbow_joint",
+            "wrist_1_joint",
+            "wrist_2_joint",
+            "wrist_3_joint",
+        ),
+        # UR does not publish per-joint acceleration limits; these are conservative values
+        # (below the controller's 40 rad/s^2 tool-space default) that keep the effort limits binding.
+        acceleration=(10.0, 10.0, 10.0, 20.0, 20.0, 20.0),
+        acceleration_source="race default (UR publishes none); override with a limits TOML",
+    ),
+    "so101": Profile(
+        name="so101",
+        description="SO-101 (LeRobot arm), example-robot-data URDF, gripper locked",
+        source="erd:so_arm_description/urdf/so101.urdf",
+        arm_joints=("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll"),
+        # Feetech STS3215 servos: ~10 rad/s no-load speed; acceleration set conservatively.
+        acceleration=(20.0, 20.0, 20.0, 30.0, 30.0),
+        acceleration_source="race default for STS3215 servos; override with a limits TOML",
+    ),
+    "robosuite_panda": Profile(
+        name="robosuite_panda",
+        description="robosuite's Panda (MJCF via pinocchio), torque limits from its actuators' ctrlrange",
+        source="robosuite:panda",
+        arm_joints=tuple(f"joint{i}" for i in range(1, 8)),
+        acceleration=PANDA_ACCEL,
+        acceleration_source="Franka Emika Panda datasheet",
+        velocity=PANDA_VEL,
+        notes=(
+            "robosuite adds the gripper's mass at run time; this model is the arm alone",
+            "joint damping (0.1/0.01 N m s/rad in robosuite) is not part of the planned torque",
+        ),
+    ),
+}
