@@ -1,0 +1,78 @@
+"""`race retime CHUNK.json`: retime one chunk."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from racecli.cli._common import (
+    JointsOpt,
+    LimitsOpt,
+    MarginOpt,
+    RobotOpt,
+    UrdfOpt,
+    console,
+    handle_errors,
+    load_robot,
+    print_json,
+    provenance,
+)
+
+
+@handle_errors
+def retime(
+    chunk: Path = typer.Argument(..., help="CHUNK.json: {q0, qd0, dt, waypoints}."),
+    robot: str = RobotOpt,
+    urdf: str = UrdfOpt,
+    joints: str = JointsOpt,
+    limits: str = LimitsOpt,
+    margin: float = MarginOpt,
+    gridpoints: int = typer.Option(None, "--gridpoints", help="Number of gridpoints (default 3 per waypoint + 1)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    out: Path = typer.Option(None, "--out", help="Write the sampled plan to TRAJ.npz (arrays t, q, qd, qdd)."),
+    hz: float = typer.Option(1000.0, "--hz", help="Sampling rate of --out."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
+):
+    """Time-optimal retiming of one action chunk (TOPP-RA, velocity/acceleration/torque limits)."""
+    import numpy as np
+
+    from racecli.core import retime_chunk, verify_trajectory
+    from racecli.errors import InputError
+    from racecli.io.atomic import check_output
+    from racecli.io.chunk_json import read_chunk_json
+    from racecli.io.npz import write_trajectory_npz
+
+    if out is not None:
+        check_output(out, overwrite, (chunk,))
+        if not (hz > 0):
+            raise InputError(f"--hz must be positive; found {hz}")
+    c = read_chunk_json(chunk)
+    rb = load_robot(robot, urdf, joints, limits, margin)
+    res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, gridpoints)
+    rep = verify_trajectory(rb, res)
+    summary = {**res.summary(), "max_limit_ratio": rep.max_ratio}
+    prov = provenance({"chunk": str(chunk)}, {"robot": rb.name, "margin": margin, "gridpoints": res.gridpoints})
+    if out is not None:
+        n = max(2, int(np.floor(res.duration * hz)) + 1)
+        t = np.linspace(0.0, res.duration, n)
+        q, qd, qdd = res.sample(t)
+        write_trajectory_npz(out, t, q, qd, qdd, {**prov, "result": summary}, overwrite)
+    if json_out:
+        print_json({**summary, **prov})
+        return
+    table = Table(title=f"retime {chunk.name} on {rb.name}")
+    table.add_column("field")
+    table.add_column("value", justify="right")
+    table.add_row("status", f"[green]{res.status}[/]" if res.ok else f"[yellow]{res.status}[/]")
+    table.add_row("duration (s)", f"{res.duration:.4f}")
+    table.add_row("nominal (s)", f"{res.nominal_duration:.4f}")
+    table.add_row("speedup", f"{res.speedup:.3f}x")
+    table.add_row("K0", f"[{res.k0[0]:.4g}, {res.k0[1]:.4g}]")
+    table.add_row("max limit ratio", f"{rep.max_ratio:.4f} ({rep.worst})")
+    if res.reason:
+        table.add_row("reason", res.reason)
+    if out is not None:
+        table.add_row("trajectory", str(out))
+    console.print(table)

@@ -1,0 +1,101 @@
+"""The paper's metrics (App. E.5) as pure functions on arrays."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from racecli.errors import InputError, ShapeError, check_finite
+
+
+def _pair(a, b, what: str):
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 2:
+        raise ShapeError(f"{what}: executed and desired must both have shape (T, n); found {a.shape} and {b.shape}")
+    check_finite(f"{what} executed", a)
+    check_finite(f"{what} desired", b)
+    return a, b
+
+
+def joint_error(q_exec, q_des) -> float:
+    """Time-averaged L2 distance between executed and desired joint positions."""
+    a, b = _pair(q_exec, q_des, "joint_error")
+    if a.shape[0] == 0:
+        raise InputError("joint_error needs at least one sample")
+    return float(np.mean(np.linalg.norm(a - b, axis=1)))
+
+
+def chunk_error(q_exec, q_des, chunk_index) -> np.ndarray:
+    """Mean L2 error per index within a chunk: entry k averages samples whose chunk index is k."""
+    a, b = _pair(q_exec, q_des, "chunk_error")
+    idx = np.asarray(chunk_index, dtype=int)
+    if idx.shape != (a.shape[0],) or (idx < 0).any():
+        raise ShapeError(f"chunk_index must be ({a.shape[0]},) non-negative integers; found shape {idx.shape}")
+    err = np.linalg.norm(a - b, axis=1)
+    n = int(idx.max()) + 1 if idx.size else 0
+    sums = np.bincount(idx, weights=err, minlength=n)
+    counts = np.bincount(idx, minlength=n)
+    with np.errstate(invalid="ignore"):
+        return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+
+
+def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> float:
+    """Paper eq. 2 times 100 (the paper's scaling)."""
+    from racecli.core.search import smoothness_score
+
+    return 100.0 * smoothness_score(waypoints, q0, qd0, dt, end_index)
+
+
+def controllability(k0) -> float:
+    """Size of the initial controllable set K0 = [lo, hi] (0 when empty/unknown)."""
+    lo, hi = (float(v) for v in k0)
+    return hi - lo if np.isfinite(lo) and np.isfinite(hi) and hi >= lo else 0.0
+
+
+def consistency(new_chunk, prev_chunk, start: int, n: int | None = None) -> float:
+    """-||a_{0:N} - a^prev_{s:s+N}|| at the hand-off (Frobenius); N defaults to the overlap length."""
+    a = np.asarray(new_chunk, dtype=float)
+    p = np.asarray(prev_chunk, dtype=float)
+    if a.ndim != 2 or p.ndim != 2 or a.shape[1] != p.shape[1]:
+        raise ShapeError(f"consistency: chunks must be (L, n) with equal n; found {a.shape} and {p.shape}")
+    if start < 0 or start > p.shape[0]:
+        raise InputError(f"consistency: start must be in [0, {p.shape[0]}]; found {start}")
+    overlap = min(a.shape[0], p.shape[0] - start)
+    N = overlap if n is None else int(n)
+    if N < 0 or N > overlap:
+        raise InputError(f"consistency: N must be in [0, {overlap}]; found {n}")
+    return -float(np.linalg.norm(a[:N] - p[start : start + N]))
+
+
+@dataclass(frozen=True)
+class Rate:
+    value: float
+    stderr: float
+    n: int
+
+
+def success_rate(successes) -> Rate:
+    s = np.asarray(successes, dtype=bool).ravel()
+    if s.size == 0:
+        raise InputError("success_rate needs at least one episode")
+    p = float(s.mean())
+    return Rate(p, float(np.sqrt(p * (1 - p) / s.size)), int(s.size))
+
+
+def speedup_over_demo(demo_durations, episode_durations, successes) -> float:
+    """SOD = mean demo duration / mean successful-episode duration (> 1 is faster than the demos).
+
+    The paper's prose states the ratio inverted; its numbers (SOD > 1 for faster) follow this form.
+    NaN when no episode succeeded."""
+    d = np.asarray(demo_durations, dtype=float).ravel()
+    e = np.asarray(episode_durations, dtype=float).ravel()
+    s = np.asarray(successes, dtype=bool).ravel()
+    if d.size == 0 or (d <= 0).any():
+        raise InputError("speedup_over_demo needs positive demo durations")
+    if e.shape != s.shape:
+        raise ShapeError(f"episode durations {e.shape} and successes {s.shape} must match")
+    if not s.any():
+        return float("nan")
+    return float(d.mean() / e[s].mean())

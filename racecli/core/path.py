@@ -1,0 +1,83 @@
+"""The geometric path of one action chunk (paper §3.2).
+
+A cubic spline through ``[q0, w_1 .. w_L]`` at knots ``s_k = k * dt``: the path parameter is the
+chunk's nominal time, so ``sdot = 1`` replays the chunk at the policy's own rate. The start
+derivative is the robot's current velocity (``q'(0) = qd0``) and the end is natural (``q''(s_L) = 0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from racecli.errors import InputError, ShapeError, check_finite
+
+
+@dataclass(frozen=True)
+class ChunkPath:
+    q0: np.ndarray
+    qd0: np.ndarray
+    waypoints: np.ndarray  # (L, n)
+    dt: float
+    knots: np.ndarray  # (L+1,)
+    spline: CubicSpline
+
+    @property
+    def n_waypoints(self) -> int:
+        return int(self.waypoints.shape[0])
+
+    @property
+    def dof(self) -> int:
+        return int(self.q0.shape[0])
+
+    @property
+    def s_end(self) -> float:
+        return float(self.knots[-1])
+
+    def __call__(self, s, order: int = 0) -> np.ndarray:
+        return self.spline(s, order)
+
+
+def validate_chunk(waypoints, q0, qd0, dt, nq: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Check shapes and values of a chunk; return float arrays. Raises ShapeError / NonFiniteError / InputError."""
+    q0 = np.asarray(q0, dtype=float)
+    qd0 = np.asarray(qd0, dtype=float)
+    w = np.asarray(waypoints, dtype=float)
+    n = nq if nq is not None else q0.shape[0] if q0.ndim == 1 else -1
+    if q0.shape != (n,):
+        raise ShapeError(f"q0 must have {n} joint values; found shape {q0.shape}")
+    if qd0.shape != (n,):
+        raise ShapeError(f"qd0 must have {n} joint values; found shape {qd0.shape}")
+    if w.ndim != 2 or w.shape[1] != n or w.shape[0] < 1:
+        raise ShapeError(f"waypoints must have shape (L >= 1, {n}); found shape {w.shape}")
+    check_finite("q0", q0)
+    check_finite("qd0", qd0)
+    check_finite("waypoints", w)
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise InputError(f"dt must be a number of seconds; found {dt!r}") from None
+    if not np.isfinite(dt) or dt <= 0:
+        raise InputError(f"dt must be a positive number of seconds; found {dt}")
+    return w, q0, qd0, dt
+
+
+def chunk_path(waypoints, q0, qd0, dt: float, nq: int | None = None) -> ChunkPath:
+    w, q0, qd0, dt = validate_chunk(waypoints, q0, qd0, dt, nq)
+    pts = np.vstack([q0[None, :], w])
+    knots = dt * np.arange(pts.shape[0], dtype=float)
+    spline = CubicSpline(knots, pts, axis=0, bc_type=((1, qd0), (2, np.zeros_like(q0))))
+    return ChunkPath(q0=q0, qd0=qd0, waypoints=w, dt=dt, knots=knots, spline=spline)
+
+
+def curvature_integral(path: ChunkPath, s_end: float | None = None) -> float:
+    """Exact ``integral_0^s_end ||q''(s)||^2 ds`` (q'' is piecewise linear on a cubic spline)."""
+    s_end = path.s_end if s_end is None else float(s_end)
+    k = path.knots
+    edges = np.unique(np.clip(np.append(k[k < s_end], s_end), 0.0, s_end))
+    a = path(edges[:-1], 2)
+    b = path(edges[1:], 2)
+    h = np.diff(edges)[:, None]
+    return float(np.sum(h * (a * a + a * b + b * b) / 3.0))

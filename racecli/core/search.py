@@ -1,0 +1,68 @@
+"""Best-of-N test-time search over candidate chunks (paper §3.3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from racecli.core.path import chunk_path, curvature_integral
+from racecli.errors import InputError, ShapeError, UnknownNameError
+
+OBJECTIVES = ("smoothness", "controllability", "duration")
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    index: int
+    scores: np.ndarray  # higher is better for every objective
+    objective: str
+    results: tuple = ()  # RetimeResults when the objective retimed the candidates
+
+
+def smoothness_score(waypoints, q0, qd0, dt: float, end_index: int | None = None, nq: int | None = None) -> float:
+    """Paper eq. 2: J = s_end / integral_0^s_end ||q''(s)||^2 ds on the chunk's spline
+    (through the current state, current velocity as boundary condition). ``end_index`` is the
+    waypoint index (0-based) taken as s_end; default the last. A straight, unaccelerated path is +inf."""
+    path = chunk_path(waypoints, q0, qd0, dt, nq=nq)
+    L = path.n_waypoints
+    e = L - 1 if end_index is None else int(end_index)
+    if not (0 <= e < L):
+        raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
+    s_end = float(path.knots[e + 1])
+    integral = curvature_integral(path, s_end)
+    return float(s_end / integral) if integral > 0 else float("inf")
+
+
+def best_of_n(
+    robot,
+    candidates,
+    q0,
+    qd0,
+    dt: float,
+    objective: str = "smoothness",
+    end_index: int | None = None,
+    gridpoints: int | None = None,
+) -> SearchResult:
+    """Pick the candidate chunk with the best objective (ties: the lowest index).
+
+    - ``smoothness``: paper eq. 2 (cheap, no retiming);
+    - ``controllability``: size of the initial controllable set K0 of the retimed chunk;
+    - ``duration``: shortest retimed duration, fallbacks ranked last.
+    """
+    if objective not in OBJECTIVES:
+        raise UnknownNameError("objective", objective, OBJECTIVES)
+    c = np.asarray(candidates, dtype=float)
+    if c.ndim != 3 or c.shape[0] < 1:
+        raise ShapeError(f"candidates must have shape (N >= 1, L, {robot.nq}); found shape {c.shape}")
+    if objective == "smoothness":
+        scores = np.array([smoothness_score(w, q0, qd0, dt, end_index, nq=robot.nq) for w in c])
+        return SearchResult(int(np.argmax(scores)), scores, objective)
+    from racecli.core.retime import retime_chunk
+
+    results = tuple(retime_chunk(robot, w, q0, qd0, dt, gridpoints) for w in c)
+    if objective == "controllability":
+        scores = np.array([r.k0_size if r.ok else -np.inf for r in results])
+    else:
+        scores = np.array([-r.duration if r.ok else -np.inf for r in results])
+    return SearchResult(int(np.argmax(scores)), scores, objective, results)

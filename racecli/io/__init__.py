@@ -1,0 +1,1 @@
+"""IO adapters at the edges: files in, arrays out (and back)."""

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The main job on the shipped sample data (grows with the pipeline; see README).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=.venv/bin
+OUT=out/demo
+mkdir -p "$OUT"
+echo "== robot profile"
+$BIN/race robots show panda
+echo "== retime one policy chunk (TOPP-RA, velocity/acceleration/torque limits x 0.9)"
+$BIN/race retime sample_data/chunk_panda.json --robot panda --out "$OUT/traj.npz" --overwrite
+$BIN/race retime sample_data/chunk_panda.json --robot panda --json > "$OUT/retime.json"
+if [ -f sample_data/run_panda.mcap ]; then
+  echo "== what-if: retime a logged run offline"
+  $BIN/race retime-log sample_data/run_panda.mcap --robot panda --out "$OUT/run_retimed.mcap" --overwrite
+  $BIN/race eval log sample_data/run_panda.mcap --robot panda
+fi
+echo "demo outputs are in $OUT/"

@@ -1,0 +1,48 @@
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, settings
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+settings.register_profile(
+    "race", derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True
+)
+settings.load_profile("race")
+
+HOME = {
+    "panda": np.array([0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7]),
+    "ur5": np.array([0.0, -1.2, 1.4, -1.6, -1.5, 0.0]),
+    "so101": np.zeros(5),
+    "robosuite_panda": np.array([0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7]),
+}
+
+
+@pytest.fixture(scope="session")
+def robots():
+    from racecli.robots import Robot
+
+    cache = {}
+
+    def get(name, margin=0.9):
+        key = (name, margin)
+        if key not in cache:
+            cache[key] = Robot.load(name, margin=margin)
+        return cache[key]
+
+    return get
+
+
+def smooth_chunk(rng, robot_name, L=16, dt=0.05, speed=0.3, accel=0.5, wiggle=0.05, misalign=0.0, at_rest=False):
+    """A chunk like a policy's: smooth joint motion sampled at the policy rate, q0/qd0 consistent
+    with it, optionally misaligned (qd0 off by ``misalign`` rad/s)."""
+    q0 = HOME[robot_name]
+    n = q0.shape[0]
+    tt = dt * np.arange(1, L + 1)[:, None]
+    v = np.zeros(n) if at_rest else rng.normal(0, speed, n)
+    a = rng.normal(0, accel, n)
+    amp = rng.normal(0, wiggle, n)
+    f = rng.uniform(0.3, 1.5)
+    w = q0 + v * tt + 0.5 * a * tt**2 + amp * (np.sin(2 * np.pi * f * tt) - 2 * np.pi * f * tt * (1 if at_rest else 0))
+    qd0 = np.zeros(n) if at_rest else v + amp * 2 * np.pi * f + rng.normal(0, misalign, n) * (misalign > 0)
+    return w, q0, qd0, dt

@@ -1,0 +1,114 @@
+"""CLI behaviour: outputs, errors (one line, exit 2), nothing written on failure."""
+
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from conftest import smooth_chunk
+from racecli.cli import app
+
+runner = CliRunner()
+
+
+def _chunk_file(tmp_path, name="chunk.json", **over):
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", L=16)
+    doc = {"q0": q0.tolist(), "qd0": qd0.tolist(), "dt": dt, "waypoints": w.tolist(), **over}
+    p = tmp_path / name
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def _one_line_error(result, *needles):
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.output
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_version_and_help():
+    r = runner.invoke(app, ["--version"])
+    assert r.exit_code == 0 and r.stdout.strip().startswith("race ")
+    r = runner.invoke(app, ["--help"])
+    assert r.exit_code == 0 and "retime" in r.stdout and "robots" in r.stdout
+
+
+def test_cli_import_is_light():
+    """`race --help` must not import the heavy stack (numpy, pinocchio, toppra, torch)."""
+    code = "import sys, racecli.cli; print(sorted(m for m in ('numpy','pinocchio','toppra','torch','lerobot','robosuite') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_robots_list_and_show_json():
+    r = runner.invoke(app, ["robots"])
+    assert r.exit_code == 0 and "so101" in r.stdout and "robosuite_panda" in r.stdout
+    r = runner.invoke(app, ["robots", "show", "ur5", "--json", "--margin", "0.5"])
+    assert r.exit_code == 0
+    doc = json.loads(r.stdout)
+    assert doc["schema_version"] == 1 and doc["robot"]["nq"] == 6
+    assert doc["robot"]["joints"][0]["name"] == "shoulder_pan_joint"
+    _one_line_error(runner.invoke(app, ["robots", "show", "kuka"]), "unknown robot 'kuka'", "panda")
+
+
+def test_retime_json_and_npz(tmp_path):
+    chunk = _chunk_file(tmp_path)
+    before = hashlib.sha256(chunk.read_bytes()).hexdigest()
+    out = tmp_path / "traj.npz"
+    r = runner.invoke(app, ["retime", str(chunk), "--robot", "panda", "--json", "--out", str(out), "--hz", "500"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert {"status", "duration", "nominal_duration", "speedup", "k0", "reason"} <= set(doc)
+    assert doc["status"] == "ok" and doc["speedup"] > 1 and doc["max_limit_ratio"] <= 1.001
+    assert doc["nominal_duration"] == pytest.approx(0.8)
+    z = np.load(out)
+    assert set(z.files) >= {"t", "q", "qd", "qdd"}
+    assert z["q"].shape == (len(z["t"]), 7)
+    assert z["t"][-1] == pytest.approx(doc["duration"])
+    assert json.loads(str(z["meta"]))["race_version"]
+    assert hashlib.sha256(chunk.read_bytes()).hexdigest() == before
+    # table output
+    r = runner.invoke(app, ["retime", str(chunk), "--robot", "panda"])
+    assert r.exit_code == 0 and "speedup" in r.stdout
+
+
+def test_retime_existing_out_needs_overwrite(tmp_path):
+    chunk = _chunk_file(tmp_path)
+    out = tmp_path / "traj.npz"
+    out.write_bytes(b"keep me")
+    _one_line_error(runner.invoke(app, ["retime", str(chunk), "--robot", "panda", "--out", str(out)]), "--overwrite")
+    assert out.read_bytes() == b"keep me"
+    r = runner.invoke(app, ["retime", str(chunk), "--robot", "panda", "--out", str(out), "--overwrite"])
+    assert r.exit_code == 0 and out.read_bytes() != b"keep me"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".traj")]
+
+
+def test_retime_bad_inputs(tmp_path):
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", L=16)
+    wrong = _chunk_file(tmp_path, "wrong.json", waypoints=w[:, :6].tolist())
+    _one_line_error(runner.invoke(app, ["retime", str(wrong), "--robot", "panda"]), "waypoints", "(L >= 1, 7)", "(16, 6)")
+    nan = tmp_path / "nan.json"
+    nan.write_text(_chunk_file(tmp_path).read_text().replace(str(w[2][3]), "NaN", 1))
+    _one_line_error(runner.invoke(app, ["retime", str(nan), "--robot", "panda"]), "finite")
+    _one_line_error(runner.invoke(app, ["retime", str(_chunk_file(tmp_path)), "--robot", "fr3"]), "unknown robot", "panda")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"q0": [0, 0')
+    _one_line_error(runner.invoke(app, ["retime", str(bad), "--robot", "panda"]), "not valid JSON")
+    missing = tmp_path / "missing.json"
+    missing.write_text(json.dumps({"q0": [0] * 7, "dt": 0.05}))
+    _one_line_error(runner.invoke(app, ["retime", str(missing), "--robot", "panda"]), "missing keys", "qd0", "waypoints")
+    _one_line_error(runner.invoke(app, ["retime", str(tmp_path / "nope.json"), "--robot", "panda"]), "not found")
+    neg = _chunk_file(tmp_path, "neg.json", dt=-0.05)
+    _one_line_error(runner.invoke(app, ["retime", str(neg), "--robot", "panda"]), "dt")
+
+
+def test_debug_env_shows_traceback(tmp_path, monkeypatch):
+    monkeypatch.setenv("RACE_DEBUG", "1")
+    r = runner.invoke(app, ["robots", "show", "kuka"])
+    assert r.exit_code != 0 and r.exception is not None and type(r.exception).__name__ == "UnknownRobotError"

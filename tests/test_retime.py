@@ -1,0 +1,145 @@
+"""Retimer behaviour: toppra agreement, fallbacks, holds, certification between gridpoints."""
+
+import numpy as np
+import pytest
+
+from conftest import HOME, smooth_chunk
+from racecli.core import retime_chunk, verify_trajectory
+from racecli.core import retime as R
+from racecli.core.path import chunk_path
+from racecli.errors import NonFiniteError, ShapeError
+
+
+def test_reproduces_toppra_duration_with_point_terminal_velocity(robots):
+    """Our forward pass with a point terminal set must equal toppra's own parameterization."""
+    robot = robots("panda")
+    for seed in range(5):
+        w, q0, qd0, dt = smooth_chunk(np.random.default_rng(seed), "panda", L=16)
+        path = chunk_path(w, q0, qd0, dt, robot.nq)
+        grid = np.linspace(0, path.s_end, 49)
+        for sd_end in (0.0, 0.5):
+            inst = R._instance(robot, path, grid)
+            traj = inst.compute_trajectory(1.0, sd_end)
+            if traj is None:  # not controllable for this terminal velocity: ours must say so too
+                with pytest.raises(R.ProfileError):
+                    R.time_optimal_profile(robot, path, grid, 1.0, (sd_end**2, sd_end**2))
+                continue
+            _, timing = R.time_optimal_profile(robot, path, grid, 1.0, (sd_end**2, sd_end**2))
+            assert abs(timing.duration - traj.duration) <= 1e-6 * traj.duration
+            np.testing.assert_allclose(timing.sd, inst.problem_data.sd_vec, rtol=1e-9, atol=1e-12)
+
+
+def test_interval_terminal_set_is_never_slower_than_point(robots):
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(3), "panda", L=16)
+    path = chunk_path(w, q0, qd0, dt, robot.nq)
+    grid = np.linspace(0, path.s_end, 49)
+    K_int, t_int = R.time_optimal_profile(robot, path, grid, 1.0, (0.0, 1.0))
+    _, t_pt = R.time_optimal_profile(robot, path, grid, 1.0, (0.0, 0.0))
+    assert t_int.duration < t_pt.duration
+    assert K_int[-1, 0] == 0.0 and K_int[-1, 1] == 1.0
+
+
+def test_between_gridpoint_overshoot_is_removed_by_resolving(robots):
+    """The raw TOPP-RA profile exceeds a limit between gridpoints; the returned plan does not,
+    and it still starts with the current velocity."""
+    robot = robots("panda")
+    found = 0
+    for seed in range(40):
+        w, q0, qd0, dt = smooth_chunk(np.random.default_rng(seed), "panda", L=16, speed=0.6, accel=2.0)
+        path = chunk_path(w, q0, qd0, dt, robot.nq)
+        grid = np.linspace(0, path.s_end, R.default_gridpoints(16))
+        try:
+            _, raw = R.time_optimal_profile(robot, path, grid, 1.0)
+        except R.ProfileError:
+            continue
+        raw_ratio = verify_trajectory(robot, R.RetimeResult(
+            "ok", "", raw.duration, path.s_end, (0, 1), path, raw, R.dense_ratios(robot, path, raw), (1, 1, 1), len(grid)
+        )).max_ratio
+        if raw_ratio <= 1.002:
+            continue
+        found += 1
+        res = retime_chunk(robot, w, q0, qd0, dt)
+        if res.ok:
+            rep = verify_trajectory(robot, res)
+            assert rep.max_ratio <= 1.0 + 1e-3
+            assert min(res.solver_scale) < 1.0
+            assert rep.start_velocity_error <= 1e-9
+    assert found >= 3, "expected chunks whose raw TOPP-RA profile overshoots between gridpoints"
+
+
+def test_uncontrollable_start_falls_back_with_reason(robots):
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda")
+    qd_bad = robot.velocity_limit * 1.5  # faster than the robot may move
+    res = retime_chunk(robot, w, q0, qd_bad, dt)
+    assert res.status == "fallback"
+    assert "not controllable" in res.reason
+    assert res.duration == pytest.approx(16 * dt)
+    q, qd, _ = res.sample(np.array([0.0]))
+    np.testing.assert_allclose(qd[0], qd_bad)
+    # the fallback follows the waypoints at the nominal rate
+    qk, _, _ = res.sample(dt * np.arange(1, 17))
+    np.testing.assert_allclose(qk, w, atol=1e-9)
+
+
+def test_zero_motion_chunk_holds_for_nominal_time(robots):
+    robot = robots("panda")
+    q0 = HOME["panda"]
+    w = np.repeat(q0[None, :], 16, axis=0)
+    res = retime_chunk(robot, w, q0, np.zeros(7), 0.05)
+    assert res.status == "ok" and res.reason.startswith("hold")
+    assert res.duration == pytest.approx(0.8)
+    q, qd, qdd = res.sample(np.linspace(0, 0.8, 9))
+    np.testing.assert_allclose(q, np.repeat(q0[None], 9, axis=0), atol=1e-12)
+    assert np.abs(qd).max() < 1e-12
+
+
+def test_zero_motion_while_moving_is_a_real_path(robots):
+    """Waypoints equal to q0 but the arm still moves: not a hold (it must come back)."""
+    robot = robots("panda")
+    q0 = HOME["panda"]
+    w = np.repeat(q0[None, :], 16, axis=0)
+    qd0 = np.full(7, 0.2)
+    res = retime_chunk(robot, w, q0, qd0, 0.05)
+    assert not res.reason.startswith("hold")
+    if res.ok:
+        assert verify_trajectory(robot, res).max_ratio <= 1 + 1e-3
+
+
+def test_at_rest_start_uses_zero_path_velocity(robots):
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(1), "panda", at_rest=True)
+    res = retime_chunk(robot, w, q0, qd0, dt)
+    assert res.ok
+    assert res.timing.sd[0] == 0.0
+    assert res.speedup > 1.0
+
+
+def test_margin_scales_the_plan(robots):
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(2), "panda", at_rest=True)
+    d = [retime_chunk(robots("panda", m), w, q0, qd0, dt).duration for m in (0.5, 0.9, 1.0)]
+    assert d[0] > d[1] > d[2]
+
+
+def test_bad_inputs_raise_race_errors(robots):
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda")
+    with pytest.raises(ShapeError, match="7"):
+        retime_chunk(robot, w[:, :6], q0, qd0, dt)
+    bad = w.copy()
+    bad[3, 2] = np.nan
+    with pytest.raises(NonFiniteError, match="waypoints"):
+        retime_chunk(robot, bad, q0, qd0, dt)
+    with pytest.raises(ShapeError):
+        retime_chunk(robot, w, q0[:5], qd0, dt)
+    with pytest.raises(Exception, match="dt"):
+        retime_chunk(robot, w, q0, qd0, -1.0)
+
+
+def test_verifier_catches_a_plan_that_is_too_fast(robots):
+    """The verifier is not a rubber stamp: the nominal timing of a fast chunk exceeds the limits."""
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", speed=3.0, accel=8.0)
+    nominal = R.nominal_plan(robot, w, q0, qd0, dt)
+    assert verify_trajectory(robot, nominal).max_ratio > 1.0

@@ -1,0 +1,64 @@
+"""Property tests of the retimer (>= 500 random chunks of 8-32 waypoints, panda and ur5)."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import smooth_chunk
+from racecli.core import retime_chunk, verify_trajectory
+from racecli.core.retime import nominal_plan
+
+chunks = st.fixed_dictionaries(
+    {
+        "seed": st.integers(0, 2**32 - 1),
+        "L": st.integers(8, 32),
+        "dt": st.sampled_from([0.05, 0.1, 1 / 30]),
+        "speed": st.floats(0.0, 1.2),
+        "accel": st.floats(0.0, 3.0),
+        "wiggle": st.floats(0.0, 0.15),
+        "misalign": st.sampled_from([0.0, 0.0, 0.05, 0.3]),
+        "at_rest": st.booleans(),
+        "margin": st.sampled_from([0.9, 0.9, 0.5, 1.0]),
+    }
+)
+
+
+def _check(robots, name, p):
+    robot = robots(name, p["margin"])
+    rng = np.random.default_rng(p["seed"])
+    w, q0, qd0, dt = smooth_chunk(
+        rng, name, p["L"], p["dt"], p["speed"], p["accel"], p["wiggle"], p["misalign"], p["at_rest"]
+    )
+    res = retime_chunk(robot, w, q0, qd0, dt)
+    assert res.status in ("ok", "fallback")
+    assert res.nominal_duration == np.float64(p["L"] * dt) or abs(res.nominal_duration - p["L"] * dt) < 1e-12
+    # the plan starts at the current state with the current velocity (boundary condition)
+    q, qd, _ = res.sample(np.array([0.0]))
+    assert np.max(np.abs(q[0] - q0)) <= 1e-6
+    assert np.max(np.abs(qd[0] - qd0)) <= 1e-6
+    # ... and ends at the chunk's last waypoint
+    qe, _, _ = res.sample(np.array([res.duration]))
+    assert np.max(np.abs(qe[0] - w[-1])) <= 1e-6
+    assert np.all(np.diff(res.times) > 0)
+    if res.ok:
+        rep = verify_trajectory(robot, res, hz=1000)
+        assert rep.max_ratio <= 1.0 + 1e-3, (rep, res.reason, res.solver_scale)
+        nominal = nominal_plan(robot, w, q0, qd0, dt)
+        if verify_trajectory(robot, nominal, hz=1000).max_ratio <= 1.0:
+            assert res.duration <= res.nominal_duration * 1.01
+    else:
+        assert res.reason
+        assert res.duration == res.nominal_duration
+    return res
+
+
+@settings(max_examples=260)
+@given(p=chunks)
+def test_panda_random_chunks(robots, p):
+    _check(robots, "panda", p)
+
+
+@settings(max_examples=260)
+@given(p=chunks)
+def test_ur5_random_chunks(robots, p):
+    _check(robots, "ur5", p)

@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import smooth_chunk
+from racecli.core import best_of_n, chunk_error, consistency, controllability, joint_error
+from racecli.core import smoothness, smoothness_score, speedup_over_demo, success_rate
+from racecli.core.path import chunk_path, curvature_integral
+from racecli.errors import InputError, ShapeError, UnknownNameError
+
+
+@settings(max_examples=50)
+@given(seed=st.integers(0, 10_000), frac=st.floats(0.05, 1.0))
+def test_curvature_integral_matches_quadrature(seed, frac):
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(seed), "panda", L=12)
+    path = chunk_path(w, q0, qd0, dt)
+    s_end = frac * path.s_end
+    s = np.linspace(0, s_end, 20001)
+    f = np.sum(path(s, 2) ** 2, axis=1)
+    quad = np.trapezoid(f, s)
+    assert curvature_integral(path, s_end) == pytest.approx(quad, rel=1e-5, abs=1e-9)
+
+
+def test_smoothness_prefers_the_smooth_candidate_and_end_index_matters(robots):
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", L=16)
+    jag = w.copy()
+    jag[8:] += 0.05 * np.sin(np.arange(8))[:, None]  # a bifurcation late in the chunk
+    cands = np.stack([jag, w])
+    r = best_of_n(robot, cands, q0, qd0, dt)
+    assert r.index == 1 and r.scores.shape == (2,) and r.scores[1] > r.scores[0]
+    # up to waypoint 6 the candidates are identical: the spline is global, so they still differ
+    # there, but far less than over the whole chunk, and s_end changes the scores
+    r6 = best_of_n(robot, cands, q0, qd0, dt, end_index=6)
+    gap_full = r.scores[1] / r.scores[0]
+    gap_6 = r6.scores[1] / r6.scores[0]
+    assert 1.0 < gap_6 < gap_full
+    assert not np.allclose(r6.scores, r.scores)
+    assert smoothness(w, q0, qd0, dt) == pytest.approx(100 * smoothness_score(w, q0, qd0, dt))
+
+
+def test_straight_unaccelerated_path_has_infinite_smoothness():
+    q0 = np.zeros(3)
+    v = np.array([0.1, -0.2, 0.3])
+    w = q0 + v * 0.05 * np.arange(1, 9)[:, None]
+    # natural end + clamped start reproduce a straight line exactly
+    assert smoothness_score(w, q0, v, 0.05) > 1e12
+
+
+def test_controllability_and_duration_objectives(robots):
+    robot = robots("panda")
+    rng = np.random.default_rng(4)
+    w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
+    cands = np.stack([w, q0 + 2.5 * (w - q0), q0 + 0.5 * (w - q0)])
+    rc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability")
+    sizes = [r.k0_size if r.ok else -np.inf for r in rc.results]
+    assert rc.index == int(np.argmax(sizes))
+    rd = best_of_n(robot, cands, q0, qd0, dt, objective="duration")
+    durs = [r.duration if r.ok else np.inf for r in rd.results]
+    assert rd.index == int(np.argmin(durs))
+    with pytest.raises(UnknownNameError, match="smoothness"):
+        best_of_n(robot, cands, q0, qd0, dt, objective="fastest")
+    with pytest.raises(ShapeError):
+        best_of_n(robot, cands[:, :, :3], q0, qd0, dt)
+    with pytest.raises(InputError, match="end_index"):
+        best_of_n(robot, cands, q0, qd0, dt, end_index=16)
+
+
+def test_joint_and_chunk_error():
+    a = np.zeros((4, 2))
+    b = np.array([[3.0, 4.0], [0, 0], [0, 1.0], [0, 0]])
+    assert joint_error(a, b) == pytest.approx((5 + 0 + 1 + 0) / 4)
+    ce = chunk_error(a, b, [0, 1, 0, 1])
+    np.testing.assert_allclose(ce, [3.0, 0.0])
+    with pytest.raises(ShapeError):
+        joint_error(a, b[:3])
+    with pytest.raises(InputError):
+        joint_error(a, np.full((4, 2), np.nan))
+
+
+def test_consistency_controllability_sr_sod():
+    prev = np.arange(10.0)[:, None] * np.ones((1, 2))
+    new = prev[3:8] + 0.0
+    assert consistency(new, prev, start=3) == 0.0
+    assert consistency(new + np.array([3.0, 4.0]) / 5 ** 0.5 * 0, prev, 3) == 0.0
+    assert consistency(new + 1.0, prev, 3, n=1) == pytest.approx(-np.sqrt(2))
+    assert controllability((0.0, 2.5)) == 2.5 and controllability((np.nan, np.nan)) == 0.0
+    r = success_rate([1, 1, 0, 1])
+    assert r.value == 0.75 and r.stderr == pytest.approx(np.sqrt(0.75 * 0.25 / 4)) and r.n == 4
+    # demos 10 s, successful episodes 5 s -> 2x faster
+    assert speedup_over_demo([10, 10], [5, 5, 100], [1, 1, 0]) == pytest.approx(2.0)
+    assert np.isnan(speedup_over_demo([10], [5], [0]))
