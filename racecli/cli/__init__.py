@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from racecli import __version__
+from racecli.cli import logs as _logs
 from racecli.cli import retime as _retime
 from racecli.cli import robots as _robots
 
@@ -32,6 +33,8 @@ def _root(
 
 app.add_typer(_robots.app, name="robots")
 app.command("retime")(_retime.retime)
+app.command("retime-log")(_logs.retime_log_cmd)
+app.add_typer(_logs.eval_app, name="eval")
 
 
 def main() -> None:

@@ -1,0 +1,129 @@
+"""`race retime-log` and `race eval log`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from racecli.cli._common import (
+    JointsOpt, LimitsOpt, MarginOpt, RobotOpt, UrdfOpt, console, handle_errors, load_robot, print_json, provenance,
+)
+
+eval_app = typer.Typer(help="Metrics: on run logs (`race eval log`).", no_args_is_help=True)
+
+
+def _progress(total_bytes_hint: float):
+    return Progress(TextColumn("[bold]retiming[/]"), BarColumn(), TextColumn("t={task.completed:.1f} s"),
+                    TimeElapsedColumn(), console=console, transient=True, disable=not console.is_terminal)
+
+
+@handle_errors
+def retime_log_cmd(
+    log: Path = typer.Argument(..., help="Run log (race MCAP, or a ROS 2 MCAP with JointState/JointTrajectory)."),
+    robot: str = RobotOpt,
+    urdf: str = UrdfOpt,
+    joints: str = JointsOpt,
+    limits: str = LimitsOpt,
+    margin: float = MarginOpt,
+    out: Path = typer.Option(None, "--out", help="Write OUT.mcap: input channels plus the retimed /race/plan."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
+    best_of: str = typer.Option(None, "--best-of", help="Re-select among logged candidates: smoothness|controllability|duration."),
+    sweep: str = typer.Option(None, "--sweep", help="Compare settings in one pass, e.g. margin=0.8,0.9,1.0."),
+    recover: bool = typer.Option(False, "--recover", help="Go on with the messages before a truncation."),
+    chunk_topic: str = typer.Option(None, "--chunk-topic", help="ROS 2: JointTrajectory topic holding the chunks."),
+    joint_state_topic: str = typer.Option("/joint_states", "--joint-state-topic", help="ROS 2: JointState topic."),
+    plan_hz: float = typer.Option(100.0, "--plan-hz", help="Sampling rate of the plans written to --out."),
+    detail: bool = typer.Option(False, "--detail", help="Per-chunk rows."),
+    json_out: bool = typer.Option(False, "--json", help="Print JSON."),
+):
+    """Replay a logged run through offline retiming: how fast could it have been, was it feasible?"""
+    from racecli.core.search import OBJECTIVES
+    from racecli.errors import UnknownNameError
+    from racecli.io.atomic import check_output
+    from racecli.logs.retime_log import parse_sweep, retime_log
+
+    if best_of is not None and best_of not in OBJECTIVES:
+        raise UnknownNameError("objective", best_of, OBJECTIVES)
+    if out is not None:
+        check_output(out, overwrite, (log,))
+    settings = parse_sweep(sweep, margin)
+    load_robot(robot, urdf, joints, limits, settings[0][1])  # fail fast on a bad robot
+
+    def loader(m):
+        return load_robot(robot, urdf, joints, limits, m)
+
+    with _progress(0) as prog:
+        task = prog.add_task("retime", total=None)
+        t0 = [None]
+
+        def tick(log_time_ns):
+            if t0[0] is None:
+                t0[0] = log_time_ns
+            prog.update(task, completed=(log_time_ns - t0[0]) / 1e9)
+
+        rep = retime_log(log, loader, out, settings, best_of, recover, overwrite, plan_hz, joint_state_topic,
+                         chunk_topic, keep_rows=detail, progress=tick)
+    doc = {**provenance({"log": str(log)}, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of}),
+           **rep.as_dict(detail)}
+    if json_out:
+        print_json(doc)
+        return
+    table = Table(title=f"retime-log {log.name} ({rep.kind} log, {rep.messages} messages{', truncated' if rep.truncated else ''})")
+    for col in ("setting", "chunks", "ok", "fallback", "nominal s", "retimed s", "speedup", "p10/p50/p90", "K0 med", "smooth med"):
+        table.add_column(col, justify="right")
+    for s in doc["settings"]:
+        table.add_row(s["setting"], str(s["chunks"]), str(s["ok"]), str(s["fallback"]), f"{s['nominal_total_s']:.2f}",
+                      f"{s['retimed_total_s']:.2f}", f"{s['total_speedup'] or float('nan'):.2f}x",
+                      f"{s['speedup_p10']:.2f}/{s['speedup_p50']:.2f}/{s['speedup_p90']:.2f}",
+                      f"{s['k0_size_median'] or 0:.3g}", f"{s['smoothness_median'] or 0:.3g}")
+    console.print(table)
+    for s in doc["settings"]:
+        if s["fallback_reasons"]:
+            console.print(f"{s['setting']} fallback reasons: " + ", ".join(f"{k} x{v}" for k, v in s["fallback_reasons"].items()), highlight=False)
+    if detail:
+        dt = Table(title="chunks")
+        for col in ("setting", "id", "t_start", "status", "nominal", "retimed", "speedup", "K0", "reason"):
+            dt.add_column(col)
+        for r in rep.rows:
+            dt.add_row(r.setting, str(r.chunk_id), f"{r.t_start:.3f}", r.status, f"{r.nominal_duration:.3f}",
+                       f"{r.duration:.3f}", f"{r.speedup:.2f}", f"{r.k0_size:.3g}", r.reason)
+        console.print(dt)
+    if out is not None:
+        console.print(f"wrote {out}", highlight=False)
+
+
+@eval_app.command("log")
+@handle_errors
+def eval_log_cmd(
+    log: Path = typer.Argument(..., help="Run log (race MCAP or ROS 2 MCAP)."),
+    robot: str = RobotOpt,
+    urdf: str = UrdfOpt,
+    joints: str = JointsOpt,
+    limits: str = LimitsOpt,
+    demo_duration: float = typer.Option(None, "--demo-duration", help="Mean demonstration duration (s), for SOD."),
+    recover: bool = typer.Option(False, "--recover", help="Go on with the messages before a truncation."),
+    chunk_topic: str = typer.Option(None, "--chunk-topic"),
+    joint_state_topic: str = typer.Option("/joint_states", "--joint-state-topic"),
+    json_out: bool = typer.Option(False, "--json", help="Print JSON."),
+):
+    """Metrics from a run log: joint error, chunk-level error, smoothness, controllability, consistency, SR, SOD."""
+    from racecli.logs.eval_log import eval_log
+
+    rb = load_robot(robot, urdf, joints, limits, 0.9)
+    m = eval_log(log, rb.joint_names, demo_duration, recover, joint_state_topic, chunk_topic)
+    doc = {**provenance({"log": str(log)}, {"robot": rb.name, "demo_duration": demo_duration}), "metrics": m.as_dict()}
+    if json_out:
+        print_json(doc)
+        return
+    table = Table(title=f"eval log {log.name}")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    fmt = lambda v: "n/a" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))  # noqa: E731
+    for k, v in m.as_dict().items():
+        if k == "chunk_error":
+            v = ", ".join("n/a" if x is None else f"{x:.3g}" for x in v) or "n/a"
+        table.add_row(k, fmt(v) if not isinstance(v, str) else v)
+    console.print(table)

@@ -1,0 +1,298 @@
+"""Read run logs (race's own, or ROS 2 JointState/JointTrajectory recordings) as a stream of events.
+
+Reading is streaming (``mcap.stream_reader``), in file order, in constant memory. Every message is
+yielded with its raw record so tools can copy channels verbatim. A truncated file raises
+``TruncatedLogError`` carrying how many messages were read before the damage; with
+``recover=True`` the stream simply ends there.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from racecli.errors import FileFormatError, InputError, RaceError, ShapeError
+from racecli.io.race_log import RACE_TOPICS, TOPIC_CHUNK, TOPIC_EPISODE, TOPIC_JOINT_STATE, TOPIC_PLAN
+
+ROS_JOINT_STATE = "sensor_msgs/msg/JointState"
+ROS_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+
+
+class TruncatedLogError(FileFormatError):
+    def __init__(self, path, n_messages: int, detail: str):
+        self.n_messages = n_messages
+        super().__init__(
+            f"{path} is truncated or damaged after {n_messages} messages ({detail}); pass --recover to go on with those"
+        )
+
+
+class LogOrderError(InputError):
+    pass
+
+
+@dataclass(frozen=True)
+class JointStateEvent:
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    q_des: np.ndarray | None
+    gripper: float | None
+
+
+@dataclass(frozen=True)
+class ChunkEvent:
+    id: int
+    t_obs: float
+    t_ready: float
+    dt: float
+    q_obs: np.ndarray
+    qd_obs: np.ndarray
+    waypoints: np.ndarray
+    candidates: np.ndarray | None
+    gripper: np.ndarray | None
+    selected: int | None
+
+
+@dataclass(frozen=True)
+class PlanEvent:
+    chunk_id: int
+    t_start: float
+    status: str
+    duration: float
+    nominal_duration: float
+    k0: tuple
+    t: np.ndarray
+    q: np.ndarray
+
+
+@dataclass(frozen=True)
+class EpisodeEvent:
+    episode: int
+    event: str
+    t: float
+    success: bool | None
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+@dataclass
+class LogInfo:
+    path: Path
+    kind: str  # "race" | "ros2"
+    metadata: dict
+    topics: dict  # topic -> schema name
+    n_messages: int = 0
+    truncated: bool = False
+
+
+def _arr(v, name, where):
+    a = np.asarray(v, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise FileFormatError(f"{where}: {name} holds NaN/inf")
+    return a
+
+
+class LogReader:
+    """Iterate a log's events: ``for raw, event in LogReader(path, joint_names).events(): ...``
+
+    ``joint_names`` are the robot profile's joints; race logs must match their count, ROS 2
+    messages are mapped to that order by name.
+    """
+
+    def __init__(self, path: str | Path, joint_names, recover: bool = False,
+                 joint_state_topic: str = "/joint_states", chunk_topic: str | None = None):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError(f"log file not found: {self.path}")
+        self.joint_names = tuple(joint_names)
+        self.recover = recover
+        self.joint_state_topic = joint_state_topic
+        self.chunk_topic = chunk_topic
+        self.info = LogInfo(self.path, "race", {}, {})
+
+    # ------------------------------------------------------------------ low level
+    def _records(self) -> Iterator[RawMessage]:
+        from mcap import records as R
+        from mcap.stream_reader import StreamReader
+
+        schemas: dict[int, object] = {}
+        channels: dict[int, object] = {}
+        n = 0
+        with open(self.path, "rb") as fh:
+            try:
+                reader = StreamReader(fh, skip_magic=False, validate_crcs=True)
+                for rec in reader.records:
+                    if isinstance(rec, R.Schema):
+                        schemas[rec.id] = rec
+                    elif isinstance(rec, R.Channel):
+                        channels[rec.id] = rec
+                        sch = schemas.get(rec.schema_id)
+                        self.info.topics[rec.topic] = sch.name if sch is not None else ""
+                    elif isinstance(rec, R.Metadata):
+                        if rec.name == "race":
+                            self.info.metadata = dict(rec.metadata)
+                    elif isinstance(rec, R.Message):
+                        ch = channels.get(rec.channel_id)
+                        if ch is None:
+                            raise FileFormatError(f"{self.path}: message on unknown channel {rec.channel_id}")
+                        sch = schemas.get(ch.schema_id)
+                        n += 1
+                        self.info.n_messages = n
+                        yield RawMessage(
+                            ch.topic,
+                            sch.name if sch is not None else "",
+                            sch.encoding if sch is not None else "",
+                            sch.data if sch is not None else b"",
+                            ch.message_encoding,
+                            rec.log_time,
+                            rec.publish_time,
+                            rec.data,
+                        )
+                    elif isinstance(rec, R.Footer):
+                        return
+            except RaceError:
+                raise
+            except Exception as exc:  # truncated/damaged: mcap raises EndOfFile, struct.error, CRC errors...
+                self.info.truncated = True
+                with open(self.path, "rb") as probe:
+                    is_mcap = probe.read(8) == b"\x89MCAP0\r\n"
+                if not is_mcap:
+                    raise FileFormatError(f"{self.path} is not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+                if not self.recover:
+                    raise TruncatedLogError(self.path, n, f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__) from None
+                return
+        # a file that ends without a footer is truncated too
+        self.info.truncated = True
+        if not self.recover:
+            raise TruncatedLogError(self.path, n, "no footer")
+
+    # ------------------------------------------------------------------ events
+    def events(self) -> Iterator[tuple[RawMessage, object | None]]:
+        decoders: dict[str, object] = {}
+        last_t: dict[str, int] = {}
+        ros_chunk_id = 0
+        nq = len(self.joint_names)
+        for raw in self._records():
+            prev = last_t.get(raw.topic)
+            if prev is not None and raw.log_time < prev:
+                raise LogOrderError(
+                    f"{self.path}: timestamps out of order on {raw.topic}: log time {raw.log_time / 1e9:.6f} s after {prev / 1e9:.6f} s"
+                )
+            last_t[raw.topic] = raw.log_time
+            event = None
+            where = f"{self.path}: {raw.topic} at t={raw.log_time / 1e9:.6f} s"
+            if raw.topic in RACE_TOPICS and raw.message_encoding == "json":
+                self.info.kind = "race"
+                try:
+                    m = json.loads(raw.data)
+                    event = _race_event(raw.topic, m, where, nq)
+                except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+                    raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
+            elif raw.schema_name in (ROS_JOINT_STATE, ROS_TRAJECTORY) and raw.message_encoding == "cdr":
+                is_js = raw.schema_name == ROS_JOINT_STATE and raw.topic == self.joint_state_topic
+                is_chunk = raw.schema_name == ROS_TRAJECTORY and (self.chunk_topic is None or raw.topic == self.chunk_topic)
+                if not (is_js or is_chunk):
+                    yield raw, None
+                    continue
+                self.info.kind = "ros2"
+                dec = decoders.get(raw.schema_name)
+                if dec is None:
+                    from mcap.records import Schema
+                    from mcap_ros2.decoder import DecoderFactory
+
+                    dec = DecoderFactory().decoder_for("cdr", Schema(id=0, name=raw.schema_name, encoding=raw.schema_encoding, data=raw.schema_data))
+                    decoders[raw.schema_name] = dec
+                msg = dec(raw.data)
+                if is_js:
+                    event = self._ros_joint_state(msg, raw, where)
+                else:
+                    event = self._ros_chunk(msg, raw, where, ros_chunk_id)
+                    ros_chunk_id += 1
+            yield raw, event
+
+    def _map(self, names, values, where, what):
+        names = list(names)
+        missing = [j for j in self.joint_names if j not in names]
+        if missing:
+            raise ShapeError(f"{where}: {what} lacks joints {missing} of the robot; it has {names}")
+        v = list(values)
+        if len(v) != len(names):
+            return None
+        return np.array([v[names.index(j)] for j in self.joint_names], dtype=float)
+
+    def _ros_joint_state(self, msg, raw, where):
+        t = raw.log_time / 1e9
+        q = self._map(msg.name, msg.position, where, "JointState")
+        if q is None:
+            raise ShapeError(f"{where}: JointState has {len(msg.name)} names but {len(msg.position)} positions")
+        qd = self._map(msg.name, msg.velocity, where, "JointState") if len(msg.velocity) else np.zeros_like(q)
+        return JointStateEvent(t, q, qd, None, None)
+
+    def _ros_chunk(self, msg, raw, where, cid):
+        t = raw.log_time / 1e9
+        pts = msg.points
+        if len(pts) == 0:
+            raise FileFormatError(f"{where}: JointTrajectory has no points")
+        w = np.stack([self._map(msg.joint_names, p.positions, where, "JointTrajectory") for p in pts])
+        tfs = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in pts])
+        d = np.diff(np.concatenate([[0.0], tfs]))
+        if np.any(d <= 0):
+            raise FileFormatError(f"{where}: JointTrajectory time_from_start must increase from > 0")
+        dt = float(np.median(d))
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t_obs = stamp if stamp > 0 else t
+        z = np.full(len(self.joint_names), np.nan)
+        return ChunkEvent(cid, t_obs, t, dt, z, z, w, None, None, None)
+
+    def check_topics(self, seen_events: int) -> None:
+        if seen_events == 0:
+            found = ", ".join(f"{k} ({v})" for k, v in sorted(self.info.topics.items())) or "none"
+            raise FileFormatError(
+                f"{self.path}: none of the expected topics ({', '.join(RACE_TOPICS)}, or ROS 2 {ROS_JOINT_STATE} on "
+                f"{self.joint_state_topic} and {ROS_TRAJECTORY}); topics found: {found}"
+            )
+
+
+def _race_event(topic, m, where, nq):
+    if topic == TOPIC_JOINT_STATE:
+        q = _arr(m["q"], "q", where)
+        qd = _arr(m["qd"], "qd", where)
+        if q.shape != (nq,) or qd.shape != (nq,):
+            raise ShapeError(f"{where}: joint state has {q.shape[0]} joints; the robot has {nq}")
+        qdes = None if m.get("q_des") is None else _arr(m["q_des"], "q_des", where)
+        return JointStateEvent(float(m["t"]), q, qd, qdes, m.get("gripper"))
+    if topic == TOPIC_CHUNK:
+        w = _arr(m["waypoints"], "waypoints", where)
+        if w.ndim != 2 or w.shape[1] != nq or w.shape[0] < 1:
+            raise ShapeError(f"{where}: chunk {m['id']} waypoints have shape {w.shape}; the robot needs (L, {nq})")
+        cands = m.get("candidates")
+        c = None if cands is None else _arr(cands, "candidates", where)
+        if c is not None and (c.ndim != 3 or c.shape[2] != nq):
+            raise ShapeError(f"{where}: chunk {m['id']} candidates have shape {c.shape}; the robot needs (N, L, {nq})")
+        dt = float(m["dt"])
+        if not dt > 0:
+            raise FileFormatError(f"{where}: chunk {m['id']} dt must be positive; found {dt}")
+        return ChunkEvent(int(m["id"]), float(m["t_obs"]), float(m["t_ready"]), dt,
+                          _arr(m["q_obs"], "q_obs", where), _arr(m["qd_obs"], "qd_obs", where), w, c,
+                          None if m.get("gripper") is None else np.asarray(m["gripper"], dtype=float), m.get("selected"))
+    if topic == TOPIC_PLAN:
+        return PlanEvent(int(m["chunk_id"]), float(m["t_start"]), m["status"], float(m["duration"]),
+                         float(m["nominal_duration"]), tuple(np.nan if v is None else v for v in m["k0"]),
+                         np.asarray(m["t"], dtype=float), np.asarray(m["q"], dtype=float))
+    if topic == TOPIC_EPISODE:
+        return EpisodeEvent(int(m["episode"]), m["event"], float(m["t"]), m.get("success"))
+    return None

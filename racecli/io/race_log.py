@@ -1,0 +1,261 @@
+"""The race run log: MCAP with JSON messages and a jsonschema per channel (docs/log-format.md).
+
+``RaceLogWriter`` streams (constant memory: one MCAP chunk buffered), writes to a hidden partial
+file beside the target and renames it on close; SIGINT (Ctrl-C) closes the log before the
+interrupt propagates, so a stopped control loop keeps its log.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from racecli.io.atomic import check_output
+
+LOG_SCHEMA_VERSION = 1
+TOPIC_JOINT_STATE = "/race/joint_state"
+TOPIC_CHUNK = "/race/chunk"
+TOPIC_PLAN = "/race/plan"
+TOPIC_EPISODE = "/race/episode"
+CHUNK_BYTES = 128 * 1024  # small MCAP chunks: a crash loses at most this much of a log
+RACE_TOPICS = (TOPIC_JOINT_STATE, TOPIC_CHUNK, TOPIC_PLAN, TOPIC_EPISODE)
+
+_num = {"type": "number"}
+_vec = {"type": "array", "items": _num}
+_mat = {"type": "array", "items": _vec}
+_nullable = lambda s: {"anyOf": [s, {"type": "null"}]}  # noqa: E731
+
+
+def _schema(title, props, required):
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": props,
+        "required": required,
+    }
+
+
+SCHEMAS = {
+    TOPIC_JOINT_STATE: _schema(
+        "race.JointState",
+        {"t": _num, "q": _vec, "qd": _vec, "q_des": _nullable(_vec), "gripper": _nullable(_num)},
+        ["t", "q", "qd"],
+    ),
+    TOPIC_CHUNK: _schema(
+        "race.Chunk",
+        {
+            "id": {"type": "integer"},
+            "t_obs": _num,
+            "t_ready": _num,
+            "dt": {"type": "number", "exclusiveMinimum": 0},
+            "q_obs": _vec,
+            "qd_obs": _vec,
+            "waypoints": _mat,
+            "gripper": _nullable(_vec),
+            "n_candidates": {"type": "integer", "minimum": 1},
+            "selected": _nullable({"type": "integer"}),
+            "candidates": _nullable({"type": "array", "items": _mat}),
+        },
+        ["id", "t_obs", "t_ready", "dt", "q_obs", "qd_obs", "waypoints", "n_candidates"],
+    ),
+    TOPIC_PLAN: _schema(
+        "race.Plan",
+        {
+            "chunk_id": {"type": "integer"},
+            "t_start": _num,
+            "status": {"enum": ["ok", "fallback"]},
+            "reason": {"type": "string"},
+            "duration": _num,
+            "nominal_duration": _num,
+            "k0": {"type": "array", "items": _nullable(_num), "minItems": 2, "maxItems": 2},
+            "t": _vec,
+            "q": _mat,
+        },
+        ["chunk_id", "t_start", "status", "duration", "nominal_duration", "k0", "t", "q"],
+    ),
+    TOPIC_EPISODE: _schema(
+        "race.Episode",
+        {"episode": {"type": "integer"}, "event": {"enum": ["start", "end"]}, "t": _num, "success": _nullable({"type": "boolean"})},
+        ["episode", "event", "t"],
+    ),
+}
+
+
+def _ns(t: float) -> int:
+    return int(round(float(t) * 1e9))
+
+
+def _list(a):
+    return None if a is None else np.asarray(a, dtype=float).tolist()
+
+
+def _finite_or_none(x):
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def plan_message(chunk_id: int, t_start: float, result, hz: float = 100.0) -> dict:
+    """A /race/plan message from a RetimeResult, its trajectory sampled at ``hz`` (end included)."""
+    n = max(2, int(np.ceil(result.duration * hz)) + 1)
+    t = np.linspace(0.0, result.duration, n)
+    q, _, _ = result.sample(t)
+    return {
+        "chunk_id": int(chunk_id),
+        "t_start": float(t_start),
+        "status": result.status,
+        "reason": result.reason,
+        "duration": float(result.duration),
+        "nominal_duration": float(result.nominal_duration),
+        "k0": [_finite_or_none(result.k0[0]), _finite_or_none(result.k0[1])],
+        "t": (t + t_start).tolist(),
+        "q": q.tolist(),
+    }
+
+
+class RaceLogWriter:
+    """Write a race log. Use as a context manager, or call ``close()``. A control loop that raises
+    keeps what it logged (``keep_on_error``); tools that must not leave partial output pass False.
+
+    >>> with RaceLogWriter("run.mcap", robot="panda", joint_names=robot.joint_names) as log:
+    ...     log.joint_state(t, q, qd, q_des=q_des)
+    ...     log.chunk(0, t_obs, t_ready, 0.05, q_obs, qd_obs, waypoints)
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        robot: str,
+        joint_names,
+        overwrite: bool = False,
+        extra_metadata: dict | None = None,
+        handle_sigint: bool = True,
+        extra_topics: dict | None = None,
+        keep_on_error: bool = True,
+    ):
+        from mcap.writer import Writer
+
+        from racecli import __version__
+
+        self.path = check_output(path, overwrite)
+        self._overwrite = overwrite
+        self._tmp = self.path.with_name(f".{self.path.name}.partial")
+        self._fh = open(self._tmp, "wb")
+        self._w = Writer(self._fh, chunk_size=CHUNK_BYTES)
+        self._w.start(profile="", library=f"race {__version__}")
+        self._channels: dict[str, int] = {}
+        for topic, schema in {**SCHEMAS, **(extra_topics or {})}.items():
+            self._register(topic, schema)
+        meta = {
+            "schema_version": str(LOG_SCHEMA_VERSION),
+            "race_version": __version__,
+            "robot": robot,
+            "joint_names": json.dumps(list(joint_names)),
+        }
+        meta.update({k: v if isinstance(v, str) else json.dumps(v) for k, v in (extra_metadata or {}).items()})
+        self._w.add_metadata("race", meta)
+        self._keep_on_error = keep_on_error
+        self._closed = False
+        self._lock = threading.Lock()
+        self._prev_handler = None
+        if handle_sigint and threading.current_thread() is threading.main_thread():
+            self._prev_handler = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._on_sigint)
+
+    def _register(self, topic: str, schema: dict) -> int:
+        sid = self._w.register_schema(name=schema.get("title", topic), encoding="jsonschema", data=json.dumps(schema).encode())
+        cid = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self._channels[topic] = cid
+        return cid
+
+    def add_channel(self, topic: str, schema: dict) -> None:
+        if topic not in self._channels:
+            self._register(topic, schema)
+
+    def copy_channel(self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes, message_encoding: str) -> None:
+        """Register a channel copied from another log (raw schema), unless the topic exists."""
+        if topic not in self._channels:
+            sid = self._w.register_schema(name=schema_name, encoding=schema_encoding, data=schema_data) if schema_name else 0
+            self._channels[topic] = self._w.register_channel(topic=topic, message_encoding=message_encoding, schema_id=sid)
+
+    def _on_sigint(self, signum, frame):
+        self.close()
+        prev = self._prev_handler
+        if callable(prev):
+            prev(signum, frame)
+        else:
+            raise KeyboardInterrupt
+
+    # ------------------------------------------------------------------ messages
+    def write(self, topic: str, t: float, msg: dict) -> None:
+        data = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+        self.write_raw(topic, _ns(t), data)
+
+    def write_raw(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("log is closed")
+            self._w.add_message(self._channels[topic], log_time=int(log_time_ns), data=data, publish_time=int(log_time_ns))
+
+    def joint_state(self, t, q, qd, q_des=None, gripper=None) -> None:
+        self.write(TOPIC_JOINT_STATE, t, {"t": float(t), "q": _list(q), "qd": _list(qd), "q_des": _list(q_des),
+                                          "gripper": None if gripper is None else float(gripper)})
+
+    def chunk(self, id, t_obs, t_ready, dt, q_obs, qd_obs, waypoints, gripper=None, n_candidates=1, selected=None, candidates=None) -> None:
+        self.write(TOPIC_CHUNK, t_ready, {
+            "id": int(id), "t_obs": float(t_obs), "t_ready": float(t_ready), "dt": float(dt),
+            "q_obs": _list(q_obs), "qd_obs": _list(qd_obs), "waypoints": _list(waypoints), "gripper": _list(gripper),
+            "n_candidates": int(n_candidates), "selected": None if selected is None else int(selected),
+            "candidates": _list(candidates),
+        })
+
+    def plan(self, chunk_id: int, t_start: float, result, hz: float = 100.0, topic: str = TOPIC_PLAN) -> None:
+        self.write(topic, t_start, plan_message(chunk_id, t_start, result, hz))
+
+    def episode(self, episode: int, event: str, t: float, success: bool | None = None) -> None:
+        self.write(TOPIC_EPISODE, t, {"episode": int(episode), "event": event, "t": float(t), "success": success})
+
+    # ------------------------------------------------------------------ closing
+    def close(self) -> Path:
+        with self._lock:
+            if self._closed:
+                return self.path
+            self._closed = True
+            self._w.finish()
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+            if self.path.exists() and not self._overwrite:
+                from racecli.errors import OutputExistsError
+
+                raise OutputExistsError(self.path)
+            os.replace(self._tmp, self.path)
+        if self._prev_handler is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, self._prev_handler)
+        return self.path
+
+    def abort(self) -> None:
+        """Discard the log (nothing is left at the target path)."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._fh.close()
+            self._tmp.unlink(missing_ok=True)
+        if self._prev_handler is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, self._prev_handler)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None or exc_type is KeyboardInterrupt or self._keep_on_error:
+            self.close()
+        else:
+            self.abort()
+        return False

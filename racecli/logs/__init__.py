@@ -1,0 +1,1 @@
+"""Tools over run logs: offline retiming ("what if") and metrics."""

@@ -1,0 +1,240 @@
+"""`retime_log`: replay every logged chunk through the core retimer, from the logged joint state at
+the moment the chunk takes over (the logged plan's ``t_start`` when there is one, else ``t_ready``)."""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from racecli.core import best_of_n, retime_chunk, smoothness
+from racecli.errors import InputError
+from racecli.io.log_reader import ChunkEvent, JointStateEvent, LogReader
+from racecli.io.race_log import SCHEMAS, TOPIC_PLAN, RaceLogWriter
+
+JOINT_STATE_WINDOW = 512  # joint states kept to find the one at a chunk's take-over time
+
+
+@dataclass(frozen=True)
+class ChunkRow:
+    setting: str
+    chunk_id: int
+    t_start: float
+    status: str
+    reason: str
+    nominal_duration: float
+    duration: float
+    speedup: float
+    k0_size: float
+    smoothness: float
+    selected: int | None
+
+
+@dataclass
+class SettingSummary:
+    name: str
+    margin: float
+    chunks: int = 0
+    ok: int = 0
+    fallback: int = 0
+    reasons: Counter = field(default_factory=Counter)
+    nominal_total: float = 0.0
+    retimed_total: float = 0.0
+    speedups: list = field(default_factory=list)
+    k0_sizes: list = field(default_factory=list)
+    smoothness: list = field(default_factory=list)
+
+    def add(self, row: ChunkRow) -> None:
+        self.chunks += 1
+        self.ok += row.status == "ok"
+        self.fallback += row.status != "ok"
+        if row.reason:
+            self.reasons[row.reason.split(":")[0]] += 1
+        self.nominal_total += row.nominal_duration
+        self.retimed_total += row.duration
+        self.speedups.append(row.speedup)
+        self.k0_sizes.append(row.k0_size)
+        self.smoothness.append(row.smoothness)
+
+    def as_dict(self) -> dict:
+        sp = np.asarray(self.speedups) if self.speedups else np.array([np.nan])
+        return {
+            "setting": self.name,
+            "margin": self.margin,
+            "chunks": self.chunks,
+            "ok": self.ok,
+            "fallback": self.fallback,
+            "fallback_reasons": dict(self.reasons),
+            "nominal_total_s": self.nominal_total,
+            "retimed_total_s": self.retimed_total,
+            "total_speedup": self.nominal_total / self.retimed_total if self.retimed_total > 0 else None,
+            "speedup_p10": float(np.percentile(sp, 10)),
+            "speedup_p50": float(np.percentile(sp, 50)),
+            "speedup_p90": float(np.percentile(sp, 90)),
+            "k0_size_median": float(np.median(self.k0_sizes)) if self.k0_sizes else None,
+            "smoothness_median": float(np.median(self.smoothness)) if self.smoothness else None,
+        }
+
+
+@dataclass(frozen=True)
+class RetimeLogReport:
+    input: str
+    output: str | None
+    kind: str
+    messages: int
+    truncated: bool
+    settings: list
+    rows: list
+
+    def as_dict(self, detail: bool = False) -> dict:
+        d = {
+            "input": self.input,
+            "output": self.output,
+            "log_kind": self.kind,
+            "messages": self.messages,
+            "truncated": self.truncated,
+            "settings": [s.as_dict() for s in self.settings],
+        }
+        if detail:
+            d["chunks"] = [r.__dict__ for r in self.rows]
+        return d
+
+
+def parse_sweep(spec: str | None, margin: float) -> list[tuple[str, float]]:
+    """``margin=0.8,0.9,1.0`` -> [("margin=0.8", 0.8), ...]; no sweep -> [("margin=<m>", m)]."""
+    if not spec:
+        return [(f"margin={margin:g}", margin)]
+    key, _, values = spec.partition("=")
+    if key.strip() != "margin" or not values:
+        raise InputError(f"--sweep must look like margin=0.8,0.9,1.0; found {spec!r} (only margin can be swept)")
+    try:
+        ms = [float(v) for v in values.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"--sweep values must be numbers; found {values!r}") from None
+    for m in ms:
+        if not 0 < m <= 1:
+            raise InputError(f"--sweep margins must be in (0, 1]; found {m}")
+    return [(f"margin={m:g}", m) for m in ms]
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _plan_starts(reader: LogReader) -> dict[int, float]:
+    import json
+
+    starts = {}
+    for raw in reader._records():
+        if raw.topic == TOPIC_PLAN:
+            m = json.loads(raw.data)
+            starts[int(m["chunk_id"])] = float(m["t_start"])
+    return starts
+
+
+def retime_log(
+    in_path: str | Path,
+    robot_loader,
+    out_path: str | Path | None,
+    settings: list[tuple[str, float]],
+    best_of: str | None = None,
+    recover: bool = False,
+    overwrite: bool = False,
+    plan_hz: float = 100.0,
+    joint_state_topic: str = "/joint_states",
+    chunk_topic: str | None = None,
+    keep_rows: bool = True,
+    progress=None,
+) -> RetimeLogReport:
+    """``robot_loader(margin) -> Robot``. Writes OUT (if given) atomically: the input's channels
+    copied, plus ``/race/plan`` (``/race/plan/<setting>`` when sweeping; the input's own plans move
+    to ``/race/plan_logged``)."""
+    in_path = Path(in_path)
+    robots = [(name, m, robot_loader(m)) for name, m in settings]
+    joint_names = robots[0][2].joint_names
+    reader = LogReader(in_path, joint_names, recover, joint_state_topic, chunk_topic)
+    starts = _plan_starts(LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))
+    summaries = [SettingSummary(name, m) for name, m, _ in robots]
+    rows: list[ChunkRow] = []
+    plan_topics = [TOPIC_PLAN if len(robots) == 1 else f"{TOPIC_PLAN}/{name}" for name, _, _ in robots]
+
+    writer = None
+    if out_path is not None:
+        if Path(out_path).resolve() == in_path.resolve():
+            raise InputError(f"output {out_path} is the input; inputs are never modified")
+        writer = RaceLogWriter(
+            out_path, robots[0][2].name, joint_names, overwrite=overwrite, handle_sigint=False, keep_on_error=False,
+            extra_metadata={"source": str(in_path), "source_sha256": sha256_file(in_path),
+                            "settings": [n for n, _, _ in robots], "best_of": best_of or ""},
+        )
+        for t in plan_topics:
+            writer.add_channel(t, SCHEMAS[TOPIC_PLAN])
+    n_events = 0
+    pending: list[tuple[float, ChunkEvent]] = []
+    recent: deque[JointStateEvent] = deque(maxlen=JOINT_STATE_WINDOW)  # bounded: constant memory
+
+    def state_at(T: float) -> JointStateEvent | None:
+        best = None
+        for js in recent:
+            if js.t <= T + 1e-12 and (best is None or js.t >= best.t):
+                best = js
+        return best
+
+    def resolve(T: float, ch: ChunkEvent, js: JointStateEvent | None):
+        if js is None:
+            raise InputError(f"{in_path}: chunk {ch.id} (takes over at t={T:.6f} s) comes before any joint state")
+        for k, (name, margin, robot) in enumerate(robots):
+            waypoints, selected = ch.waypoints, ch.selected
+            if best_of and ch.candidates is not None and len(ch.candidates) > 1:
+                sr = best_of_n(robot, ch.candidates, js.q, js.qd, ch.dt, objective=best_of)
+                selected = sr.index
+                waypoints = ch.candidates[sr.index]
+            res = retime_chunk(robot, waypoints, js.q, js.qd, ch.dt)
+            row = ChunkRow(name, ch.id, T, res.status, res.reason, res.nominal_duration, res.duration, res.speedup,
+                           res.k0_size, smoothness(waypoints, js.q, js.qd, ch.dt), selected)
+            summaries[k].add(row)
+            if keep_rows:
+                rows.append(row)
+            if writer is not None:
+                writer.plan(ch.id, T, res, plan_hz, topic=plan_topics[k])
+
+    try:
+        for raw, ev in reader.events():
+            if writer is not None:
+                topic = "/race/plan_logged" if raw.topic == TOPIC_PLAN else raw.topic
+                writer.copy_channel(topic, raw.schema_name, raw.schema_encoding, raw.schema_data, raw.message_encoding)
+                writer.write_raw(topic, raw.log_time, raw.data)
+            if ev is None:
+                continue
+            n_events += 1
+            if isinstance(ev, JointStateEvent):
+                recent.append(ev)
+                while pending and ev.t >= pending[0][0]:
+                    T, ch = pending.pop(0)
+                    resolve(T, ch, state_at(T))
+            elif isinstance(ev, ChunkEvent):
+                T = starts.get(ev.id, ev.t_ready) if reader.info.kind == "race" else ev.t_ready
+                if recent and recent[-1].t >= T and not pending:
+                    resolve(T, ev, state_at(T))
+                else:
+                    pending.append((T, ev))
+                if progress is not None:
+                    progress(raw.log_time)
+        for T, ch in pending:
+            resolve(T, ch, state_at(T))
+        reader.check_topics(n_events)
+        if writer is not None:
+            writer.close()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    return RetimeLogReport(str(in_path), None if out_path is None else str(out_path), reader.info.kind,
+                           reader.info.n_messages, reader.info.truncated, summaries, rows)

@@ -1,0 +1,252 @@
+"""Run logs: writer/reader round trip with schema validation, ROS 2 logs, retime-log and eval log."""
+
+import hashlib
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from typer.testing import CliRunner
+
+from conftest import HOME
+from racecli.cli import app
+from racecli.io.race_log import SCHEMAS, RaceLogWriter
+from racecli.logs.synthetic import synthesize_run
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory, robots):
+    p = tmp_path_factory.mktemp("logs") / "run.mcap"
+    synthesize_run(p, robots("panda"), HOME["panda"], episodes=1, demo_duration=2.0, seed=1)
+    return p
+
+
+def _sha(p):
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def _one_line_error(result, *needles):
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_writer_messages_validate_against_their_schemas(run_log):
+    counts = {}
+    with open(run_log, "rb") as fh:
+        reader = make_reader(fh)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert json.loads(meta["race"]["joint_names"])[0] == "panda_joint1"
+        assert meta["race"]["schema_version"] == "1" and meta["race"]["race_version"]
+        for schema, channel, message in reader.iter_messages():
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            doc = json.loads(message.data)
+            jsonschema.validate(doc, json.loads(schema.data))
+            assert json.loads(schema.data) == SCHEMAS[channel.topic]
+            key = {"/race/chunk": "t_ready", "/race/plan": "t_start"}.get(channel.topic, "t")
+            t = doc[key]
+            assert message.log_time == round(t * 1e9)
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts["/race/joint_state"] > 50 and counts["/race/chunk"] >= 5
+    assert counts["/race/plan"] == counts["/race/chunk"] and counts["/race/episode"] == 2
+
+
+def test_writer_is_atomic_and_keeps_log_on_interrupt(tmp_path, robots):
+    p = tmp_path / "run.mcap"
+    with pytest.raises(KeyboardInterrupt):
+        with RaceLogWriter(p, "panda", robots("panda").joint_names) as log:
+            log.joint_state(0.0, np.zeros(7), np.zeros(7))
+            assert not p.exists()  # written beside, renamed on close
+            raise KeyboardInterrupt
+    assert p.exists()
+    with open(p, "rb") as fh:
+        assert len(list(make_reader(fh).iter_messages())) == 1
+    with pytest.raises(Exception, match="overwrite"):
+        RaceLogWriter(p, "panda", robots("panda").joint_names)
+
+
+def test_retime_log_writes_plans_and_copies_channels(run_log, tmp_path):
+    before = _sha(run_log)
+    out = tmp_path / "out.mcap"
+    r = runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--out", str(out), "--json", "--detail"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    s = doc["settings"][0]
+    assert s["chunks"] == s["ok"] + s["fallback"] > 0
+    assert s["retimed_total_s"] <= s["nominal_total_s"] + 1e-9
+    assert len(doc["chunks"]) == s["chunks"] and doc["schema_version"] == 1
+    assert _sha(run_log) == before
+    topics = {}
+    with open(out, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            topics[channel.topic] = topics.get(channel.topic, 0) + 1
+            if channel.topic == "/race/plan":
+                jsonschema.validate(json.loads(message.data), SCHEMAS["/race/plan"])
+    assert topics["/race/plan"] == s["chunks"] and topics["/race/plan_logged"] == s["chunks"]
+    assert topics["/race/joint_state"] > 50
+    # an existing OUT is kept without --overwrite
+    _one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--out", str(out)]), "--overwrite")
+
+
+def test_sweep_and_best_of(run_log):
+    r = runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--sweep", "margin=0.5,1.0", "--best-of", "smoothness", "--json"])
+    assert r.exit_code == 0, r.output
+    a, b = json.loads(r.stdout)["settings"]
+    assert a["setting"] == "margin=0.5" and b["setting"] == "margin=1"
+    assert a["retimed_total_s"] >= b["retimed_total_s"]
+    _one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--sweep", "gain=1,2"]), "--sweep")
+    _one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--best-of", "speed"]), "smoothness")
+
+
+def test_eval_log_metrics(run_log):
+    r = runner.invoke(app, ["eval", "log", str(run_log), "--robot", "panda", "--demo-duration", "2.0", "--json"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)["metrics"]
+    assert m["joint_error_source"] == "q_des" and 0 < m["joint_error"] < 0.05
+    assert m["episodes"] == 1 and m["success_rate"] in (0.0, 1.0)
+    assert m["controllability"] >= 0 and m["smoothness"] > 0 and m["consistency"] <= 0
+    if m["success_rate"] == 1.0:
+        assert m["sod"] == pytest.approx(2.0 / m["mean_episode_duration"])
+
+
+def test_truncated_log(run_log, tmp_path):
+    data = run_log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    out = tmp_path / "o.mcap"
+    r = runner.invoke(app, ["retime-log", str(cut), "--robot", "panda", "--out", str(out)])
+    _one_line_error(r, "truncated", "messages", "--recover")
+    assert not out.exists() and not list(tmp_path.glob(".o.mcap*"))
+    r = runner.invoke(app, ["retime-log", str(cut), "--robot", "panda", "--recover", "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["truncated"] is True and doc["settings"][0]["chunks"] > 0
+
+
+def _write(tmp_path, name, fn, robots):
+    p = tmp_path / name
+    with RaceLogWriter(p, "panda", robots("panda").joint_names) as log:
+        fn(log)
+    return p
+
+
+def test_bad_logs(tmp_path, robots):
+    w = np.tile(HOME["panda"], (4, 1))
+    q = HOME["panda"]
+    wrong = _write(tmp_path, "wrong.mcap", lambda log: (log.joint_state(0, q, 0 * q), log.chunk(0, 0, 0.1, 0.05, q, 0 * q, w[:, :6])), robots)
+    _one_line_error(runner.invoke(app, ["retime-log", str(wrong), "--robot", "panda"]), "(L, 7)")
+    early = _write(tmp_path, "early.mcap", lambda log: (log.chunk(0, 0, 0.0, 0.05, q, 0 * q, w), log.joint_state(0.5, q, 0 * q)), robots)
+    _one_line_error(runner.invoke(app, ["retime-log", str(early), "--robot", "panda"]), "before any joint state")
+
+    def disorder(log):
+        log.joint_state(1.0, q, 0 * q)
+        log.joint_state(0.5, q, 0 * q)
+
+    bad = _write(tmp_path, "order.mcap", disorder, robots)
+    _one_line_error(runner.invoke(app, ["retime-log", str(bad), "--robot", "panda"]), "out of order")
+    from mcap.writer import Writer
+
+    other = tmp_path / "other.mcap"
+    with open(other, "wb") as fh:
+        mw = Writer(fh)
+        mw.start()
+        sid = mw.register_schema("Foo", "jsonschema", b"{}")
+        cid = mw.register_channel("/camera", "json", sid)
+        mw.add_message(cid, 0, b"{}", 0)
+        mw.finish()
+    _one_line_error(runner.invoke(app, ["retime-log", str(other), "--robot", "panda"]), "topics found", "/camera")
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"not an mcap file at all")
+    _one_line_error(runner.invoke(app, ["retime-log", str(garbage), "--robot", "panda"]), "MCAP")
+    _one_line_error(runner.invoke(app, ["eval", "log", str(tmp_path / "missing.mcap"), "--robot", "panda"]), "not found")
+
+
+JOINT_STATE_DEF = """std_msgs/Header header
+string[] name
+float64[] position
+float64[] velocity
+float64[] effort
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
+
+TRAJ_DEF = """std_msgs/Header header
+string[] joint_names
+JointTrajectoryPoint[] points
+================================================================================
+MSG: trajectory_msgs/JointTrajectoryPoint
+float64[] positions
+float64[] velocities
+float64[] accelerations
+float64[] effort
+builtin_interfaces/Duration time_from_start
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: builtin_interfaces/Duration
+int32 sec
+uint32 nanosec
+"""
+
+
+def test_ros2_log(tmp_path, robots):
+    from mcap_ros2.writer import Writer as Ros2Writer
+
+    from conftest import smooth_chunk
+
+    names = list(robots("panda").joint_names)
+    perm = [3, 0, 6, 1, 5, 2, 4]  # a ROS driver's own joint order, mapped back by name
+    p = tmp_path / "ros.mcap"
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", L=16)
+    with open(p, "wb") as fh:
+        rw = Ros2Writer(fh)
+        js = rw.register_msgdef("sensor_msgs/msg/JointState", JOINT_STATE_DEF)
+        jt = rw.register_msgdef("trajectory_msgs/msg/JointTrajectory", TRAJ_DEF)
+        for k in range(3):
+            t = 0.1 * k
+            q = q0 + qd0 * t
+            rw.write_message("/joint_states", js, {"header": {"stamp": {"sec": 0, "nanosec": int(t * 1e9)}, "frame_id": ""},
+                             "name": [names[i] for i in perm], "position": [float(q[i]) for i in perm],
+                             "velocity": [float(qd0[i]) for i in perm], "effort": []}, log_time=int(t * 1e9), publish_time=int(t * 1e9))
+        pts = [{"positions": [float(x[i]) for i in perm], "velocities": [], "accelerations": [], "effort": [],
+                "time_from_start": {"sec": 0, "nanosec": int(round((j + 1) * dt * 1e9))}} for j, x in enumerate(w)]
+        rw.write_message("/policy/chunk", jt, {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
+                         "joint_names": [names[i] for i in perm], "points": pts}, log_time=0, publish_time=0)
+        rw.write_message("/joint_states", js, {"header": {"stamp": {"sec": 1, "nanosec": 0}, "frame_id": ""},
+                         "name": [names[i] for i in perm], "position": [float(q0[i]) for i in perm],
+                         "velocity": [float(qd0[i]) for i in perm], "effort": []}, log_time=int(1e9), publish_time=int(1e9))
+        rw.finish()
+    out = tmp_path / "ros_out.mcap"
+    r = runner.invoke(app, ["retime-log", str(p), "--robot", "panda", "--chunk-topic", "/policy/chunk", "--out", str(out), "--json", "--detail"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["log_kind"] == "ros2" and doc["settings"][0]["chunks"] == 1
+    row = doc["chunks"][0]
+    # same chunk, same boundary state, in race's own order -> same result as the core retimer
+    from racecli.core import retime_chunk
+
+    ref = retime_chunk(robots("panda"), w, q0, qd0, dt)
+    assert row["status"] == ref.status and row["duration"] == pytest.approx(ref.duration, rel=1e-9)
+    with open(out, "rb") as fh:
+        topics = {c.topic for _, c, _ in make_reader(fh).iter_messages()}
+    assert {"/joint_states", "/policy/chunk", "/race/plan"} <= topics
+    # a JointState lacking a robot joint is refused with the names it has
+    r = runner.invoke(app, ["retime-log", str(p), "--robot", "ur5", "--chunk-topic", "/policy/chunk"])
+    _one_line_error(r, "lacks joints", "shoulder_pan_joint")
