@@ -36,6 +36,7 @@ def retime_log_cmd(
     chunk_topic: str = typer.Option(None, "--chunk-topic", help="ROS 2: JointTrajectory topic holding the chunks."),
     joint_state_topic: str = typer.Option("/joint_states", "--joint-state-topic", help="ROS 2: JointState topic."),
     plan_hz: float = typer.Option(100.0, "--plan-hz", help="Sampling rate of the plans written to --out."),
+    discard: str = typer.Option("elapsed", "--discard", help="Stale leading waypoints when the log does not say: elapsed|nearest|none."),
     detail: bool = typer.Option(False, "--detail", help="Per-chunk rows."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON."),
 ):
@@ -65,7 +66,7 @@ def retime_log_cmd(
             prog.update(task, completed=(log_time_ns - t0[0]) / 1e9)
 
         rep = retime_log(log, loader, out, settings, best_of, recover, overwrite, plan_hz, joint_state_topic,
-                         chunk_topic, keep_rows=detail, progress=tick)
+                         chunk_topic, keep_rows=detail, progress=tick, discard=discard)
     doc = {**provenance({"log": str(log)}, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of}),
            **rep.as_dict(detail)}
     if json_out:

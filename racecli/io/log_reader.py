@@ -55,6 +55,7 @@ class ChunkEvent:
     candidates: np.ndarray | None
     gripper: np.ndarray | None
     selected: int | None
+    discarded: int | None = None
 
 
 @dataclass(frozen=True)
@@ -288,7 +289,8 @@ def _race_event(topic, m, where, nq):
             raise FileFormatError(f"{where}: chunk {m['id']} dt must be positive; found {dt}")
         return ChunkEvent(int(m["id"]), float(m["t_obs"]), float(m["t_ready"]), dt,
                           _arr(m["q_obs"], "q_obs", where), _arr(m["qd_obs"], "qd_obs", where), w, c,
-                          None if m.get("gripper") is None else np.asarray(m["gripper"], dtype=float), m.get("selected"))
+                          None if m.get("gripper") is None else np.asarray(m["gripper"], dtype=float), m.get("selected"),
+                          m.get("discarded"))
     if topic == TOPIC_PLAN:
         return PlanEvent(int(m["chunk_id"]), float(m["t_start"]), m["status"], float(m["duration"]),
                          float(m["nominal_duration"]), tuple(np.nan if v is None else v for v in m["k0"]),

@@ -61,6 +61,7 @@ SCHEMAS = {
             "n_candidates": {"type": "integer", "minimum": 1},
             "selected": _nullable({"type": "integer"}),
             "candidates": _nullable({"type": "array", "items": _mat}),
+            "discarded": _nullable({"type": "integer", "minimum": 0}),
         },
         ["id", "t_obs", "t_ready", "dt", "q_obs", "qd_obs", "waypoints", "n_candidates"],
     ),
@@ -206,12 +207,13 @@ class RaceLogWriter:
         self.write(TOPIC_JOINT_STATE, t, {"t": float(t), "q": _list(q), "qd": _list(qd), "q_des": _list(q_des),
                                           "gripper": None if gripper is None else float(gripper)})
 
-    def chunk(self, id, t_obs, t_ready, dt, q_obs, qd_obs, waypoints, gripper=None, n_candidates=1, selected=None, candidates=None) -> None:
+    def chunk(self, id, t_obs, t_ready, dt, q_obs, qd_obs, waypoints, gripper=None, n_candidates=1, selected=None, candidates=None,
+              discarded=None) -> None:
         self.write(TOPIC_CHUNK, t_ready, {
             "id": int(id), "t_obs": float(t_obs), "t_ready": float(t_ready), "dt": float(dt),
             "q_obs": _list(q_obs), "qd_obs": _list(qd_obs), "waypoints": _list(waypoints), "gripper": _list(gripper),
             "n_candidates": int(n_candidates), "selected": None if selected is None else int(selected),
-            "candidates": _list(candidates),
+            "candidates": _list(candidates), "discarded": None if discarded is None else int(discarded),
         })
 
     def plan(self, chunk_id: int, t_start: float, result, hz: float = 100.0, topic: str = TOPIC_PLAN) -> None:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from racecli.core import best_of_n, retime_chunk, smoothness
+from racecli.core.handoff import DISCARD_MODES, discard_count
 from racecli.errors import InputError
 from racecli.io.log_reader import ChunkEvent, JointStateEvent, LogReader
 from racecli.io.race_log import SCHEMAS, TOPIC_PLAN, RaceLogWriter
@@ -152,11 +153,17 @@ def retime_log(
     chunk_topic: str | None = None,
     keep_rows: bool = True,
     progress=None,
+    discard: str = "elapsed",
 ) -> RetimeLogReport:
     """``robot_loader(margin) -> Robot``. Writes OUT (if given) atomically: the input's channels
     copied, plus ``/race/plan`` (``/race/plan/<setting>`` when sweeping; the input's own plans move
-    to ``/race/plan_logged``)."""
+    to ``/race/plan_logged``). Leading waypoints the arm passed during inference are dropped as the
+    log says (chunk field ``discarded``), else by ``discard`` (see ``core.handoff.discard_count``)."""
     in_path = Path(in_path)
+    if discard not in DISCARD_MODES:
+        from racecli.errors import UnknownNameError
+
+        raise UnknownNameError("discard mode", discard, DISCARD_MODES)
     robots = [(name, m, robot_loader(m)) for name, m in settings]
     joint_names = robots[0][2].joint_names
     reader = LogReader(in_path, joint_names, recover, joint_state_topic, chunk_topic)
@@ -196,6 +203,8 @@ def retime_log(
                 sr = best_of_n(robot, ch.candidates, js.q, js.qd, ch.dt, objective=best_of)
                 selected = sr.index
                 waypoints = ch.candidates[sr.index]
+            k0 = ch.discarded if ch.discarded is not None else discard_count(waypoints, js.q, ch.t_obs, T, ch.dt, discard)
+            waypoints = waypoints[min(k0, len(waypoints) - 1):]
             res = retime_chunk(robot, waypoints, js.q, js.qd, ch.dt)
             row = ChunkRow(name, ch.id, T, res.status, res.reason, res.nominal_duration, res.duration, res.speedup,
                            res.k0_size, smoothness(waypoints, js.q, js.qd, ch.dt), selected)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from racecli.core import best_of_n, retime_chunk
+from racecli.core.handoff import discard_count
 from racecli.io.race_log import RaceLogWriter
 
 
@@ -65,11 +66,11 @@ def synthesize_run(
                     cands = base[None] + rng.normal(0, noise, (n_candidates, chunk_len, n)).cumsum(axis=1) / np.sqrt(chunk_len)
                     sel = best_of_n(robot, cands, q, qd, dt).index if n_candidates > 1 else 0
                     w = cands[sel]
+                    # discard waypoints the arm has already passed (it runs faster than the nominal rate)
+                    k = discard_count(w, q, t_obs, t, dt, "nearest")
                     log.chunk(chunk_id, t_obs, t, dt, obs_q, obs_qd, w, n_candidates=n_candidates, selected=sel,
-                              candidates=cands if n_candidates > 1 else None)
-                    # discard waypoints the arm has already passed (phase estimate from the measured state)
-                    k = int(np.argmin(np.linalg.norm(w - q, axis=1)))
-                    w_exec = w[k + 1 :] if k + 1 < chunk_len else w[-1:]
+                              candidates=cands if n_candidates > 1 else None, discarded=k)
+                    w_exec = w[k:]
                     plan, plan_t0 = retime_chunk(robot, w_exec, q, qd, dt), t
                     log.plan(chunk_id, t, plan)
                     chunk_id += 1
