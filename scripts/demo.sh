@@ -13,6 +13,6 @@ $BIN/race retime sample_data/chunk_panda.json --robot panda --json > "$OUT/retim
 if [ -f sample_data/run_panda.mcap ]; then
   echo "== what-if: retime a logged run offline"
   $BIN/race retime-log sample_data/run_panda.mcap --robot panda --out "$OUT/run_retimed.mcap" --overwrite
-  $BIN/race eval log sample_data/run_panda.mcap --robot panda
+  $BIN/race eval log sample_data/run_panda.mcap --robot panda --demo-duration 3.0
 fi
 echo "demo outputs are in $OUT/"

@@ -73,13 +73,12 @@ def retime_log_cmd(
         print_json(doc)
         return
     table = Table(title=f"retime-log {log.name} ({rep.kind} log, {rep.messages} messages{', truncated' if rep.truncated else ''})")
-    for col in ("setting", "chunks", "ok", "fallback", "nominal s", "retimed s", "speedup", "p10/p50/p90", "K0 med", "smooth med"):
+    for col in ("setting", "chunks", "ok/fb", "nominal->retimed s", "speedup", "p10/p50/p90", "K0 med"):
         table.add_column(col, justify="right")
     for s in doc["settings"]:
-        table.add_row(s["setting"], str(s["chunks"]), str(s["ok"]), str(s["fallback"]), f"{s['nominal_total_s']:.2f}",
-                      f"{s['retimed_total_s']:.2f}", f"{s['total_speedup'] or float('nan'):.2f}x",
-                      f"{s['speedup_p10']:.2f}/{s['speedup_p50']:.2f}/{s['speedup_p90']:.2f}",
-                      f"{s['k0_size_median'] or 0:.3g}", f"{s['smoothness_median'] or 0:.3g}")
+        table.add_row(s["setting"], str(s["chunks"]), f"{s['ok']}/{s['fallback']}",
+                      f"{s['nominal_total_s']:.2f}->{s['retimed_total_s']:.2f}", f"{s['total_speedup'] or float('nan'):.2f}x",
+                      f"{s['speedup_p10']:.2f}/{s['speedup_p50']:.2f}/{s['speedup_p90']:.2f}", f"{s['k0_size_median'] or 0:.3g}")
     console.print(table)
     for s in doc["settings"]:
         if s["fallback_reasons"]:
