@@ -135,20 +135,27 @@ def _write(tmp_path, name, fn, robots):
     return p
 
 
+def _bad(args, out, *needles):
+    r = runner.invoke(app, [*args, "--out", str(out)])
+    _one_line_error(r, *needles)
+    assert not out.exists() and not list(out.parent.glob(f".{out.name}*"))
+
+
 def test_bad_logs(tmp_path, robots):
+    out = tmp_path / "never.mcap"
     w = np.tile(HOME["panda"], (4, 1))
     q = HOME["panda"]
     wrong = _write(tmp_path, "wrong.mcap", lambda log: (log.joint_state(0, q, 0 * q), log.chunk(0, 0, 0.1, 0.05, q, 0 * q, w[:, :6])), robots)
-    _one_line_error(runner.invoke(app, ["retime-log", str(wrong), "--robot", "panda"]), "(L, 7)")
+    _bad(["retime-log", str(wrong), "--robot", "panda"], out, "(L, 7)")
     early = _write(tmp_path, "early.mcap", lambda log: (log.chunk(0, 0, 0.0, 0.05, q, 0 * q, w), log.joint_state(0.5, q, 0 * q)), robots)
-    _one_line_error(runner.invoke(app, ["retime-log", str(early), "--robot", "panda"]), "before any joint state")
+    _bad(["retime-log", str(early), "--robot", "panda"], out, "before any joint state")
 
     def disorder(log):
         log.joint_state(1.0, q, 0 * q)
         log.joint_state(0.5, q, 0 * q)
 
     bad = _write(tmp_path, "order.mcap", disorder, robots)
-    _one_line_error(runner.invoke(app, ["retime-log", str(bad), "--robot", "panda"]), "out of order")
+    _bad(["retime-log", str(bad), "--robot", "panda"], out, "out of order")
     from mcap.writer import Writer
 
     other = tmp_path / "other.mcap"
@@ -159,10 +166,10 @@ def test_bad_logs(tmp_path, robots):
         cid = mw.register_channel("/camera", "json", sid)
         mw.add_message(cid, 0, b"{}", 0)
         mw.finish()
-    _one_line_error(runner.invoke(app, ["retime-log", str(other), "--robot", "panda"]), "topics found", "/camera")
+    _bad(["retime-log", str(other), "--robot", "panda"], out, "topics found", "/camera")
     garbage = tmp_path / "garbage.mcap"
     garbage.write_bytes(b"not an mcap file at all")
-    _one_line_error(runner.invoke(app, ["retime-log", str(garbage), "--robot", "panda"]), "MCAP")
+    _bad(["retime-log", str(garbage), "--robot", "panda"], out, "MCAP")
     _one_line_error(runner.invoke(app, ["eval", "log", str(tmp_path / "missing.mcap"), "--robot", "panda"]), "not found")
 
 
@@ -250,3 +257,42 @@ def test_ros2_log(tmp_path, robots):
     # a JointState lacking a robot joint is refused with the names it has
     r = runner.invoke(app, ["retime-log", str(p), "--robot", "ur5", "--chunk-topic", "/policy/chunk"])
     _one_line_error(r, "lacks joints", "shoulder_pan_joint")
+
+
+def test_sigint_closes_the_log(tmp_path):
+    """A control loop stopped with Ctrl-C keeps a complete, readable log."""
+    import subprocess
+    import sys
+
+    p = tmp_path / "run.mcap"
+    code = f"""
+import os, signal, time
+import numpy as np
+from racecli.io.race_log import RaceLogWriter
+log = RaceLogWriter({str(p)!r}, "panda", ["j%d" % i for i in range(7)])
+for k in range(50):
+    log.joint_state(k * 0.01, np.zeros(7), np.zeros(7))
+try:
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(5)
+except KeyboardInterrupt:
+    raise SystemExit(3)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 3, r.stderr
+    with open(p, "rb") as fh:
+        assert len(list(make_reader(fh).iter_messages())) == 50
+    assert not list(tmp_path.glob(".run.mcap*"))
+
+
+def test_discard_rules():
+    from racecli.core.handoff import discard_count
+    from racecli.errors import UnknownNameError
+
+    w = np.arange(10.0)[:, None] * np.ones((1, 2))
+    assert discard_count(w, w[0], 0.0, 0.12, 0.05, "elapsed") == 2
+    assert discard_count(w, w[6] + 0.1, 0.0, 0.12, 0.05, "nearest") == 7
+    assert discard_count(w, w[9], 0.0, 5.0, 0.05, "elapsed") == 9  # always keeps one waypoint
+    assert discard_count(w, w[9], 0.0, 5.0, 0.05, "none") == 0
+    with pytest.raises(UnknownNameError, match="elapsed"):
+        discard_count(w, w[0], 0, 0, 0.05, "oldest")

@@ -179,7 +179,9 @@ def retime_log(
         writer = RaceLogWriter(
             out_path, robots[0][2].name, joint_names, overwrite=overwrite, handle_sigint=False, keep_on_error=False,
             extra_metadata={"source": str(in_path), "source_sha256": sha256_file(in_path),
-                            "settings": [n for n, _, _ in robots], "best_of": best_of or ""},
+                            "settings": [n for n, _, _ in robots], "best_of": best_of or "",
+                            "config": {"plan_hz": plan_hz, "discard": discard, "recover": recover,
+                                       "margins": [m for _, m, _ in robots]}},
         )
         for t in plan_topics:
             writer.add_channel(t, SCHEMAS[TOPIC_PLAN])
