@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from racecli import __version__
+from racecli.cli import data as _data
 from racecli.cli import logs as _logs
 from racecli.cli import retime as _retime
 from racecli.cli import robots as _robots
@@ -35,6 +36,9 @@ app.add_typer(_robots.app, name="robots")
 app.command("retime")(_retime.retime)
 app.command("retime-log")(_logs.retime_log_cmd)
 app.add_typer(_logs.eval_app, name="eval")
+app.add_typer(_data.demos_app, name="demos")
+app.command("relabel")(_data.relabel)
+app.command("convert")(_data.convert)
 
 
 def main() -> None:

@@ -31,6 +31,9 @@ def atomic_path(path: str | Path, overwrite: bool = False, suffix: str | None = 
     path = check_output(path, overwrite)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or (path.suffix + ".tmp"), dir=path.parent)
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; outputs get ordinary permissions
     tmp_path = Path(tmp)
     try:
         yield tmp_path
@@ -47,3 +50,14 @@ def write_text_atomic(path: str | Path, text: str, overwrite: bool = False) -> P
     with atomic_path(path, overwrite) as tmp:
         tmp.write_text(text)
     return Path(path)
+
+
+def sha256_file(path: str | Path) -> str:
+    """Streaming sha256 of a file (provenance of inputs)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -3,7 +3,6 @@ the moment the chunk takes over (the logged plan's ``t_start`` when there is one
 
 from __future__ import annotations
 
-import hashlib
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,6 +12,7 @@ import numpy as np
 from racecli.core import best_of_n, retime_chunk, smoothness
 from racecli.core.handoff import DISCARD_MODES, discard_count
 from racecli.errors import InputError
+from racecli.io.atomic import sha256_file
 from racecli.io.log_reader import ChunkEvent, JointStateEvent, LogReader
 from racecli.io.race_log import SCHEMAS, TOPIC_PLAN, RaceLogWriter
 
@@ -120,13 +120,6 @@ def parse_sweep(spec: str | None, margin: float) -> list[tuple[str, float]]:
             raise InputError(f"--sweep margins must be in (0, 1]; found {m}")
     return [(f"margin={m:g}", m) for m in ms]
 
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _plan_starts(reader: LogReader) -> dict[int, float]:

@@ -1,0 +1,127 @@
+"""`race demos generate`, `race relabel`, `race convert`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from racecli.cli._common import console, handle_errors, print_json, provenance
+
+demos_app = typer.Typer(help="Scripted demonstrations in robosuite (robomimic-format HDF5).", no_args_is_help=True)
+
+
+def _bar(label: str):
+    return Progress(TextColumn(f"[bold]{label}[/]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    console=console, transient=True, disable=not console.is_terminal)
+
+
+@demos_app.command("generate")
+@handle_errors
+def generate(
+    task: str = typer.Option("Lift", "--task", help="Lift or Stack."),
+    n: int = typer.Option(50, "--n", help="Successful demonstrations to keep."),
+    seed: int = typer.Option(0, "--seed"),
+    out: Path = typer.Option(..., "--out", help="Output robomimic HDF5."),
+    overwrite: bool = typer.Option(False, "--overwrite"),
+    json_out: bool = typer.Option(False, "--json"),
+):
+    """Run scripted closed-loop demonstrations (Panda, OSC_POSE deltas at 20 Hz) and keep the successes."""
+    from racecli.io.atomic import check_output
+    from racecli.sim.demos import generate_demos
+
+    check_output(out, overwrite)
+    with _bar(f"demos {task}") as bar:
+        t = bar.add_task("demos", total=n)
+        rep = generate_demos(task, n, seed, out, overwrite, progress=lambda k, a: bar.update(t, completed=k))
+    doc = {**provenance({}, {"task": task, "n": n, "seed": seed}), **rep.as_dict()}
+    if json_out:
+        print_json(doc)
+        return
+    table = Table(title=f"demos {task}")
+    for c in ("kept", "attempts", "script success", "frames", "mean length", "seconds", "out"):
+        table.add_column(c)
+    table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames),
+                  f"{rep.mean_length:.1f}", f"{rep.seconds:.1f}", rep.out)
+    console.print(table)
+
+
+@handle_errors
+def relabel(
+    src: Path = typer.Argument(..., help="robomimic HDF5 or LeRobot dataset folder."),
+    out: Path = typer.Argument(..., help="Output (same format)."),
+    fmt: str = typer.Option("auto", "--format", help="auto|robomimic|lerobot."),
+    state_keys: str = typer.Option(None, "--state-keys", help="robomimic obs keys forming the target (comma-separated)."),
+    gripper: str = typer.Option("command", "--gripper", help="command: keep the gripper command; state: the reached gripper width."),
+    space: str = typer.Option("joint", "--space", help="joint (robot0_joint_pos) or eef (robot0_eef_pos + quat) targets."),
+    overwrite: bool = typer.Option(False, "--overwrite"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print what would change; write nothing."),
+    json_out: bool = typer.Option(False, "--json"),
+):
+    """Turn action commands into desired-next-state targets (paper §3.1); the original actions are kept."""
+    from racecli.datasets.relabel import detect_format, relabel_robomimic
+    from racecli.errors import UnknownNameError
+
+    if fmt not in ("auto", "robomimic", "lerobot"):
+        raise UnknownNameError("format", fmt, ("auto", "robomimic", "lerobot"))
+    kind = detect_format(src) if fmt == "auto" else fmt
+    if kind == "robomimic":
+        with _bar("relabel") as bar:
+            t = bar.add_task("demos", total=None)
+            rep = relabel_robomimic(src, out, state_keys.split(",") if state_keys else None, gripper, space, overwrite,
+                                    dry_run, progress=lambda k, n: bar.update(t, completed=k, total=n))
+        doc = rep.as_dict()
+    else:
+        from racecli.datasets.lerobot_io import relabel_lerobot
+
+        doc = relabel_lerobot(src, out, gripper, overwrite, dry_run)
+        doc["format"] = "lerobot"
+    doc = {**provenance({"input": str(src)}, {"gripper": gripper, "space": space, "state_keys": state_keys}), **doc}
+    if json_out:
+        print_json(doc)
+        return
+    table = Table(title=f"relabel {src.name} ({doc['format']}){' — dry run, nothing written' if dry_run else ''}")
+    table.add_column("field")
+    table.add_column("value")
+    for k in ("episodes", "frames", "action_dim", "command_dim", "action_names", "output"):
+        if k in doc:
+            table.add_row(k, str(doc[k]))
+    if doc.get("max_abs_diff"):
+        table.add_row("max |action - command|", ", ".join(f"{v:.3g}" for v in doc["max_abs_diff"]))
+    if doc.get("max_step"):
+        table.add_row("max step between targets", ", ".join(f"{v:.3g}" for v in doc["max_step"]))
+    console.print(table)
+
+
+@handle_errors
+def convert(
+    src: Path = typer.Argument(..., help="robomimic HDF5 or LeRobot dataset folder."),
+    out: Path = typer.Argument(...),
+    to: str = typer.Option(..., "--to", help="lerobot|robomimic."),
+    repo_id: str = typer.Option(None, "--repo-id", help="LeRobot repo_id to record (default local/<OUT name>)."),
+    overwrite: bool = typer.Option(False, "--overwrite"),
+    json_out: bool = typer.Option(False, "--json"),
+):
+    """Convert robomimic HDF5 <-> LeRobot v3.0 (observation.state, observation.environment_state, action)."""
+    from racecli.datasets.lerobot_io import lerobot_to_robomimic, robomimic_to_lerobot
+    from racecli.datasets.relabel import detect_format
+    from racecli.errors import InputError, UnknownNameError
+
+    if to not in ("lerobot", "robomimic"):
+        raise UnknownNameError("target format", to, ("lerobot", "robomimic"))
+    kind = detect_format(src)
+    if kind == to:
+        raise InputError(f"{src} is already a {to} dataset")
+    if to == "lerobot":
+        with _bar("convert") as bar:
+            t = bar.add_task("episodes", total=None)
+            doc = robomimic_to_lerobot(src, out, repo_id, None, overwrite, progress=lambda k, n: bar.update(t, completed=k, total=n))
+    else:
+        doc = lerobot_to_robomimic(src, out, overwrite)
+    doc = {**provenance({"input": str(src)}, {"to": to}), **doc}
+    if json_out:
+        print_json(doc)
+        return
+    console.print(f"converted {src} -> {out}: {doc['episodes']} episodes, {doc['frames']} frames", highlight=False)

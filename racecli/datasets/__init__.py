@@ -1,0 +1,1 @@
+"""Dataset adapters: robomimic HDF5 and LeRobot."""

@@ -1,0 +1,263 @@
+"""LeRobot (v3.0) datasets: convert from/to robomimic HDF5 and relabel, through lerobot's own
+dataset classes and tools (``LeRobotDataset.create``, ``dataset_tools.modify_features``)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from racecli.errors import DependencyError, FileFormatError, InputError
+from racecli.io.atomic import check_output
+
+PANDA_ARM = [f"panda_joint{i}" for i in range(1, 8)]
+TASK_TEXT = {"Lift": "lift the cube", "Stack": "stack the red cube on the green cube",
+             "NutAssemblySquare": "put the square nut on the square peg"}
+
+
+def _lerobot():
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("TQDM_DISABLE", "1")
+    try:
+        import datasets
+
+        datasets.disable_progress_bars()
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        return LeRobotDataset
+    except ImportError:
+        raise DependencyError("lerobot", "learn") from None
+
+
+def open_lerobot(root: str | Path, repo_id: str | None = None):
+    LeRobotDataset = _lerobot()
+    root = Path(root)
+    info = root / "meta" / "info.json"
+    if not info.is_file():
+        raise FileFormatError(f"{root} is not a LeRobot dataset (no meta/info.json)")
+    try:
+        return LeRobotDataset(repo_id or f"local/{root.name}", root=root)
+    except Exception as exc:
+        raise FileFormatError(f"{root}: lerobot could not open it ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+
+
+def _staging_dir(out: Path) -> Path:
+    """A fresh path beside OUT for lerobot to create (it refuses existing folders)."""
+    parent = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    return parent / "ds"
+
+
+def _publish(staged: Path, out: Path, overwrite: bool) -> None:
+    if out.exists():
+        if not overwrite:
+            from racecli.errors import OutputExistsError
+
+            raise OutputExistsError(out)
+        old = out.with_name(f".{out.name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out, old)
+        os.replace(staged, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(staged, out)
+    shutil.rmtree(staged.parent, ignore_errors=True)
+
+
+def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str | None = None,
+                         overwrite: bool = False, progress=None) -> dict:
+    """observation.state = [robot0_joint_pos, robot0_gripper_qpos], observation.environment_state =
+    object, action = actions (and action_command = actions_command when relabeled)."""
+    from racecli.datasets.robomimic import demo_names, open_robomimic
+
+    LeRobotDataset = _lerobot()
+    out_dir = Path(out_dir)
+    check_output(out_dir, overwrite, (in_path,))
+    src = open_robomimic(in_path)
+    staged = _staging_dir(out_dir)
+    try:
+        names = demo_names(src)
+        if not names:
+            raise FileFormatError(f"{in_path}: no demo_K groups under data")
+        env_args = json.loads(src["data"].attrs.get("env_args", "{}"))
+        task = task or TASK_TEXT.get(env_args.get("env_name", ""), env_args.get("env_name", "task"))
+        g0 = src["data"][names[0]]
+        for k in ("robot0_joint_pos", "robot0_gripper_qpos", "object"):
+            if k not in g0["obs"]:
+                raise FileFormatError(f"{in_path}: obs lacks {k!r}; available keys: {', '.join(sorted(g0['obs'].keys()))}")
+        relabeled = "actions_command" in g0
+        a_dim = g0["actions"].shape[1]
+        nj = g0["obs/robot0_joint_pos"].shape[1]
+        arm = PANDA_ARM if nj == 7 else [f"joint{i}" for i in range(nj)]
+        state_names = arm + ["gripper_left", "gripper_right"]
+        if relabeled:
+            act_names = arm + ["gripper"] if a_dim == nj + 1 else [f"a{i}" for i in range(a_dim)]
+            cmd_dim = g0["actions_command"].shape[1]
+        else:
+            act_names = ["dx", "dy", "dz", "dax", "day", "daz", "gripper"] if a_dim == 7 else [f"a{i}" for i in range(a_dim)]
+        features = {
+            "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": state_names},
+            "observation.environment_state": {"dtype": "float32", "shape": (g0["obs/object"].shape[1],), "names": None},
+            "action": {"dtype": "float32", "shape": (a_dim,), "names": act_names},
+        }
+        if relabeled:
+            cmd_names = ["dx", "dy", "dz", "dax", "day", "daz", "gripper"] if cmd_dim == 7 else [f"c{i}" for i in range(cmd_dim)]
+            features["action_command"] = {"dtype": "float32", "shape": (cmd_dim,), "names": cmd_names}
+        fps = int(env_args.get("env_kwargs", {}).get("control_freq", 20))
+        ds = LeRobotDataset.create(repo_id or f"local/{out_dir.name}", fps=fps, features=features, root=staged,
+                                   robot_type="panda", use_videos=False)
+        frames = 0
+        for i, name in enumerate(names):
+            g = src["data"][name]
+            state = np.concatenate([g["obs/robot0_joint_pos"][()], g["obs/robot0_gripper_qpos"][()]], axis=1).astype(np.float32)
+            env = g["obs/object"][()].astype(np.float32)
+            act = g["actions"][()].astype(np.float32)
+            cmd = g["actions_command"][()].astype(np.float32) if relabeled else None
+            for t in range(act.shape[0]):
+                fr = {"observation.state": state[t], "observation.environment_state": env[t], "action": act[t], "task": task}
+                if relabeled:
+                    fr["action_command"] = cmd[t]
+                ds.add_frame(fr)
+            ds.save_episode()
+            frames += act.shape[0]
+            if progress:
+                progress(i + 1, len(names))
+        ds.finalize()
+        info_path = staged / "meta" / "info.json"
+        info = json.loads(info_path.read_text())
+        info["race"] = {"source": str(Path(in_path).resolve()), "converted_from": "robomimic", "relabeled": relabeled}
+        info_path.write_text(json.dumps(info, indent=4))
+        _publish(staged, out_dir, overwrite)
+    except BaseException:
+        shutil.rmtree(staged.parent, ignore_errors=True)
+        raise
+    finally:
+        src.close()
+    return {"episodes": len(names), "frames": frames, "features": list(features), "output": str(out_dir)}
+
+
+def _is_gripper(name: str) -> bool:
+    n = name.lower()
+    return "gripper" in n or "finger" in n
+
+
+def relabel_lerobot(in_dir, out_dir, gripper: str = "command", overwrite: bool = False, dry_run: bool = False) -> dict:
+    """``action`` becomes the next frame's ``observation.state`` within each episode (last frame
+    repeats), mapped by feature names; the original is kept as ``action_command``; stats recomputed;
+    videos copied as files."""
+    from lerobot.datasets.compute_stats import get_feature_stats
+    from lerobot.datasets.dataset_tools import modify_features
+    from lerobot.datasets.utils import load_stats, write_stats
+
+    in_dir, out_dir = Path(in_dir), Path(out_dir)
+    ds = open_lerobot(in_dir)
+    feats = ds.meta.features
+    for k in ("observation.state", "action"):
+        if k not in feats:
+            raise FileFormatError(f"{in_dir}: LeRobot dataset lacks feature {k!r}; features: {', '.join(feats)}")
+    if "action_command" in feats:
+        raise InputError(f"{in_dir} is already relabeled (has action_command)")
+    s_names = list(feats["observation.state"].get("names") or [f"s{i}" for i in range(feats["observation.state"]["shape"][0])])
+    a_names = list(feats["action"].get("names") or [f"a{i}" for i in range(feats["action"]["shape"][0])])
+    if isinstance(s_names, dict):
+        s_names = list(next(iter(s_names.values())))
+    if isinstance(a_names, dict):
+        a_names = list(next(iter(a_names.values())))
+    hf = ds.hf_dataset.with_format("numpy")
+    state = np.asarray(hf["observation.state"], dtype=np.float32)
+    action = np.asarray(hf["action"], dtype=np.float32)
+    ep = np.asarray(hf["episode_index"])
+    gidx = np.asarray(hf["index"])
+    if not np.all(np.isfinite(state)):
+        raise FileFormatError(f"{in_dir}: observation.state holds NaN/inf")
+    # next frame's state within the episode; the last frame repeats its own state
+    nxt = state.copy()
+    same = ep[1:] == ep[:-1]
+    nxt[:-1][same] = state[1:][same]
+    if set(a_names) <= set(s_names):
+        new_names = a_names
+        new = np.stack([nxt[:, s_names.index(n)] for n in a_names], axis=1)
+    else:
+        arm = [n for n in s_names if not _is_gripper(n)]
+        cols = [nxt[:, s_names.index(n)] for n in arm]
+        if gripper == "command":
+            cols.append(action[:, -1])
+        else:
+            g = [s_names.index(n) for n in s_names if _is_gripper(n)]
+            cols.append(nxt[:, g[0]] - nxt[:, g[1]] if len(g) >= 2 else nxt[:, g[0]])
+        new = np.stack(cols, axis=1)
+        new_names = arm + ["gripper"]
+    report = {"episodes": int(ds.meta.total_episodes), "frames": int(len(ep)), "action_names": new_names,
+              "command_names": a_names, "output": None if dry_run else str(out_dir)}
+    if dry_run:
+        return report
+    check_output(out_dir, overwrite, (in_dir,))
+    staged = _staging_dir(out_dir)
+    mid = staged.with_name("mid")
+    try:
+        # lerobot's tool takes per-frame callables for vector features (2-D arrays trip pandas)
+        pos = {int(g): i for i, g in enumerate(gidx)}
+        new32 = new.astype(np.float32)
+
+        def by_index(values):
+            return lambda row, _ep, _frame: values[pos[int(row["index"])]]
+
+        a_info = dict(feats["action"])
+        tmp = modify_features(ds, add_features={"action_command": (by_index(action), {**a_info})}, remove_features=["action"],
+                              output_dir=mid, repo_id=ds.repo_id)
+        modify_features(tmp, add_features={"action": (by_index(new32), {"dtype": "float32", "shape": (new.shape[1],), "names": new_names})},
+                        output_dir=staged, repo_id=ds.repo_id)
+        shutil.rmtree(mid, ignore_errors=True)
+        stats = load_stats(staged) or {}
+        stats["action"] = get_feature_stats(new, axis=(0,), keepdims=False)
+        stats["action_command"] = get_feature_stats(action, axis=(0,), keepdims=False)
+        write_stats(stats, staged)
+        _publish(staged, out_dir, overwrite)
+    except BaseException:
+        shutil.rmtree(staged.parent, ignore_errors=True)
+        raise
+    return report
+
+
+def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
+    """Back to HDF5: obs/robot0_joint_pos + robot0_gripper_qpos from observation.state (split by
+    names), obs/object from observation.environment_state, actions (+ actions_command)."""
+    import h5py
+
+    from racecli.datasets.robomimic import RobomimicWriter
+    from racecli.io.atomic import atomic_path
+
+    ds = open_lerobot(in_dir)
+    hf = ds.hf_dataset.with_format("numpy")
+    feats = ds.meta.features
+    for k in ("observation.state", "action"):
+        if k not in feats:
+            raise FileFormatError(f"{in_dir}: LeRobot dataset lacks feature {k!r}; features: {', '.join(feats)}")
+    s_names = list(feats["observation.state"].get("names") or [])
+    state = np.asarray(hf["observation.state"], dtype=np.float64)
+    action = np.asarray(hf["action"], dtype=np.float64)
+    cmd = np.asarray(hf["action_command"], dtype=np.float64) if "action_command" in feats else None
+    env = np.asarray(hf["observation.environment_state"], dtype=np.float64) if "observation.environment_state" in feats else None
+    ep = np.asarray(hf["episode_index"])
+    grip = [i for i, n in enumerate(s_names) if _is_gripper(n)]
+    arm = [i for i in range(state.shape[1]) if i not in grip]
+    with atomic_path(out_path, overwrite, suffix=".tmp.hdf5") as tmp:
+        with h5py.File(tmp, "w") as f:
+            w = RobomimicWriter(f, {"env_name": "unknown", "type": 1, "env_kwargs": {"control_freq": ds.meta.fps}})
+            for e in np.unique(ep):
+                idx = np.flatnonzero(ep == e)
+                o = {"robot0_joint_pos": state[idx][:, arm]}
+                if grip:
+                    o["robot0_gripper_qpos"] = state[idx][:, grip]
+                if env is not None:
+                    o["object"] = env[idx]
+                nx = {k: np.concatenate([v[1:], v[-1:]]) for k, v in o.items()}
+                g_name = w.add_demo(action[idx], np.zeros((len(idx), 0)), np.zeros(len(idx)),
+                                    np.eye(1, len(idx), len(idx) - 1, dtype=np.int64)[0], o, nx)
+                if cmd is not None:
+                    f["data"][g_name].create_dataset("actions_command", data=cmd[idx])
+            w.finish()
+    return {"episodes": int(len(np.unique(ep))), "frames": int(len(ep)), "output": str(out_path)}

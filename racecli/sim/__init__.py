@@ -1,0 +1,1 @@
+"""robosuite adapters (optional extra `sim`)."""

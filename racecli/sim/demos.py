@@ -1,0 +1,104 @@
+"""`generate_demos`: scripted robosuite demonstrations written as a robomimic HDF5."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from racecli.errors import InputError, UnknownNameError
+from racecli.io.atomic import atomic_path
+
+OBS_KEYS = ("robot0_joint_pos", "robot0_joint_vel", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "robot0_gripper_qvel")
+
+
+@dataclass(frozen=True)
+class DemoReport:
+    task: str
+    kept: int
+    attempts: int
+    script_success_rate: float
+    frames: int
+    mean_length: float
+    seconds: float
+    out: str
+
+    def as_dict(self):
+        return dict(self.__dict__)
+
+
+def _obs(o) -> dict:
+    d = {k: np.array(o[k]) for k in OBS_KEYS}
+    d["object"] = np.array(o["object-state"])
+    return d
+
+
+def generate_demos(task: str, n: int, seed: int, out: str | Path, overwrite: bool = False,
+                   max_attempts: int | None = None, progress=None) -> DemoReport:
+    import h5py
+
+    from racecli import __version__
+    from racecli.datasets.robomimic import RobomimicWriter
+    from racecli.sim.robosuite_env import env_args, env_kwargs, make_env, reset_env
+    from racecli.sim.scripted import SCRIPTS
+
+    if task not in SCRIPTS:
+        raise UnknownNameError("task with a scripted demonstrator", task, SCRIPTS)
+    if n < 1:
+        raise InputError(f"--n must be >= 1; found {n}")
+    max_attempts = max_attempts or 3 * n + 5
+    kw = env_kwargs(task)
+    env = make_env(task, kw)
+    horizon = kw["horizon"]
+    t0 = time.perf_counter()
+    attempts = kept = frames = 0
+    with atomic_path(out, overwrite, suffix=".tmp.hdf5") as tmp:
+        with h5py.File(tmp, "w") as f:
+            w = RobomimicWriter(f, env_args(task, kw))
+            f["data"].attrs["race"] = json.dumps({"race_version": __version__, "generator": "race demos generate",
+                                                  "task": task, "n": n, "seed": seed})
+            while kept < n and attempts < max_attempts:
+                ep_seed = seed * 100_003 + attempts
+                attempts += 1
+                rng = np.random.default_rng(ep_seed)
+                obs = reset_env(env, ep_seed)
+                script = SCRIPTS[task](rng)
+                acts, states, rews, obs_l, next_l = [], [], [], [], []
+                after = 0
+                for _ in range(horizon):
+                    states.append(np.array(env.sim.get_state().flatten()))
+                    a = script.step(obs)
+                    o0 = _obs(obs)
+                    obs, r, _, _ = env.step(a)
+                    acts.append(a)
+                    rews.append(float(r))
+                    obs_l.append(o0)
+                    next_l.append(_obs(obs))
+                    if env._check_success():
+                        after += 1
+                        if after >= 3:
+                            break
+                if after == 0:
+                    continue
+                T = len(acts)
+                dones = np.zeros(T, dtype=np.int64)
+                dones[-1] = 1
+                w.add_demo(
+                    np.array(acts), np.array(states), np.array(rews), dones,
+                    {k: np.stack([o[k] for o in obs_l]) for k in obs_l[0]},
+                    {k: np.stack([o[k] for o in next_l]) for k in next_l[0]},
+                    env.sim.model.get_xml(),
+                    {"seed": ep_seed, "script_speed": script.speed},
+                )
+                kept += 1
+                frames += T
+                if progress is not None:
+                    progress(kept, attempts)
+            w.finish(seed=seed)
+    if kept < n:
+        Path(out).unlink(missing_ok=True)
+        raise InputError(f"the {task} script succeeded {kept} times in {attempts} attempts; needed {n}")
+    return DemoReport(task, kept, attempts, kept / attempts, frames, frames / kept, time.perf_counter() - t0, str(out))

@@ -1,0 +1,91 @@
+"""Scripted closed-loop demonstrators that look like teleoperation: OSC_POSE delta commands at
+20 Hz, a randomised speed per demo, small hesitations, and noise."""
+
+from __future__ import annotations
+
+import numpy as np
+
+OSC_POS_SCALE = 0.05  # m per unit action (robosuite OSC_POSE output_max)
+
+
+class _Script:
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self.speed = rng.uniform(0.35, 0.9)  # fraction of the max command per step at full error
+        self.phase = 0
+        self.hold = 0
+        self.pause = 0
+        self.grip = -1.0
+
+    def _move(self, target, eef, tol):
+        err = np.asarray(target) - np.asarray(eef)
+        a = np.clip(err / OSC_POS_SCALE * 2.0 * self.speed, -self.speed, self.speed)
+        a = a + self.rng.normal(0, 0.02, 3)
+        return a, bool(np.linalg.norm(err) < tol)
+
+    def _action(self, pos):
+        act = np.zeros(7)
+        act[:3] = pos
+        act[6] = self.grip
+        return act
+
+    def step(self, obs) -> np.ndarray:
+        if self.pause > 0:
+            self.pause -= 1
+            return self._action(np.zeros(3))
+        if self.rng.random() < 0.02:
+            self.pause = int(self.rng.integers(2, 7))
+        return self._action(self.plan(obs))
+
+
+class LiftScript(_Script):
+    def plan(self, obs):
+        cube, eef = obs["cube_pos"], obs["robot0_eef_pos"]
+        if self.phase == 0:  # above the cube
+            a, done = self._move(cube + [0, 0, 0.08], eef, 0.012)
+        elif self.phase == 1:  # down
+            a, done = self._move(cube + [0, 0, -0.005], eef, 0.008)
+        elif self.phase == 2:  # close
+            self.grip = 1.0
+            self.hold += 1
+            a, done = np.zeros(3), self.hold > 8
+        else:  # lift
+            a, _ = self._move(np.array([eef[0], eef[1], cube[2] + 0.15]), eef, 0.01)
+            done = False
+        if done:
+            self.phase += 1
+        return a
+
+
+class StackScript(_Script):
+    def plan(self, obs):
+        a_pos, b_pos, eef = obs["cubeA_pos"], obs["cubeB_pos"], obs["robot0_eef_pos"]
+        if self.phase == 0:
+            a, done = self._move(a_pos + [0, 0, 0.08], eef, 0.012)
+        elif self.phase == 1:
+            a, done = self._move(a_pos + [0, 0, -0.005], eef, 0.008)
+        elif self.phase == 2:
+            self.grip = 1.0
+            self.hold += 1
+            a, done = np.zeros(3), self.hold > 8
+        elif self.phase == 3:  # up
+            a, done = self._move(np.array([eef[0], eef[1], b_pos[2] + 0.12]), eef, 0.015)
+        elif self.phase == 4:  # over B (where A must go: keep A's offset from the gripper)
+            off = a_pos - eef
+            a, done = self._move(np.array([b_pos[0], b_pos[1], b_pos[2] + 0.12]) - off * [1, 1, 0], eef, 0.006)
+        elif self.phase == 5:  # down onto B
+            off = a_pos - eef
+            a, done = self._move(np.array([b_pos[0] - off[0], b_pos[1] - off[1], b_pos[2] + 0.052 - off[2]]), eef, 0.006)
+        else:  # release and back off
+            self.grip = -1.0
+            self.hold += 1
+            a = np.array([0, 0, 0.3 * self.speed]) if self.hold > 14 else np.zeros(3)
+            done = False
+        if done:
+            self.phase += 1
+            if self.phase == 6:
+                self.hold = 0
+        return a
+
+
+SCRIPTS = {"Lift": LiftScript, "Stack": StackScript}
