@@ -1,5 +1,10 @@
-"""Retiming speed: race's retime_chunk (TOPP-RA + certification between gridpoints) against a plain
-toppra ``compute_trajectory`` on the same problem, in the same run. Prints medians and the ratio.
+"""Retiming speed, both backends in the same run (medians over --reps), Panda, velocity +
+acceleration + torque constraints.
+
+- "profile": one TOPP-RA solve (controllable sets with the [0, 1] terminal set + forward pass)
+  with the toppra backend (toppra's Seidel solver) and the fast backend (compiled).
+- "retime_chunk": the full call, including the dense certification between gridpoints.
+- "best-of-N K0": the controllable set K0 of N candidates (what controllability search needs).
 
     .venv/bin/python benchmarks/bench_retime.py [--reps 200]
 """
@@ -19,11 +24,13 @@ from conftest import smooth_chunk  # noqa: E402
 
 from racecli.core import best_of_n, retime_chunk  # noqa: E402
 from racecli.core import retime as R  # noqa: E402
+from racecli.core.fast.backend import chain_for, fast_controllable_sets, fast_problem  # noqa: E402
 from racecli.core.path import chunk_path  # noqa: E402
 from racecli.robots import Robot  # noqa: E402
 
 
 def median_us(fn, reps):
+    fn()
     ts = []
     for _ in range(reps):
         t = time.perf_counter()
@@ -37,29 +44,43 @@ def main():
     ap.add_argument("--reps", type=int, default=200)
     a = ap.parse_args()
     robot = Robot.load("panda")
+    chain = chain_for(robot)
     rng = np.random.default_rng(0)
-    chunks = [smooth_chunk(rng, "panda", L=16) for _ in range(a.reps)]
-    it = iter(range(10**9))
-
-    def race_one():
-        w, q0, qd0, dt = chunks[next(it) % len(chunks)]
-        retime_chunk(robot, w, q0, qd0, dt, gridpoints=50)
-
-    def toppra_one():
-        w, q0, qd0, dt = chunks[next(it) % len(chunks)]
+    rows = []
+    print("panda, velocity + acceleration + torque; medians in microseconds")
+    print(f"{'L':>3} {'G':>4} | {'toppra profile':>14} {'fast profile':>12} {'x':>6} | {'retime toppra':>13} {'retime fast':>11} {'x':>6}")
+    for L, G in ((8, 20), (16, 50), (16, 100), (32, 50), (32, 100)):
+        w, q0, qd0, dt = smooth_chunk(rng, "panda", L=L)
         path = chunk_path(w, q0, qd0, dt, robot.nq)
-        R._instance(robot, path, np.linspace(0, path.s_end, 50)).compute_trajectory(1.0, 0.0)
+        grid = np.linspace(0, path.s_end, G)
+        reps = a.reps if G <= 50 else max(50, a.reps // 2)
+        t_tp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, backend="toppra"), reps)
+        t_fp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, backend="fast"), reps)
+        t_tr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, G, backend="toppra"), max(20, reps // 4))
+        t_fr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, G, backend="fast"), reps)
+        print(f"{L:>3} {G:>4} | {t_tp:>14.0f} {t_fp:>12.0f} {t_tp / t_fp:>5.0f}x | {t_tr:>13.0f} {t_fr:>11.0f} {t_tr / t_fr:>5.0f}x")
+        rows.append((L, G, t_tp, t_fp, t_tr, t_fr))
+    print()
+    print(f"{'N':>3} (L=16, G=50) | {'toppra K0 loop':>14} {'fast K0':>10} {'x':>6} | {'smoothness':>10}")
+    w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
+    for N in (4, 8, 16):
+        cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(N)])
+        paths = [chunk_path(c, q0, qd0, dt, robot.nq) for c in cands]
+        grid = np.linspace(0, paths[0].s_end, 50)
 
-    race_one(), toppra_one()  # warm up imports
-    t_race = median_us(race_one, a.reps)
-    t_toppra = median_us(toppra_one, a.reps)
-    cands = np.stack([chunks[0][0] + 0.01 * rng.normal(size=chunks[0][0].shape) for _ in range(16)])
-    w, q0, qd0, dt = chunks[0]
-    t_bon = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt), max(20, a.reps // 10))
-    print("panda, 16 waypoints, 50 gridpoints, velocity + acceleration + torque")
-    print(f"toppra compute_trajectory (point terminal velocity): {t_toppra:9.0f} us (median of {a.reps})")
-    print(f"race retime_chunk (interval terminal set, certified): {t_race:9.0f} us  ratio race/toppra = {t_race / t_toppra:.2f}")
-    print(f"race best_of_n(16 candidates, smoothness):            {t_bon:9.0f} us")
+        def toppra_k0():
+            for p in paths:
+                R.controllable_sets(R._instance(robot, p, grid), 0.0, 1.0)
+
+        def fast_k0():
+            for c in cands:
+                p = chunk_path(c, q0, qd0, dt, robot.nq)
+                fast_controllable_sets(fast_problem(robot, chain, p, 50)[1])
+
+        t_t = median_us(toppra_k0, max(20, a.reps // 10))
+        t_f = median_us(fast_k0, a.reps)
+        t_s = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt), a.reps)
+        print(f"{N:>3}              | {t_t:>14.0f} {t_f:>10.0f} {t_t / t_f:>5.0f}x | {t_s:>10.0f}")
 
 
 if __name__ == "__main__":

@@ -91,3 +91,15 @@ def test_consistency_controllability_sr_sod():
     # demos 10 s, successful episodes 5 s -> 2x faster
     assert speedup_over_demo([10, 10], [5, 5, 100], [1, 1, 0]) == pytest.approx(2.0)
     assert np.isnan(speedup_over_demo([10], [5], [0]))
+
+
+def test_batched_smoothness_equals_per_candidate(robots):
+    from racecli.core.search import smoothness_scores
+
+    rng = np.random.default_rng(3)
+    w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
+    cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) for _ in range(6)])
+    for e in (None, 5):
+        batch = smoothness_scores(cands, q0, qd0, dt, e)
+        single = [smoothness_score(c, q0, qd0, dt, e) for c in cands]
+        np.testing.assert_allclose(batch, single, rtol=1e-9)

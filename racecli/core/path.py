@@ -8,6 +8,7 @@ derivative is the robot's current velocity (``q'(0) = qd0``) and the end is natu
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -22,7 +23,11 @@ class ChunkPath:
     waypoints: np.ndarray  # (L, n)
     dt: float
     knots: np.ndarray  # (L+1,)
-    spline: CubicSpline
+
+    @cached_property
+    def spline(self) -> CubicSpline:
+        pts = np.vstack([self.q0[None, :], self.waypoints])
+        return CubicSpline(self.knots, pts, axis=0, bc_type=((1, self.qd0), (2, np.zeros_like(self.q0))))
 
     @property
     def n_waypoints(self) -> int:
@@ -66,10 +71,8 @@ def validate_chunk(waypoints, q0, qd0, dt, nq: int | None = None) -> tuple[np.nd
 
 def chunk_path(waypoints, q0, qd0, dt: float, nq: int | None = None) -> ChunkPath:
     w, q0, qd0, dt = validate_chunk(waypoints, q0, qd0, dt, nq)
-    pts = np.vstack([q0[None, :], w])
-    knots = dt * np.arange(pts.shape[0], dtype=float)
-    spline = CubicSpline(knots, pts, axis=0, bc_type=((1, qd0), (2, np.zeros_like(q0))))
-    return ChunkPath(q0=q0, qd0=qd0, waypoints=w, dt=dt, knots=knots, spline=spline)
+    knots = dt * np.arange(w.shape[0] + 1, dtype=float)
+    return ChunkPath(q0=q0, qd0=qd0, waypoints=w, dt=dt, knots=knots)
 
 
 def curvature_integral(path: ChunkPath, s_end: float | None = None) -> float:

@@ -30,7 +30,8 @@ HOLD_MOTION = 1e-4  # rad: waypoints all within this of q0 (and at rest-ish) -> 
 HOLD_VELOCITY = 1e-3  # rad/s
 CERTIFY_TOLERANCE = 1e-4  # dense ratio accepted up to 1 + this
 CERTIFY_ITERATIONS = 8
-SAMPLES_PER_SEGMENT = 8
+SAMPLES_PER_SEGMENT = 8  # dense check while re-solving
+FINAL_SAMPLES_PER_SEGMENT = 16  # the check a plan must pass before it is returned as "ok"
 _TINY = 1e-8  # toppra.constants.TINY
 _MAX_TRIES = 10  # toppra.constants.MAX_TRIES
 
@@ -218,8 +219,31 @@ def forward_pass(instance, K: np.ndarray, x0: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- checking
-def dense_ratios(robot, path: ChunkPath, timing: Timing, samples_per_segment: int = SAMPLES_PER_SEGMENT) -> LimitRatios:
+BACKENDS = ("fast", "toppra")
+
+
+def _fast_chain(robot, backend: str):
+    """The compiled chain for backend 'fast' (None: use the toppra/pinocchio path)."""
+    if backend == "toppra":
+        return None
+    if backend != "fast":
+        from racecli.errors import UnknownNameError
+
+        raise UnknownNameError("backend", backend, BACKENDS)
+    from racecli.core.fast.backend import chain_for
+
+    return chain_for(robot)
+
+
+def dense_ratios(robot, path: ChunkPath, timing: Timing, samples_per_segment: int = SAMPLES_PER_SEGMENT,
+                 backend: str = "fast") -> LimitRatios:
     """Max |qd|/v, |qdd|/a, |tau|/tau over samples inside every segment (margin-scaled limits)."""
+    chain = _fast_chain(robot, backend)
+    if chain is not None:
+        from racecli.core.fast.backend import fast_dense_ratios
+
+        rv, ra, rt = fast_dense_ratios(robot, chain, path, timing.s, timing.sd, samples_per_segment)
+        return LimitRatios(float(rv), float(ra), float(rt))
     import pinocchio as pin
 
     t = timing.t
@@ -247,21 +271,31 @@ class ProfileError(Exception):
         self.k0 = (float(k0[0]), float(k0[1]))
 
 
-def time_optimal_profile(robot, path: ChunkPath, grid: np.ndarray, x0: float, terminal=(0.0, 1.0), scale=(1.0, 1.0, 1.0)):
-    """TOPP-RA on ``grid`` from ``sdot_0^2 = x0`` into the terminal set ``sdot_N^2 in terminal``.
+def time_optimal_profile(robot, path: ChunkPath, grid: np.ndarray, x0: float, terminal=(0.0, 1.0), scale=(1.0, 1.0, 1.0),
+                         backend: str = "fast"):
+    """TOPP-RA on ``grid`` (uniform) from ``sdot_0^2 = x0`` into the terminal set ``sdot_N^2 in terminal``.
 
     Returns (K, Timing); raises ProfileError when the path or the start state is not controllable."""
-    try:
-        inst = _instance(robot, path, grid, tuple(scale))
-        K = controllable_sets(inst, float(terminal[0]), float(terminal[1]))
-    except Exception as exc:  # toppra internal failure: a fallback, not a crash
-        raise ProfileError(f"toppra failed: {type(exc).__name__}: {exc}") from exc
+    chain = _fast_chain(robot, backend)
+    if chain is not None:
+        from racecli.core.fast.backend import fast_controllable_sets, fast_forward, fast_problem
+
+        _, prob = fast_problem(robot, chain, path, len(grid), scale)
+        K = fast_controllable_sets(prob, terminal)
+        forward = lambda K, x0: fast_forward(prob, K, x0)  # noqa: E731
+    else:
+        try:
+            inst = _instance(robot, path, grid, tuple(scale))
+            K = controllable_sets(inst, float(terminal[0]), float(terminal[1]))
+        except Exception as exc:  # toppra internal failure: a fallback, not a crash
+            raise ProfileError(f"toppra failed: {type(exc).__name__}: {exc}") from exc
+        forward = lambda K, x0: forward_pass(inst, K, x0)  # noqa: E731
     if np.isnan(K).any():
         bad = int(np.flatnonzero(np.isnan(K).any(axis=1)).max())
         raise ProfileError(f"path not controllable: empty controllable set at gridpoint {bad}/{len(grid) - 1}")
     if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
         raise ProfileError(f"start state not controllable: sdot0^2={x0:g} not in K0=[{K[0, 0]:.4g}, {K[0, 1]:.4g}]", K[0])
-    xs = forward_pass(inst, K, x0)
+    xs = forward(K, x0)
     if np.isnan(xs).any():
         raise ProfileError("forward pass failed (numerical)", K[0])
     timing = Timing(s=np.asarray(grid, dtype=float), sd=np.sqrt(np.maximum(xs, 0.0)))
@@ -270,13 +304,13 @@ def time_optimal_profile(robot, path: ChunkPath, grid: np.ndarray, x0: float, te
     return K, timing
 
 
-def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal timing") -> "RetimeResult":
+def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal timing", backend: str = "fast") -> "RetimeResult":
     """The chunk at the policy's own rate (sdot = 1): what a fallback executes."""
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
     timing = _nominal_timing(path)
     return RetimeResult(
         status=STATUS_FALLBACK, reason=reason, duration=timing.duration, nominal_duration=path.s_end,
-        k0=(np.nan, np.nan), path=path, timing=timing, ratios=dense_ratios(robot, path, timing),
+        k0=(np.nan, np.nan), path=path, timing=timing, ratios=dense_ratios(robot, path, timing, backend=backend),
         solver_scale=(1.0, 1.0, 1.0), gridpoints=len(path.knots),
     )
 
@@ -290,9 +324,13 @@ def default_gridpoints(n_waypoints: int) -> int:
 
 
 # ---------------------------------------------------------------------------- main entry
-def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = None) -> RetimeResult:
+def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = None, backend: str = "fast") -> RetimeResult:
     """Time-optimal plan for one chunk; never returns None and never raises for an infeasible chunk
-    (that is a ``fallback`` result with a reason). Bad input raises a RaceError."""
+    (that is a ``fallback`` result with a reason). Bad input raises a RaceError.
+
+    ``backend``: ``fast`` (compiled; the default, used when the robot is a serial revolute chain
+    whose compiled RNEA matches pinocchio) or ``toppra`` (the reference: toppra's Seidel solver)."""
+    _fast_chain(robot, backend)  # validates the name
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
     L = path.n_waypoints
     nominal = path.s_end
@@ -305,7 +343,7 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
 
     def result(status, reason, timing, k0=(np.nan, np.nan), ratios=None, scale=(1.0, 1.0, 1.0)):
         if ratios is None:
-            ratios = dense_ratios(robot, path, timing)
+            ratios = dense_ratios(robot, path, timing, backend=backend)
         return RetimeResult(
             status=status,
             reason=reason,
@@ -333,7 +371,7 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
         if it == CERTIFY_ITERATIONS // 2:  # slow convergence: the overshoot is a discretisation effect, refine
             grid = np.linspace(0.0, nominal, 2 * len(grid) - 1)
         try:
-            K, timing = time_optimal_profile(robot, path, grid, x0, (0.0, 1.0), tuple(scale))
+            K, timing = time_optimal_profile(robot, path, grid, x0, (0.0, 1.0), tuple(scale), backend)
         except ProfileError as exc:
             k0 = exc.k0
             reason = str(exc)
@@ -341,11 +379,13 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
                 reason += " (limits tightened to certify between gridpoints)"
             break
         k0 = (K[0, 0], K[0, 1])
-        ratios = dense_ratios(robot, path, timing)
+        ratios = dense_ratios(robot, path, timing, backend=backend)
+        if ratios.max <= 1.0 + CERTIFY_TOLERANCE:  # passed the coarse check: confirm densely
+            ratios = dense_ratios(robot, path, timing, FINAL_SAMPLES_PER_SEGMENT, backend=backend)
         over = ratios.as_array()
         if np.all(over <= 1.0 + CERTIFY_TOLERANCE):
             if timing.duration > nominal:
-                nominal_ratios = dense_ratios(robot, path, nominal_timing)
+                nominal_ratios = dense_ratios(robot, path, nominal_timing, FINAL_SAMPLES_PER_SEGMENT, backend=backend)
                 if nominal_ratios.max <= 1.0 + CERTIFY_TOLERANCE:
                     return result(
                         STATUS_OK,

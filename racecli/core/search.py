@@ -34,6 +34,32 @@ def smoothness_score(waypoints, q0, qd0, dt: float, end_index: int | None = None
     return float(s_end / integral) if integral > 0 else float("inf")
 
 
+def smoothness_scores(candidates, q0, qd0, dt: float, end_index: int | None = None, nq: int | None = None) -> np.ndarray:
+    """Eq. 2 for N candidates at once: the curvature integral is a fixed quadratic form of
+    [q0; w; qd0] for a given (L, dt, end_index), applied to all candidates and joints together."""
+    from racecli.core.fast.spline_maps import curvature_form
+    from racecli.core.path import validate_chunk
+
+    c = np.asarray(candidates, dtype=float)
+    if c.ndim != 3 or c.shape[0] < 1:
+        raise ShapeError(f"candidates must have shape (N >= 1, L, n); found shape {c.shape}")
+    for w in c[:1]:
+        validate_chunk(w, q0, qd0, dt, nq)
+    from racecli.errors import check_finite
+
+    check_finite("candidates", c)
+    N, L, n = c.shape
+    e = L - 1 if end_index is None else int(end_index)
+    if not (0 <= e < L):
+        raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
+    Y = np.concatenate([np.broadcast_to(np.asarray(q0, float), (N, 1, n)), c, np.broadcast_to(np.asarray(qd0, float), (N, 1, n))], axis=1)
+    Q = curvature_form(L, float(dt), e)
+    integral = np.einsum("akj,kl,alj->a", Y, Q, Y)
+    s_end = (e + 1) * float(dt)
+    with np.errstate(divide="ignore"):
+        return np.where(integral > 0, s_end / np.maximum(integral, 1e-300), np.inf)
+
+
 def best_of_n(
     robot,
     candidates,
@@ -43,6 +69,7 @@ def best_of_n(
     objective: str = "smoothness",
     end_index: int | None = None,
     gridpoints: int | None = None,
+    backend: str = "fast",
 ) -> SearchResult:
     """Pick the candidate chunk with the best objective (ties: the lowest index).
 
@@ -56,11 +83,11 @@ def best_of_n(
     if c.ndim != 3 or c.shape[0] < 1:
         raise ShapeError(f"candidates must have shape (N >= 1, L, {robot.nq}); found shape {c.shape}")
     if objective == "smoothness":
-        scores = np.array([smoothness_score(w, q0, qd0, dt, end_index, nq=robot.nq) for w in c])
+        scores = smoothness_scores(c, q0, qd0, dt, end_index, nq=robot.nq)
         return SearchResult(int(np.argmax(scores)), scores, objective)
     from racecli.core.retime import retime_chunk
 
-    results = tuple(retime_chunk(robot, w, q0, qd0, dt, gridpoints) for w in c)
+    results = tuple(retime_chunk(robot, w, q0, qd0, dt, gridpoints, backend=backend) for w in c)
     if objective == "controllability":
         scores = np.array([r.k0_size if r.ok else -np.inf for r in results])
     else:

@@ -1,0 +1,98 @@
+"""The fast backend against the toppra reference: compiled RNEA, controllable sets, durations."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from conftest import smooth_chunk
+from racecli.core import retime as R
+from racecli.core import retime_chunk, verify_trajectory
+from racecli.core.fast.backend import chain_for, fast_controllable_sets, fast_forward, fast_problem
+from racecli.core.fast.spline_maps import curvature_form, spline_maps
+from racecli.core.path import chunk_path, curvature_integral
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "so101", "robosuite_panda"])
+def test_compiled_rnea_matches_pinocchio(robots, name):
+    r = robots(name)
+    chain = chain_for(r)
+    assert chain is not None
+    rng = np.random.default_rng(7)
+    q, qd, qdd = rng.uniform(-3, 3, (3, 200, r.nq))
+    tau = chain.torques(q, qd, qdd)
+    for k in range(200):
+        np.testing.assert_allclose(tau[k], pin.rnea(r.model, r.data, q[k], qd[k], qdd[k]), rtol=0, atol=1e-10)
+
+
+def test_spline_maps_reproduce_the_path():
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", L=16)
+    path = chunk_path(w, q0, qd0, dt)
+    m = spline_maps(16, dt, 49)
+    Y = np.vstack([q0, w, qd0])
+    for E, order in ((m.E0, 0), (m.E1, 1), (m.E2, 2)):
+        np.testing.assert_allclose(E @ Y, path(m.grid, order), atol=1e-10)
+    for e in (3, 15):
+        Q = curvature_form(16, dt, e)
+        assert np.einsum("kj,kl,lj->", Y, Q, Y) == pytest.approx(curvature_integral(path, path.knots[e + 1]), rel=1e-9)
+
+
+def test_agreement_with_toppra_on_2000_random_chunks(robots):
+    """Same verdict, K0 and duration within 1e-6 relative (L in 8/16/32, G in 20/50/100,
+    torque-binding limits included via margin 0.3 cases)."""
+    n = agree = 0
+    toppra_stage0_nan = 0
+    worst = 0.0
+    for name in ("panda", "ur5"):
+        for seed in range(1000):
+            rng = np.random.default_rng(seed)
+            margin = 0.3 if seed % 5 == 0 else 0.9  # low margin: torque limits bind
+            r = robots(name, margin)
+            L = (8, 16, 32)[seed % 3]
+            G = (20, 50, 100)[(seed // 3) % 3]
+            w, q0, qd0, dt = smooth_chunk(rng, name, L=L, speed=rng.uniform(0, 1.5), accel=rng.uniform(0, 4),
+                                          wiggle=rng.uniform(0, 0.15), misalign=(0, 0.1, 0.4)[seed % 3], at_rest=seed % 7 == 0)
+            path = chunk_path(w, q0, qd0, dt, r.nq)
+            grid = np.linspace(0, path.s_end, G)
+            inst = R._instance(r, path, grid)
+            K_ref = R.controllable_sets(inst, 0.0, 1.0)
+            _, prob = fast_problem(r, chain_for(r), path, G)
+            K = fast_controllable_sets(prob)
+            n += 1
+            ref_bad, bad = np.isnan(K_ref).any(), np.isnan(K).any()
+            if ref_bad and not bad and np.isnan(K_ref[0]).any() and not np.isnan(K_ref[1:]).any():
+                # toppra's Seidel LP fails at stage 0 when every stage-0 row has a = 0 (at-rest start);
+                # the fast set is right there: the plan it gives passes the independent verifier
+                toppra_stage0_nan += 1
+                res = retime_chunk(r, w, q0, qd0, dt, gridpoints=G)
+                assert not res.ok or verify_trajectory(r, res).max_ratio <= 1 + 1e-3
+                continue
+            assert ref_bad == bad, (name, seed)
+            if bad:
+                agree += 1
+                continue
+            rel = np.abs(K[0] - K_ref[0]).max() / max(1.0, np.abs(K_ref[0]).max())
+            x0 = 0.0 if np.abs(qd0).max() <= R.AT_REST_VELOCITY else 1.0
+            if K_ref[0, 0] - 1e-9 <= x0 <= K_ref[0, 1] + 1e-9:
+                xs_ref, xs = R.forward_pass(inst, K_ref, x0), fast_forward(prob, K, x0)
+                assert np.isnan(xs_ref).any() == np.isnan(xs).any(), (name, seed)
+                if not np.isnan(xs).any():
+                    d_ref = R.Timing(grid, np.sqrt(xs_ref)).duration
+                    d = R.Timing(grid, np.sqrt(np.maximum(xs, 0))).duration
+                    rel = max(rel, abs(d - d_ref) / d_ref)
+            worst = max(worst, rel)
+            assert rel <= 1e-6, (name, seed, rel)
+            agree += 1
+    assert n == 2000 and agree + toppra_stage0_nan == n
+    assert toppra_stage0_nan <= 0.01 * n
+
+
+def test_fast_and_toppra_backends_give_the_same_plan(robots):
+    r = robots("panda")
+    for seed in range(20):
+        w, q0, qd0, dt = smooth_chunk(np.random.default_rng(seed), "panda", L=16)
+        a = retime_chunk(r, w, q0, qd0, dt, backend="fast")
+        b = retime_chunk(r, w, q0, qd0, dt, backend="toppra")
+        assert a.status == b.status
+        assert a.duration == pytest.approx(b.duration, rel=1e-5)
+    with pytest.raises(Exception, match="toppra"):
+        retime_chunk(r, w, q0, qd0, dt, backend="cuda")
