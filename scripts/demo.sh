@@ -14,5 +14,8 @@ if [ -f sample_data/run_panda.mcap ]; then
   echo "== what-if: retime a logged run offline"
   $BIN/race retime-log sample_data/run_panda.mcap --robot panda --out "$OUT/run_retimed.mcap" --overwrite
   $BIN/race eval log sample_data/run_panda.mcap --robot panda --demo-duration 3.0
+  $BIN/race retime-log sample_data/run_panda.mcap --robot panda --sweep margin=0.5,0.9,1.0 --detail --json > "$OUT/retime_log.json"
+  $BIN/race eval log sample_data/run_panda.mcap --robot panda --demo-duration 3.0 --json > "$OUT/eval_log.json"
+  $BIN/race report "$OUT" --out "$OUT/report.html" --overwrite
 fi
 echo "demo outputs are in $OUT/"

@@ -39,6 +39,7 @@ app.add_typer(_logs.eval_app, name="eval")
 app.add_typer(_data.demos_app, name="demos")
 app.command("relabel")(_data.relabel)
 app.command("convert")(_data.convert)
+app.command("report")(_data.report)
 
 
 def main() -> None:

@@ -125,3 +125,34 @@ def convert(
         print_json(doc)
         return
     console.print(f"converted {src} -> {out}: {doc['episodes']} episodes, {doc['frames']} frames", highlight=False)
+
+
+@handle_errors
+def report(
+    runs: list[Path] = typer.Argument(..., help="Run folders or result files (results.json, retime-log/eval-log JSON)."),
+    out: Path = typer.Option(..., "--out", help="Output HTML file."),
+    title: str = typer.Option("race report", "--title"),
+    markdown: Path = typer.Option(None, "--markdown", help="Also write a Markdown summary (for a PR)."),
+    overwrite: bool = typer.Option(False, "--overwrite"),
+):
+    """A self-contained HTML report with the paper's figures."""
+    from racecli.io.atomic import check_output, write_text_atomic
+    from racecli.report.build import KEY_HEADERS, _key_cells, build_html, key_rows
+    from racecli.report.build import markdown as to_markdown
+    from racecli.report.inputs import collect
+
+    check_output(out, overwrite)
+    if markdown is not None:
+        check_output(markdown, overwrite)
+    inputs = collect(runs)
+    write_text_atomic(out, build_html(inputs, title), overwrite)
+    if markdown is not None:
+        write_text_atomic(markdown, to_markdown(inputs, title), overwrite)
+    table = Table(title=title)
+    for h in KEY_HEADERS:
+        table.add_column(h)
+    plain = lambda v, d=3: "n/a" if v is None else (f"{v:.{d}g}" if isinstance(v, float) else str(v))  # noqa: E731
+    for r in key_rows(inputs):
+        table.add_row(*_key_cells(r, plain))
+    console.print(table)
+    console.print(f"report: {out}", highlight=False)

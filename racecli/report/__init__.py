@@ -1,0 +1,1 @@
+"""`race report`: a self-contained HTML report (and terminal/Markdown summaries)."""

@@ -1,0 +1,129 @@
+"""race report: sections, embedded images, determinism, bad input, headless Chromium."""
+
+import base64
+import io
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from racecli.cli import app
+
+runner = CliRunner()
+
+
+def _results(task, shift=0.0):
+    pts = []
+    for method, rate, sr, sod in [("action-ff", 1, 0.9, 1.0), ("action-ff", 2, 0.6, 1.7), ("action-ff", 4, 0.2, 2.6),
+                                  ("state-ff", 2, 0.8, 1.8), ("state-ff", 4, 0.5, 2.9), ("race", 1, 0.88, 2.2)]:
+        pts.append({"method": method, "rate": rate, "delay": 0.0, "episodes": 50, "sr": sr - shift, "sr_se": 0.05,
+                    "sod": sod, "joint_error": 0.01 * rate, "chunk_error": [0.001 * k * rate for k in range(8)],
+                    "smoothness": 10.0 / rate, "controllability": 2.0 / rate, "consistency": -0.1 * rate,
+                    "fallback_rate": 0.1 if method == "race" else None, "inference_calls": 100})
+    return {"schema_version": 1, "kind": "race.eval.sim", "race_version": "0.1.0", "task": task, "points": pts,
+            "inputs": {"policy": "p"}, "config": {"episodes": 50},
+            "ablation": [{"variant": "race", "sr": 0.86, "sod": 1.74}, {"variant": "w/o TTS", "sr": 0.81, "sod": 1.74}]}
+
+
+def _retime_log():
+    return {"schema_version": 1, "race_version": "0.1.0", "log_kind": "race", "input": "run.mcap", "output": None,
+            "messages": 10, "truncated": False, "inputs": {"log": "run.mcap"}, "config": {"margin": 0.9},
+            "settings": [{"setting": "margin=0.9", "margin": 0.9, "chunks": 3, "ok": 2, "fallback": 1,
+                          "fallback_reasons": {"start state not controllable": 1}, "nominal_total_s": 2.4,
+                          "retimed_total_s": 1.5, "total_speedup": 1.6, "speedup_p10": 1.0, "speedup_p50": 1.9,
+                          "speedup_p90": 2.2, "k0_size_median": 1.1, "smoothness_median": 3.0}],
+            "chunks": [{"setting": "margin=0.9", "chunk_id": i, "t_start": i, "status": "ok", "reason": "",
+                        "nominal_duration": 0.8, "duration": 0.5, "speedup": 1.6, "k0_size": 1.0, "smoothness": 2.0,
+                        "selected": None} for i in range(3)]}
+
+
+@pytest.fixture
+def runs(tmp_path):
+    a, b = tmp_path / "lift", tmp_path / "stack"
+    a.mkdir(), b.mkdir()
+    (a / "results.json").write_text(json.dumps(_results("Lift")))
+    (b / "results.json").write_text(json.dumps(_results("Stack", 0.1)))
+    (b / "retime_log.json").write_text(json.dumps(_retime_log()))
+    return a, b
+
+
+def test_report_sections_and_images(runs, tmp_path):
+    out = tmp_path / "report.html"
+    md = tmp_path / "report.md"
+    r = runner.invoke(app, ["report", str(runs[0]), str(runs[1]), "--out", str(out), "--markdown", str(md), "--title", "T"])
+    assert r.exit_code == 0, r.output
+    page = out.read_text()
+    for sec in ("summary", "speed-vs-success", "joint-error", "quality", "ablation", "retime-log", "provenance"):
+        assert f"id='{sec}'" in page, sec
+    imgs = re.findall(r'src="data:image/png;base64,([^"]+)"', page)
+    assert len(imgs) == 4  # speed vs success (per task + average), joint error, quality, retime-log
+    for b64 in imgs:
+        im = Image.open(io.BytesIO(base64.b64decode(b64)))
+        im.load()
+        assert im.size[0] > 300 and im.size[1] > 100
+    assert "http://" not in page and "https://" not in page  # no external assets
+    assert "| Lift | race |" in md.read_text() and "| Stack | state-ff@4x |" in md.read_text()
+    assert "SOD" in r.stdout and "report:" in r.stdout
+    # deterministic: same input, same bytes except the date line
+    out2 = tmp_path / "report2.html"
+    runner.invoke(app, ["report", str(runs[0]), str(runs[1]), "--out", str(out2), "--title", "T"])
+    strip = lambda s: re.sub(r"<p class='note' id='generated'>.*?</p>", "", s)  # noqa: E731
+    assert strip(out2.read_text()) == strip(page)
+
+
+def test_report_bad_inputs(tmp_path, runs):
+    def err(args, *needles):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2, r.output
+        line = r.stderr.strip().splitlines()
+        assert len(line) == 1 and all(n in line[0] for n in needles), r.stderr
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    err(["report", str(empty), "--out", str(tmp_path / "r.html")], "no race results")
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    doc = _results("Lift")
+    doc["schema_version"] = 99
+    (bad / "results.json").write_text(json.dumps(doc))
+    err(["report", str(bad), "--out", str(tmp_path / "r.html")], "schema_version 99")
+    err(["report", str(tmp_path / "missing"), "--out", str(tmp_path / "r.html")], "not found")
+    assert not (tmp_path / "r.html").exists()
+    existing = tmp_path / "keep.html"
+    existing.write_text("keep")
+    err(["report", str(runs[0]), "--out", str(existing)], "--overwrite")
+    assert existing.read_text() == "keep"
+
+
+def _chromium():
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None and shutil.which("apt-get"):
+        subprocess.run(["apt-get", "install", "-y", "-q", "chromium"], capture_output=True, timeout=600)
+        exe = shutil.which("chromium")
+    return exe
+
+
+def test_report_renders_in_headless_chromium(runs, tmp_path):
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("chromium is not installed and could not be installed (apt-get install chromium)")
+    out = tmp_path / "report.html"
+    assert runner.invoke(app, ["report", str(runs[0]), str(runs[1]), "--out", str(out)]).exit_code == 0
+    shot = tmp_path / "shot.png"
+    p = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                        f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0",
+                        "--window-size=1300,3000", f"--screenshot={shot}", out.as_uri()],
+                       capture_output=True, text=True, timeout=120)
+    assert shot.exists(), p.stderr[-2000:]
+    console_errors = [l for l in p.stderr.splitlines() if "CONSOLE" in l and ("Error" in l or "Uncaught" in l)]
+    assert not console_errors, console_errors
+    im = Image.open(shot)
+    assert im.size == (1300, 3000)
+    # the page is not blank: plenty of non-white pixels
+    gray = im.convert("L").resize((130, 300))
+    assert sum(1 for v in gray.tobytes() if v < 200) > 500
