@@ -8,6 +8,7 @@ from racecli import __version__
 from racecli.cli import data as _data
 from racecli.cli import logs as _logs
 from racecli.cli import retime as _retime
+from racecli.cli import run as _run
 from racecli.cli import robots as _robots
 
 app = typer.Typer(
@@ -40,6 +41,7 @@ app.add_typer(_data.demos_app, name="demos")
 app.command("relabel")(_data.relabel)
 app.command("convert")(_data.convert)
 app.command("report")(_data.report)
+app.command("run")(_run.run)
 
 
 def main() -> None:

@@ -1,0 +1,1 @@
+"""`race run`: chained stages from a TOML pipeline, skipping the ones whose inputs are unchanged."""

@@ -1,0 +1,95 @@
+"""The stage types a pipeline can name: each maps (inputs, output, options) to a library call."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+
+@dataclass(frozen=True)
+class StageType:
+    name: str
+    inputs: tuple[str, ...]  # required input keys
+    options: dict  # option -> default
+    run: Callable
+    output_is_dir: bool = False
+
+
+def _demos(inp, out, o):
+    from racecli.sim.demos import generate_demos
+
+    return generate_demos(o["task"], int(o["n"]), int(o["seed"]), out, overwrite=True).as_dict()
+
+
+def _relabel(inp, out, o):
+    from racecli.datasets.relabel import detect_format, relabel_robomimic
+
+    if detect_format(inp["dataset"]) == "lerobot":
+        from racecli.datasets.lerobot_io import relabel_lerobot
+
+        return relabel_lerobot(inp["dataset"], out, o["gripper"], overwrite=True)
+    return relabel_robomimic(inp["dataset"], out, o["state_keys"] or None, o["gripper"], o["space"], overwrite=True).as_dict()
+
+
+def _convert(inp, out, o):
+    from racecli.datasets.lerobot_io import lerobot_to_robomimic, robomimic_to_lerobot
+
+    if o["to"] == "lerobot":
+        return robomimic_to_lerobot(inp["dataset"], out, o["repo_id"] or None, None, overwrite=True)
+    return lerobot_to_robomimic(inp["dataset"], out, overwrite=True)
+
+
+def _robot_loader(o):
+    from racecli.robots import Robot
+
+    return lambda m: Robot.load(o["robot"], margin=m)
+
+
+def _retime_log(inp, out, o):
+    from racecli.cli._common import provenance
+    from racecli.io.atomic import write_text_atomic
+    from racecli.logs.retime_log import parse_sweep, retime_log
+
+    settings = parse_sweep(o["sweep"] or None, float(o["margin"]))
+    rep = retime_log(inp["log"], _robot_loader(o), None, settings, o["best_of"] or None, discard=o["discard"])
+    doc = {**provenance({"log": str(inp["log"])}, dict(o)), **rep.as_dict(detail=True)}
+    write_text_atomic(out, json.dumps(doc, indent=1, default=float), overwrite=True)
+    return {s["setting"]: s["total_speedup"] for s in doc["settings"]}
+
+
+def _eval_log(inp, out, o):
+    from racecli.cli._common import provenance
+    from racecli.io.atomic import write_text_atomic
+    from racecli.logs.eval_log import eval_log
+    from racecli.robots import Robot
+
+    m = eval_log(inp["log"], Robot.load(o["robot"]).joint_names, o["demo_duration"])
+    doc = {**provenance({"log": str(inp["log"])}, dict(o)), "metrics": m.as_dict()}
+    write_text_atomic(out, json.dumps(doc, indent=1, default=float), overwrite=True)
+    return {"joint_error": m.joint_error, "success_rate": m.success_rate}
+
+
+def _report(inp, out, o):
+    from racecli.io.atomic import write_text_atomic
+    from racecli.report.build import build_html, key_rows
+    from racecli.report.inputs import collect
+
+    inputs = collect(inp["results"] if isinstance(inp["results"], list) else [inp["results"]])
+    write_text_atomic(out, build_html(inputs, o["title"]), overwrite=True)
+    return {"rows": len(key_rows(inputs))}
+
+
+STAGE_TYPES: dict[str, StageType] = {
+    "demos": StageType("demos", (), {"task": "Lift", "n": 20, "seed": 0}, _demos),
+    "relabel": StageType("relabel", ("dataset",), {"gripper": "command", "space": "joint", "state_keys": []}, _relabel),
+    "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert, output_is_dir=True),
+    "retime_log": StageType("retime_log", ("log",), {"robot": "panda", "margin": 0.9, "sweep": "", "best_of": "",
+                                                     "discard": "elapsed"}, _retime_log),
+    "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log),
+    "report": StageType("report", ("results",), {"title": "race report"}, _report),
+}
+# Stages of the later issues (training and simulated evaluation) are named so that a pipeline using
+# them fails with a clear message rather than "unknown stage".
+PLANNED = {"finetune": "race finetune", "eval_sim": "race eval sim"}

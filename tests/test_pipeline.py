@@ -1,0 +1,95 @@
+"""race run: a tiny pipeline end to end, skipping, --force, and validation before anything runs."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from conftest import HOME
+from racecli.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def tiny(tmp_path, robots, monkeypatch):
+    from racecli.logs.synthetic import synthesize_run
+
+    monkeypatch.chdir(tmp_path)
+    synthesize_run(tmp_path / "run.mcap", robots("panda"), HOME["panda"], episodes=1, demo_duration=1.5, seed=2)
+    (tmp_path / "p.toml").write_text("""
+[pipeline]
+name = "tiny"
+out_dir = "out"
+
+[[stage]]
+name = "demos"
+type = "demos"
+out = "lift.hdf5"
+task = "Lift"
+n = 2
+
+[[stage]]
+name = "relabel"
+type = "relabel"
+in = { dataset = "@demos" }
+out = "lift_states.hdf5"
+
+[[stage]]
+name = "lerobot"
+type = "convert"
+in = { dataset = "@relabel" }
+out = "lift_lerobot"
+
+[[stage]]
+name = "retime"
+type = "retime_log"
+in = { log = "run.mcap" }
+out = "retime.json"
+
+[[stage]]
+name = "report"
+type = "report"
+in = { results = ["@retime"] }
+out = "report.html"
+""")
+    return tmp_path
+
+
+def _statuses(r):
+    assert r.exit_code == 0, r.output
+    return {s["stage"]: s["status"] for s in json.loads(r.stdout)["stages"]}
+
+
+def test_tiny_pipeline_runs_skips_and_forces(tiny):
+    st = _statuses(runner.invoke(app, ["run", "p.toml", "--json"]))
+    assert set(st.values()) == {"ran"} and len(st) == 5
+    assert (tiny / "out" / "report.html").read_text().count("<img") == 1
+    assert (tiny / "out" / "lift_lerobot" / "meta" / "info.json").is_file()
+    assert set(_statuses(runner.invoke(app, ["run", "p.toml", "--json"])).values()) == {"skipped"}
+    st = _statuses(runner.invoke(app, ["run", "p.toml", "--json", "--force", "retime"]))
+    assert st == {"demos": "skipped", "relabel": "skipped", "lerobot": "skipped", "retime": "ran", "report": "ran"}
+    # a changed option reruns that stage (and what depends on it)
+    p = tiny / "p.toml"
+    p.write_text(p.read_text().replace('out = "retime.json"', 'out = "retime.json"\nmargin = 0.5'))
+    st = _statuses(runner.invoke(app, ["run", "p.toml", "--json"]))
+    assert st["retime"] == "ran" and st["report"] == "ran" and st["relabel"] == "skipped"
+    r = runner.invoke(app, ["run", "p.toml", "--dry-run", "--json"])
+    assert {x["action"] for x in json.loads(r.stdout)["plan"]} == {"skip"}
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (('type = "relabel"', 'type = "relable"'), "unknown stage type"),
+    (('n = 2', 'n = 2\ncolour = "red"'), "unknown keys"),
+    (('in = { log = "run.mcap" }', 'in = { log = "missing.mcap" }'), "does not exist"),
+    (('in = { dataset = "@relabel" }', 'in = { dataset = "@nothing" }'), "names no earlier stage"),
+    (('type = "relabel"', 'type = "finetune"'), "not available"),
+])
+def test_bad_pipelines_fail_before_running(tiny, edit, needle):
+    p = tiny / "p.toml"
+    p.write_text(p.read_text().replace(*edit))
+    r = runner.invoke(app, ["run", "p.toml"])
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not (tiny / "out").exists()
