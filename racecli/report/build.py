@@ -39,12 +39,12 @@ def key_rows(inputs: ReportInputs) -> list[dict]:
                          "joint_error": p.get("joint_error"), "fallback_rate": p.get("fallback_rate")})
     for path, doc in inputs.retime_log:
         for s in doc["settings"]:
-            rows.append({"source": f"retime-log {path.name}", "method": s["setting"], "delay": None, "episodes": None,
+            rows.append({"source": path.stem, "method": s["setting"], "delay": None, "episodes": None,
                          "sr": None, "sr_se": None, "sod": s.get("total_speedup"), "joint_error": None,
                          "fallback_rate": s["fallback"] / s["chunks"] if s["chunks"] else None})
     for path, doc in inputs.eval_log:
         m = doc["metrics"]
-        rows.append({"source": f"eval-log {path.name}", "method": "logged run", "delay": None, "episodes": m.get("episodes"),
+        rows.append({"source": path.stem, "method": "logged run", "delay": None, "episodes": m.get("episodes"),
                      "sr": m.get("success_rate"), "sr_se": m.get("success_stderr"), "sod": m.get("sod"),
                      "joint_error": m.get("joint_error"), "fallback_rate": m.get("fallback_rate")})
     return rows
