@@ -6,6 +6,7 @@ import typer
 
 from racecli import __version__
 from racecli.cli import data as _data
+from racecli.cli import learn as _learn
 from racecli.cli import logs as _logs
 from racecli.cli import retime as _retime
 from racecli.cli import run as _run
@@ -42,6 +43,7 @@ app.command("relabel")(_data.relabel)
 app.command("convert")(_data.convert)
 app.command("report")(_data.report)
 app.command("run")(_run.run)
+app.command("finetune")(_learn.finetune)
 
 
 def main() -> None:

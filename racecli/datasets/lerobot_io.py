@@ -68,9 +68,10 @@ def _publish(staged: Path, out: Path, overwrite: bool) -> None:
 
 
 def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str | None = None,
-                         overwrite: bool = False, progress=None) -> dict:
+                         overwrite: bool = False, progress=None, action_source: str = "actions") -> dict:
     """observation.state = [robot0_joint_pos, robot0_gripper_qpos], observation.environment_state =
-    object, action = actions (and action_command = actions_command when relabeled)."""
+    object, action = actions (and action_command = actions_command when relabeled).
+    ``action_source="actions_command"`` makes the original commands the `action` (no action_command)."""
     from racecli.datasets.robomimic import demo_names, open_robomimic
 
     LeRobotDataset = _lerobot()
@@ -88,8 +89,8 @@ def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str
         for k in ("robot0_joint_pos", "robot0_gripper_qpos", "object"):
             if k not in g0["obs"]:
                 raise FileFormatError(f"{in_path}: obs lacks {k!r}; available keys: {', '.join(sorted(g0['obs'].keys()))}")
-        relabeled = "actions_command" in g0
-        a_dim = g0["actions"].shape[1]
+        relabeled = "actions_command" in g0 and action_source == "actions"
+        a_dim = g0[action_source].shape[1]
         nj = g0["obs/robot0_joint_pos"].shape[1]
         arm = PANDA_ARM if nj == 7 else [f"joint{i}" for i in range(nj)]
         state_names = arm + ["gripper_left", "gripper_right"]
@@ -114,7 +115,7 @@ def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str
             g = src["data"][name]
             state = np.concatenate([g["obs/robot0_joint_pos"][()], g["obs/robot0_gripper_qpos"][()]], axis=1).astype(np.float32)
             env = g["obs/object"][()].astype(np.float32)
-            act = g["actions"][()].astype(np.float32)
+            act = g[action_source][()].astype(np.float32)
             cmd = g["actions_command"][()].astype(np.float32) if relabeled else None
             for t in range(act.shape[0]):
                 fr = {"observation.state": state[t], "observation.environment_state": env[t], "action": act[t], "task": task}
@@ -261,3 +262,25 @@ def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
                     f["data"][g_name].create_dataset("actions_command", data=cmd[idx])
             w.finish()
     return {"episodes": int(len(np.unique(ep))), "frames": int(len(ep)), "output": str(out_path)}
+
+
+def command_view(in_dir, out_dir) -> dict:
+    """A copy of a relabeled LeRobot dataset whose `action` is the original command again."""
+    from lerobot.datasets.compute_stats import get_feature_stats
+    from lerobot.datasets.dataset_tools import modify_features
+    from lerobot.datasets.utils import load_stats, write_stats
+
+    ds = open_lerobot(in_dir)
+    hf = ds.hf_dataset.with_format("numpy")
+    cmd = np.asarray(hf["action_command"], dtype=np.float32)
+    pos = {int(g): i for i, g in enumerate(np.asarray(hf["index"]))}
+    info = dict(ds.meta.features["action_command"])
+    out_dir = Path(out_dir)
+    modify_features(ds, add_features=None, remove_features=["action", "action_command"], output_dir=out_dir.with_name(out_dir.name + ".mid"), repo_id=ds.repo_id)
+    mid = open_lerobot(out_dir.with_name(out_dir.name + ".mid"))
+    modify_features(mid, add_features={"action": (lambda row, _e, _f: cmd[pos[int(row["index"])]], info)}, output_dir=out_dir, repo_id=ds.repo_id)
+    shutil.rmtree(out_dir.with_name(out_dir.name + ".mid"), ignore_errors=True)
+    stats = load_stats(out_dir) or {}
+    stats["action"] = get_feature_stats(cmd, axis=(0,), keepdims=False)
+    write_stats(stats, out_dir)
+    return {"output": str(out_dir)}

@@ -1,0 +1,1 @@
+"""Training on desired-state targets with lerobot (optional extra `learn`)."""

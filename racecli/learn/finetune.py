@@ -1,0 +1,230 @@
+"""`finetune`: train or fine-tune a lerobot policy (Diffusion, ACT) on desired-state or command targets.
+
+Built on lerobot's own pieces: ``make_policy_config`` / ``make_policy``, ``make_pre_post_processors``
+(normalisation from the dataset's stats), the policy's optimizer and scheduler presets, lerobot's
+``LeRobotDataset`` with ``resolve_delta_timestamps`` and ``EpisodeAwareSampler``. The step is
+lerobot's ``update_policy`` without accelerate: forward, backward, grad clipping, optimizer and
+scheduler steps.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from racecli.errors import DependencyError, FileFormatError, InputError, OutputExistsError
+
+CKPT_DIR = "checkpoints"
+
+
+@dataclass(frozen=True)
+class FinetuneReport:
+    out: str
+    steps: int
+    final_loss: float
+    seconds: float
+    step_seconds: float
+    dataset: str
+    target: str
+    policy: str
+
+    def as_dict(self):
+        return dict(self.__dict__)
+
+
+def _imports():
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("TQDM_DISABLE", "1")
+    try:
+        import torch  # noqa: F401
+        from lerobot.datasets.factory import resolve_delta_timestamps  # noqa: F401
+    except ImportError as exc:
+        raise DependencyError(str(exc.name or "lerobot"), "learn") from None
+
+
+def check_checkpoint(path: Path) -> str:
+    """The policy type of a lerobot checkpoint folder (config.json with a type), or an error."""
+    cfg = Path(path) / "config.json"
+    if not cfg.is_file():
+        raise FileFormatError(f"--from {path}: not a lerobot checkpoint (no config.json; expected a folder written by save_pretrained)")
+    try:
+        t = json.loads(cfg.read_text()).get("type")
+    except json.JSONDecodeError:
+        t = None
+    if not t:
+        raise FileFormatError(f"--from {path}: config.json has no policy 'type'; not a lerobot policy checkpoint")
+    if not (Path(path) / "model.safetensors").is_file():
+        raise FileFormatError(f"--from {path}: no model.safetensors; not a lerobot policy checkpoint")
+    return t
+
+
+def save_checkpoint(dirpath: Path, policy, pre, post, optimizer=None, scheduler=None, step: int = 0, extra: dict | None = None):
+    import torch
+
+    tmp = dirpath.with_name(f".{dirpath.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    policy.save_pretrained(tmp)
+    pre.save_pretrained(tmp)
+    post.save_pretrained(tmp)
+    state = {"step": step}
+    if optimizer is not None:
+        state["optimizer"] = optimizer.state_dict()
+    if scheduler is not None:
+        state["scheduler"] = scheduler.state_dict()
+    torch.save(state, tmp / "training_state.pt")
+    (tmp / "race_train.json").write_text(json.dumps({"step": step, **(extra or {})}, indent=1, default=str))
+    if dirpath.exists():
+        shutil.rmtree(dirpath)
+    os.replace(tmp, dirpath)
+
+
+def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps: int = 1000, batch_size: int = 32,
+             preset_name: str = "cpu-small", seed: int = 0, save_every: int = 0, resume: bool = False,
+             overwrite: bool = False, progress=None, lr: float | None = None) -> FinetuneReport:
+    _imports()
+    import torch
+
+    from racecli.learn.presets import preset
+
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    out = Path(out)
+    opts = preset(policy_type, preset_name)
+    if steps < 1 or batch_size < 1:
+        raise InputError(f"--steps and --batch-size must be >= 1; found {steps} and {batch_size}")
+    if from_ckpt is not None:
+        t = check_checkpoint(Path(from_ckpt))
+        if t != policy_type:
+            raise InputError(f"--from {from_ckpt} is a {t!r} policy; --policy says {policy_type!r}")
+    resume_dir = None
+    if out.exists():
+        ckpts = sorted((out / CKPT_DIR).glob("step_*")) if (out / CKPT_DIR).is_dir() else []
+        if resume and ckpts:
+            resume_dir = ckpts[-1]
+        elif not overwrite:
+            raise OutputExistsError(out)
+        else:
+            shutil.rmtree(out)
+    elif resume:
+        raise InputError(f"--resume: {out} does not exist (nothing to resume)")
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _train(dataset, policy_type, target, out, from_ckpt, steps, batch_size, preset_name, seed, save_every,
+                      resume_dir, progress, lr, opts)
+    except BaseException as exc:
+        started = (out / "train_log.csv").exists() and len((out / "train_log.csv").read_text().splitlines()) > 1
+        if created and not (started and isinstance(exc, KeyboardInterrupt)):
+            shutil.rmtree(out, ignore_errors=True)  # nothing worth keeping: no partial output
+        raise
+
+
+def _train(dataset, policy_type, target, out, from_ckpt, steps, batch_size, preset_name, seed, save_every, resume_dir,
+           progress, lr, opts):
+    import torch
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+    from lerobot.datasets.sampler import EpisodeAwareSampler
+    from lerobot.policies.factory import make_policy, make_policy_config, make_pre_post_processors
+
+    from racecli import __version__
+    from racecli.learn.dataset_view import training_dataset
+
+    root = training_dataset(dataset, target, out / ".dataset")
+    repo_id = f"race/{Path(root).name}"
+    meta = LeRobotDatasetMetadata(repo_id, root=root)
+    torch.manual_seed(seed)
+    start = resume_dir or (Path(from_ckpt) if from_ckpt else None)
+    if start is not None:
+        cfg = PreTrainedConfig.from_pretrained(start)
+        cfg.pretrained_path = str(start)
+        want = tuple(meta.features["action"]["shape"])
+        have = tuple(cfg.output_features["action"].shape) if "action" in cfg.output_features else None
+        if have is not None and have != want:
+            raise InputError(f"{start} predicts actions of shape {have}; the {target} targets of {dataset} have shape {want}")
+    else:
+        cfg = make_policy_config(policy_type, device="cpu", push_to_hub=False, **opts, **({"optimizer_lr": lr} if lr else {}))
+    cfg.device = "cpu"
+    delta = resolve_delta_timestamps(cfg, meta)
+    ds = LeRobotDataset(repo_id, root=root, delta_timestamps=delta)
+    policy = make_policy(cfg, ds_meta=meta)
+    if start is not None:
+        pre, post = make_pre_post_processors(cfg, pretrained_path=str(start))
+    else:
+        pre, post = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    optimizer = cfg.get_optimizer_preset().build(policy.parameters())
+    sched_cfg = cfg.get_scheduler_preset()
+    scheduler = sched_cfg.build(optimizer, steps) if sched_cfg is not None else None
+    step0 = 0
+    if resume_dir is not None:
+        state = torch.load(resume_dir / "training_state.pt", weights_only=False)
+        step0 = int(state["step"])
+        optimizer.load_state_dict(state["optimizer"])
+        if scheduler is not None and "scheduler" in state:
+            scheduler.load_state_dict(state["scheduler"])
+    drop = getattr(cfg, "drop_n_last_frames", 0) or 0
+    gen = torch.Generator().manual_seed(seed + step0)
+    sampler = EpisodeAwareSampler(meta.episodes["dataset_from_index"], meta.episodes["dataset_to_index"],
+                                  drop_n_last_frames=drop, shuffle=True) if drop else None
+    loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=sampler is None, sampler=sampler,
+                                         num_workers=0, drop_last=False, generator=gen if sampler is None else None)
+    provenance = {"schema_version": 1, "race_version": __version__, "dataset": str(dataset), "training_root": str(root),
+                  "target": target, "policy": policy_type, "preset": preset_name, "from": str(from_ckpt) if from_ckpt else None,
+                  "seed": seed, "batch_size": batch_size, "steps": steps}
+    (out / "race_config.json").write_text(json.dumps({**provenance, "policy_config": json.loads(json.dumps(cfg.__dict__, default=str))}, indent=1))
+    log_path = out / "train_log.csv"
+    new_log = not log_path.exists()
+    logf = open(log_path, "a", newline="")
+    writer = csv.writer(logf)
+    if new_log:
+        writer.writerow(["step", "loss", "lr", "seconds"])
+    clip = getattr(cfg.get_optimizer_preset(), "grad_clip_norm", 10.0)
+    policy.train()
+    t0 = time.perf_counter()
+    loss_v = float("nan")
+    step = step0
+
+    def batches():
+        while True:
+            yield from loader
+
+    it = batches()
+    step_times = []
+    try:
+        while step < steps:
+            ts = time.perf_counter()
+            batch = pre(next(it))
+            loss, _ = policy.forward(batch)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), clip)
+            optimizer.step()
+            optimizer.zero_grad()
+            if scheduler is not None:
+                scheduler.step()
+            step += 1
+            step_times.append(time.perf_counter() - ts)
+            loss_v = float(loss.item())
+            writer.writerow([step, f"{loss_v:.6f}", f"{optimizer.param_groups[0]['lr']:.3e}", f"{time.perf_counter() - t0:.3f}"])
+            if progress:
+                progress(step, steps, loss_v)
+            if save_every and step % save_every == 0 and step < steps:
+                save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance)
+    except KeyboardInterrupt:
+        save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance)
+        logf.close()
+        raise
+    logf.close()
+    # the final policy at OUT (what from_pretrained(OUT) loads), and a resumable checkpoint
+    save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance)
+    for f in (out / CKPT_DIR / f"step_{step:07d}").iterdir():
+        if f.name != "training_state.pt":
+            shutil.copy(f, out / f.name)
+    el = time.perf_counter() - t0
+    med = sorted(step_times)[len(step_times) // 2] if step_times else float("nan")
+    return FinetuneReport(str(out), step, loss_v, el, med, str(dataset), target, policy_type)

@@ -1,0 +1,77 @@
+"""Sampling chunks from a lerobot checkpoint: ``sample_chunks(obs, n) -> (n, horizon, dim)``,
+the full prediction horizon in robot units, n samples for one observation in one batched call."""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from racecli.errors import InputError
+
+
+class PolicySampler:
+    def __init__(self, checkpoint: str | Path, seed: int | None = None):
+        os.environ.setdefault("HF_HUB_OFFLINE", "1")
+        import torch
+        from lerobot.configs.policies import PreTrainedConfig
+        from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+        from racecli.learn.finetune import check_checkpoint
+
+        self.type = check_checkpoint(Path(checkpoint))
+        cfg = PreTrainedConfig.from_pretrained(checkpoint)
+        cfg.device = "cpu"
+        self.policy = get_policy_class(self.type).from_pretrained(checkpoint, config=cfg)
+        self.policy.eval()
+        self.pre, self.post = make_pre_post_processors(cfg, pretrained_path=str(checkpoint))
+        self.cfg = cfg
+        self.n_obs = int(getattr(cfg, "n_obs_steps", 1))
+        self.horizon = int(getattr(cfg, "horizon", getattr(cfg, "chunk_size", 1)))
+        self.n_action_steps = int(cfg.n_action_steps)
+        self.history: dict[str, deque] = {}
+        self.gen = torch.Generator().manual_seed(seed) if seed is not None else None
+        self.torch = torch
+
+    @property
+    def stochastic(self) -> bool:
+        return self.type == "diffusion"
+
+    def reset(self):
+        self.history.clear()
+
+    def observe(self, obs: dict) -> None:
+        """Push one observation ({feature: 1-D array}); the first one fills the history."""
+        for k, v in obs.items():
+            q = self.history.setdefault(k, deque(maxlen=self.n_obs))
+            v = np.asarray(v, dtype=np.float32)
+            if not q:
+                q.extend([v] * self.n_obs)
+            else:
+                q.append(v)
+
+    def sample_chunks(self, obs: dict | None = None, n: int = 1) -> np.ndarray:
+        """(n, horizon, action_dim) in robot units; diffusion: n different noise samples."""
+        torch = self.torch
+        if obs is not None:
+            self.observe(obs)
+        if not self.history:
+            raise InputError("sample_chunks needs an observation")
+        if n > 1 and not self.stochastic:
+            raise InputError(f"{self.type} policies are deterministic in lerobot: Best-of-N needs n=1 or a diffusion policy")
+        with torch.no_grad():
+            if self.type == "diffusion":
+                batch = {k: torch.from_numpy(np.stack(list(q))[None]) for k, q in self.history.items()}
+                batch = {k: v for k, v in self.pre(batch).items() if k.startswith("observation.")}
+                d = self.policy.diffusion
+                batch = {k: batch[k].expand(n, *batch[k].shape[1:]) for k in batch}
+                cond = d._prepare_global_conditioning(batch)
+                actions = d.conditional_sample(n, global_cond=cond, generator=self.gen)  # (n, horizon, dim), normalised
+            else:
+                batch = {k: torch.from_numpy(q[-1][None]) for k, q in self.history.items()}
+                batch = {k: v for k, v in self.pre(batch).items() if k.startswith("observation.")}
+                actions = self.policy.predict_action_chunk(batch)
+            out = self.post(actions)
+        return np.asarray(out.detach().cpu().numpy(), dtype=np.float64)
