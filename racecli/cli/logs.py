@@ -12,7 +12,7 @@ from racecli.cli._common import (
     JointsOpt, LimitsOpt, MarginOpt, RobotOpt, UrdfOpt, console, handle_errors, load_robot, print_json, provenance,
 )
 
-eval_app = typer.Typer(help="Metrics: on run logs (`race eval log`).", no_args_is_help=True)
+eval_app = typer.Typer(help="Evaluation: simulated rollouts (`race eval sim`) and metrics on run logs (`race eval log`).", no_args_is_help=True)
 
 
 def _progress(total_bytes_hint: float):
@@ -127,3 +127,66 @@ def eval_log_cmd(
             v = ", ".join("n/a" if x is None else f"{x:.3g}" for x in v) or "n/a"
         table.add_row(k, fmt(v) if not isinstance(v, str) else v)
     console.print(table)
+
+
+@eval_app.command("sim")
+@handle_errors
+def eval_sim_cmd(
+    policy: Path = typer.Option(None, "--policy", help="State-target policy (race finetune --target state)."),
+    command_policy: Path = typer.Option(None, "--command-policy", help="Command-target policy, for action-ff methods."),
+    task: str = typer.Option("Lift", "--task"),
+    methods: str = typer.Option("state-ff@1,state-ff@2,race", "--methods",
+                                help="Comma-separated: action-ff@k, state-ff@k, action-ff-async@k, race, race-async."),
+    episodes: int = typer.Option(50, "--episodes"),
+    delay: float = typer.Option(0.0, "--delay", help="Inference delay in simulation seconds."),
+    delay_steps: int = typer.Option(None, "--delay-steps", help="Inference delay in policy steps (App. E.6)."),
+    seed: int = typer.Option(0, "--seed"),
+    workers: int = typer.Option(1, "--workers"),
+    n_candidates: int = typer.Option(8, "--n-candidates", help="Best-of-N samples for race-async."),
+    no_tts: bool = typer.Option(False, "--no-tts", help="Ablation: no test-time search."),
+    no_topp: bool = typer.Option(False, "--no-topp", help="Ablation: no retiming (nominal rate)."),
+    dataset: Path = typer.Option(None, "--dataset", help="Demonstrations (HDF5) for SOD; default: the policy's training data."),
+    horizon: float = typer.Option(10.0, "--horizon", help="Episode time limit (s)."),
+    out: Path = typer.Option(..., "--out", help="RUN_DIR: results.json, episodes.csv, logs/*.mcap."),
+    no_logs: bool = typer.Option(False, "--no-logs"),
+    overwrite: bool = typer.Option(False, "--overwrite"),
+    json_out: bool = typer.Option(False, "--json"),
+):
+    """Simulated rollouts in robosuite: RACE against the paper's baselines, same initial states for all."""
+    from rich.live import Live
+
+    from racecli.sim.evaluate import evaluate
+
+    d = delay if delay_steps is None else delay_steps * 0.05
+    method_list = [m.strip() for m in methods.split(",") if m.strip()]
+    live_rows: dict = {}
+
+    def render():
+        t = Table(title=f"eval sim {task} (delay {d:g} s)")
+        for c in ("method", "episodes", "successes", "mean duration s"):
+            t.add_column(c)
+        for m, (n, k, dur) in live_rows.items():
+            t.add_row(m, str(n), str(k), f"{dur / max(k, 1):.2f}" if k else "-")
+        return t
+
+    with Live(render(), console=console, transient=True, refresh_per_second=2, redirect_stdout=False) as live:
+        def tick(k, total, r):
+            n, s, dur = live_rows.get(r["method"], (0, 0, 0.0))
+            live_rows[r["method"]] = (n + 1, s + int(r["success"]), dur + (r["duration"] if r["success"] else 0.0))
+            live.update(render())
+
+        doc = evaluate(task, method_list, episodes, out, policy, command_policy, d, seed, workers, n_candidates, horizon,
+                       dataset, not no_tts, not no_topp, logs=not no_logs, overwrite=overwrite, progress=tick)
+    if json_out:
+        print_json(doc)
+        return
+    t = Table(title=f"eval sim {task}: {episodes} episodes per method, delay {d:g} s (demo mean {doc['demo_duration']:.2f} s)")
+    for c in ("method", "SR", "SOD", "joint error", "fallback rate", "K0", "smoothness", "consistency"):
+        t.add_column(c)
+    f = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
+    for p in doc["points"]:
+        label = p["method"] if p["method"].startswith("race") else f"{p['method']}@{p['rate']:g}x"
+        t.add_row(label, f"{p['sr']:.2f} ± {p['sr_se']:.2f}", f(p["sod"]), f(p["joint_error"]), f(p["fallback_rate"]),
+                  f(p["controllability"]), f(p["smoothness"]), f(p["consistency"]))
+    console.print(t)
+    console.print(f"results: {out}/results.json", highlight=False)

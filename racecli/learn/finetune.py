@@ -211,6 +211,8 @@ def _train(dataset, policy_type, target, out, from_ckpt, steps, batch_size, pres
             step_times.append(time.perf_counter() - ts)
             loss_v = float(loss.item())
             writer.writerow([step, f"{loss_v:.6f}", f"{optimizer.param_groups[0]['lr']:.3e}", f"{time.perf_counter() - t0:.3f}"])
+            if step % 25 == 0:
+                logf.flush()
             if progress:
                 progress(step, steps, loss_v)
             if save_every and step % save_every == 0 and step < steps:

@@ -35,12 +35,24 @@ class PolicySampler:
         self.gen = torch.Generator().manual_seed(seed) if seed is not None else None
         self.torch = torch
 
+    def reseed(self, seed: int) -> None:
+        self.gen = self.torch.Generator().manual_seed(int(seed))
+
     @property
     def stochastic(self) -> bool:
         return self.type == "diffusion"
 
     def reset(self):
         self.history.clear()
+
+    def set_history(self, observations: list[dict]) -> None:
+        """Replace the observation history (oldest first; padded with the oldest to n_obs_steps)."""
+        self.history.clear()
+        obs = list(observations)[-self.n_obs :]
+        obs = [obs[0]] * (self.n_obs - len(obs)) + obs
+        for o in obs:
+            for k, v in o.items():
+                self.history.setdefault(k, deque(maxlen=self.n_obs)).append(np.asarray(v, dtype=np.float32))
 
     def observe(self, obs: dict) -> None:
         """Push one observation ({feature: 1-D array}); the first one fills the history."""

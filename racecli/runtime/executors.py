@@ -1,0 +1,237 @@
+"""Chunk executors: RACE and the paper's baselines as small strategy objects (App. E.2).
+
+An executor knows nothing of a simulator. The control loop gives it chunks with their timestamps
+(``t_obs`` when the observation was taken, ``t_ready`` when the chunk arrived) and the measured
+joint state, and asks for the setpoint at any control time:
+
+    ex = make_executor("race", robot=robot, dt=0.05)
+    ex.on_chunk(Chunk(waypoints, gripper, t_obs, t_ready), q, qd)
+    sp = ex.setpoint(t, q, qd)          # sp.q (joint target), sp.qd (feed-forward), sp.gripper
+    if ex.wants_inference(t): ...       # when the next chunk should be requested
+
+Decisions (documented in docs/runtime.md):
+- RACE retimes each chunk from the *reference* state (the running plan's setpoint position and
+  velocity at take-over), not the measured one: a tracking controller lags its targets, and the
+  lag's measured velocity made most start states uncontrollable in a probe. The measured state is
+  used only when no plan is running (first chunk) .
+- Fallback chunks run at the nominal rate; the executor replans after the next waypoint.
+- Stale leading waypoints (their time passed during inference) are discarded by time, at the
+  execution rate (App. E.2).
+- The gripper command is held per waypoint at the execution rate (sped up like the arm, §3.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from racecli.errors import InputError, UnknownNameError
+
+
+@dataclass(frozen=True)
+class Chunk:
+    waypoints: np.ndarray  # (L, n) desired joint states, or (L, a) action commands for action-ff
+    gripper: np.ndarray | None  # (L,) gripper command per waypoint
+    t_obs: float
+    t_ready: float
+    candidates: np.ndarray | None = None  # (N, L, n) for Best-of-N
+    gripper_candidates: np.ndarray | None = None  # (N, L)
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    q: np.ndarray  # joint position target (or the raw action command for action-ff)
+    qd: np.ndarray | None  # reference velocity and acceleration (feed-forward), when the executor has them
+    qdd: np.ndarray | None
+    gripper: float
+    index: int  # waypoint index within the chunk (for chunk-level error)
+    chunk_id: int
+
+
+class Executor:
+    """Base: a queue of timestamped waypoints executed at ``rate`` x the policy's nominal rate."""
+
+    uses_states = True
+    asynchronous = False
+
+    def __init__(self, dt: float, rate: float = 1.0):
+        if rate <= 0:
+            raise InputError(f"rate must be positive; found {rate}")
+        self.dt = float(dt)
+        self.rate = float(rate)
+        self.chunk: Chunk | None = None
+        self.chunk_id = -1
+        self.t_start = 0.0
+        self.offset = 0  # discarded leading waypoints
+        self.plans = []  # (chunk_id, t_start, RetimeResult or None)
+        self.last_setpoint: Setpoint | None = None
+
+    def step_dt(self) -> float:
+        return self.dt / self.rate
+
+    def on_chunk(self, chunk: Chunk, q, qd) -> None:
+        self.chunk_id += 1
+        L = len(chunk.waypoints)
+        n = int(np.floor((chunk.t_ready - chunk.t_obs) / self.step_dt() + 1e-9)) if self.asynchronous else 0
+        self.offset = min(n, L - 1)
+        self.chunk = chunk
+        self.t_start = chunk.t_ready
+
+    def remaining(self, t: float) -> float:
+        if self.chunk is None:
+            return 0.0
+        L = len(self.chunk.waypoints) - self.offset
+        return max(0.0, self.t_start + L * self.step_dt() - t)
+
+    def wants_inference(self, t: float, pending: bool) -> bool:
+        """Synchronous: when the chunk is done. Asynchronous: as soon as no inference is pending."""
+        if pending:
+            return False
+        return True if self.asynchronous else self.remaining(t) <= 1e-9
+
+    def setpoint(self, t: float, q, qd) -> Setpoint:
+        c = self.chunk
+        if c is None:
+            raise InputError("setpoint() before the first chunk")
+        L = len(c.waypoints)
+        k = self.offset + int(np.floor((t - self.t_start) / self.step_dt() + 1e-9))
+        k = min(max(k, self.offset), L - 1)
+        g = float(c.gripper[k]) if c.gripper is not None else 0.0
+        sp = Setpoint(np.asarray(c.waypoints[k], dtype=float), None, None, g, k, self.chunk_id)
+        self.last_setpoint = sp
+        return sp
+
+
+class ActionFF(Executor):
+    """Action commands at k x the rate (the controller is the teleoperation one)."""
+
+    uses_states = False
+
+
+class StateFF(Executor):
+    """Desired states as absolute joint targets at k x the rate."""
+
+
+class ActionFFAsync(ActionFF):
+    asynchronous = True
+
+
+class Race(Executor):
+    """Desired states, each chunk retimed (TOPP-RA) from the reference state at take-over; the plan
+    is sampled at the control rate. Optional Best-of-N over the chunk's candidates."""
+
+    def __init__(self, dt: float, robot, asynchronous: bool = False, best_of: str | None = "smoothness",
+                 use_topp: bool = True, gridpoints: int | None = None):
+        super().__init__(dt, 1.0)
+        self.robot = robot
+        self.asynchronous = asynchronous
+        self.best_of = best_of
+        self.use_topp = use_topp
+        self.gridpoints = gridpoints
+        self.plan = None
+        self.plan_offset = 0
+        self.replan_at: float | None = None
+        self.selected: int | None = None
+
+    def _reference(self, t, q, qd):
+        if self.plan is not None:
+            qr, qdr, _ = self.plan.sample(np.array([t - self.t_start]))
+            if t - self.t_start < self.plan.duration:
+                return qr[0], qdr[0]
+            return qr[0], np.zeros_like(qr[0])
+        return np.asarray(q, float), np.asarray(qd, float)
+
+    def _retime(self, waypoints, q_ref, qd_ref):
+        from racecli.core import retime_chunk
+        from racecli.core.retime import nominal_plan
+
+        if not self.use_topp:
+            return nominal_plan(self.robot, waypoints, q_ref, qd_ref, self.dt, "w/o TOPP: nominal rate")
+        return retime_chunk(self.robot, waypoints, q_ref, qd_ref, self.dt, self.gridpoints)
+
+    def on_chunk(self, chunk: Chunk, q, qd) -> None:
+        from racecli.core import best_of_n
+
+        t = chunk.t_ready
+        q_ref, qd_ref = self._reference(t, q, qd)
+        self.selected = None
+        if self.best_of and chunk.candidates is not None and len(chunk.candidates) > 1:
+            sr = best_of_n(self.robot, chunk.candidates, q_ref, qd_ref, self.dt, objective=self.best_of)
+            self.selected = sr.index
+            wps = chunk.candidates[sr.index]
+            grip = chunk.gripper_candidates[sr.index] if chunk.gripper_candidates is not None else chunk.gripper
+            chunk = Chunk(wps, grip, chunk.t_obs, chunk.t_ready, chunk.candidates, chunk.gripper_candidates)
+        self.chunk_id += 1
+        self.chunk = chunk
+        L = len(chunk.waypoints)
+        # stale waypoints: those the reference passed during inference (time-based at the plan's pace)
+        pace = self.plan.speedup if (self.plan is not None and self.plan.ok) else 1.0
+        n = int(np.floor((chunk.t_ready - chunk.t_obs) * pace / self.dt + 1e-9)) if self.asynchronous else 0
+        self.plan_offset = min(n, L - 1)
+        self.plan = self._retime(chunk.waypoints[self.plan_offset :], q_ref, qd_ref)
+        self.t_start = t
+        self.plans.append((self.chunk_id, t, self.plan))
+        self.replan_at = t + self.dt if not self.plan.ok else None
+
+    def remaining(self, t: float) -> float:
+        if self.plan is None:
+            return 0.0
+        return max(0.0, self.t_start + self.plan.duration - t)
+
+    def wants_inference(self, t: float, pending: bool) -> bool:
+        if pending:
+            return False
+        if self.asynchronous:
+            return True
+        # fallback: replan after the next waypoint (paper §3.2)
+        if self.replan_at is not None and t >= self.replan_at - 1e-9:
+            return True
+        return self.remaining(t) <= 1e-9
+
+    def setpoint(self, t: float, q, qd) -> Setpoint:
+        if self.plan is None:
+            raise InputError("setpoint() before the first chunk")
+        tau = t - self.t_start
+        qs, qds, qdds = self.plan.sample(np.array([tau]))
+        moving = tau < self.plan.duration
+        # index of the waypoint being approached, at the plan's progress
+        s, _, _ = self.plan.timing.evaluate(np.array([tau]))
+        k = self.plan_offset + min(int(np.floor(float(s[0]) / self.dt + 1e-9)), len(self.plan.path.waypoints) - 1)
+        g = float(self.chunk.gripper[min(k, len(self.chunk.waypoints) - 1)]) if self.chunk.gripper is not None else 0.0
+        zero = np.zeros_like(qs[0])
+        sp = Setpoint(qs[0], qds[0] if moving else zero, qdds[0] if moving else zero, g, k, self.chunk_id)
+        self.last_setpoint = sp
+        return sp
+
+
+EXECUTORS = ("action-ff", "state-ff", "action-ff-async", "race", "race-async")
+
+
+def parse_method(spec: str) -> tuple[str, float]:
+    """'state-ff@2' -> ('state-ff', 2.0); 'race' -> ('race', 1.0)."""
+    name, _, rate = spec.partition("@")
+    name = name.strip()
+    if name not in EXECUTORS:
+        raise UnknownNameError("method", name, EXECUTORS)
+    try:
+        k = float(rate.rstrip("x")) if rate else 1.0
+    except ValueError:
+        raise InputError(f"method {spec!r}: the rate after @ must be a number (e.g. state-ff@2)") from None
+    if name.startswith("race") and rate:
+        raise InputError(f"method {spec!r}: race sets its own rate; write 'race' or 'race-async'")
+    return name, k
+
+
+def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoothness", use_topp: bool = True) -> Executor:
+    name, k = parse_method(spec)
+    if name == "action-ff":
+        return ActionFF(dt, k)
+    if name == "action-ff-async":
+        return ActionFFAsync(dt, k)
+    if name == "state-ff":
+        return StateFF(dt, k)
+    if robot is None:
+        raise InputError(f"{name} needs a robot profile for retiming")
+    return Race(dt, robot, asynchronous=name == "race-async", best_of=best_of if name == "race-async" else None,
+                use_topp=use_topp)

@@ -1,0 +1,172 @@
+"""One simulated episode: a policy, an executor (racecli.runtime), robosuite, simulation time.
+
+Inference delay is simulated in simulation time: a chunk inferred from the observation at t_obs
+becomes available at t_obs + delay, whatever this machine's speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from racecli.sim.robosuite_env import make_env, reset_env
+
+STATE_CONTROL_HZ = 100  # RACE samples its plan at this rate
+KP = 1000.0  # joint position gains (fixed impedance, critically damped)
+
+
+@dataclass
+class EpisodeResult:
+    method: str
+    episode: int
+    seed: int
+    success: bool
+    duration: float
+    joint_error_sum: float = 0.0
+    joint_error_n: int = 0
+    chunk_error_sum: dict = field(default_factory=dict)
+    chunk_error_n: dict = field(default_factory=dict)
+    smoothness: list = field(default_factory=list)
+    controllability: list = field(default_factory=list)
+    consistency: list = field(default_factory=list)
+    plans: int = 0
+    fallbacks: int = 0
+    inference_calls: int = 0
+
+
+def joint_position_kwargs(base: dict, control_hz: float) -> dict:
+    import copy
+
+    kw = copy.deepcopy(base)
+    right = kw["controller_configs"]["body_parts"]["right"]
+    right.update({"type": "JOINT_POSITION", "input_type": "absolute", "kp": KP, "damping_ratio": 1.0,
+                  "impedance_mode": "fixed", "interpolation": None, "input_max": 1, "input_min": -1,
+                  "output_max": 0.05, "output_min": -0.05, "kp_limits": [0, 100000], "damping_ratio_limits": [0, 10],
+                  "qpos_limits": None, "ramp_ratio": 0.2})
+    kw["control_freq"] = control_hz
+    return kw
+
+
+def osc_kwargs(base: dict, control_hz: float) -> dict:
+    import copy
+
+    kw = copy.deepcopy(base)
+    kw["control_freq"] = control_hz
+    return kw
+
+
+def policy_obs(o) -> dict:
+    return {"observation.state": np.concatenate([o["robot0_joint_pos"], o["robot0_gripper_qpos"]]),
+            "observation.environment_state": np.asarray(o["object-state"])}
+
+
+def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, episode: int, seed: int,
+                delay: float = 0.0, n_candidates: int = 8, horizon_s: float = 10.0, dt: float = 0.05,
+                use_tts: bool = True, use_topp: bool = True, log=None, env_cache: dict | None = None) -> EpisodeResult:
+    from racecli.core import consistency as consistency_metric
+    from racecli.core import smoothness as smoothness_metric
+    from racecli.runtime.executors import Chunk, make_executor, parse_method
+
+    name, rate = parse_method(spec)
+    states = name != "action-ff" and name != "action-ff-async"
+    hz = STATE_CONTROL_HZ if name.startswith("race") else 20.0 * rate
+    key = (name.startswith("race") or states, hz)
+    env_cache = env_cache if env_cache is not None else {}
+    if key not in env_cache:
+        kw = joint_position_kwargs(env_kwargs_base, hz) if states else osc_kwargs(env_kwargs_base, hz)
+        env_cache[key] = make_env(task, kw)
+    env = env_cache[key]
+    ex = make_executor(spec, dt, robot=robot, best_of="smoothness" if use_tts else None, use_topp=use_topp)
+    obs = reset_env(env, seed)
+    sampler.reset()
+    if getattr(sampler, "reseed", None):
+        sampler.reseed(seed)
+    h = 1.0 / hz
+    t = 0.0
+    res = EpisodeResult(spec, episode, seed, False, horizon_s)
+    history = [(0.0, policy_obs(obs))]
+    pending: Chunk | None = None
+    prev_chunk: Chunk | None = None
+    kd = 2.0 * np.sqrt(KP)
+    T_a = None
+    if log is not None:
+        log.episode(episode, "start", 0.0)
+    steps = int(round(horizon_s * hz))
+    for _ in range(steps):
+        q = np.array(obs["robot0_joint_pos"])
+        qd = np.array(obs["robot0_joint_vel"])
+        if ex.wants_inference(t, pending is not None):
+            pace = rate if not name.startswith("race") else (ex.plan.speedup if getattr(ex, "plan", None) is not None and ex.plan.ok else 1.0)
+            t_prev = t - dt / max(pace, 1e-6)
+            prev = min(history, key=lambda p: abs(p[0] - t_prev))[1]
+            sampler.set_history([prev, history[-1][1]])
+            n = n_candidates if (name == "race-async" and use_tts and sampler.stochastic) else 1
+            raw = sampler.sample_chunks(None, n)  # (n, horizon, dim)
+            res.inference_calls += 1
+            start = sampler.n_obs - 1
+            T_a = sampler.n_action_steps
+            acts = raw[:, start : start + T_a]
+            nq = robot.nq
+            wps = acts[0, :, :nq] if states else acts[0]
+            grip = acts[0, :, -1]
+            cands = acts[:, :, :nq] if n > 1 else None
+            pending = Chunk(wps, grip, t, t + delay, cands, acts[:, :, -1] if n > 1 else None)
+            if log is not None:
+                log.chunk(res.inference_calls - 1, t, t + delay, dt / (1 if name.startswith("race") else rate), q, qd,
+                          wps if states else np.zeros((T_a, nq)), gripper=grip, n_candidates=n)
+        if pending is not None and t >= pending.t_ready - 1e-9:
+            ex.on_chunk(pending, q, qd)
+            chunk = ex.chunk
+            if states:
+                q_ref = ex.plans[-1][2].path.q0 if ex.plans else q
+                qd_ref = ex.plans[-1][2].path.qd0 if ex.plans else qd
+                res.smoothness.append(smoothness_metric(chunk.waypoints, q_ref, qd_ref, dt))
+            if name.startswith("race"):
+                plan = ex.plans[-1][2]
+                res.plans += 1
+                res.fallbacks += not plan.ok
+                res.controllability.append(plan.k0_size)
+                if log is not None:
+                    log.plan(ex.chunk_id, t, plan, hz=50)
+            if prev_chunk is not None and name.endswith("async") and states:
+                s_idx = int(np.floor((pending.t_obs - prev_chunk.t_ready) / dt + 1e-9))
+                s_idx = min(max(s_idx, 0), len(prev_chunk.waypoints))
+                overlap = min(len(chunk.waypoints), len(prev_chunk.waypoints) - s_idx)
+                N = max(1, min(overlap, int(round(delay / dt)) or 1))
+                if overlap > 0:
+                    res.consistency.append(consistency_metric(chunk.waypoints, prev_chunk.waypoints, s_idx, N))
+            prev_chunk = chunk
+            pending = None
+        if ex.chunk is None:
+            action = np.concatenate([q, [-1.0]]) if states else np.zeros(env.action_dim)
+            sp = None
+        else:
+            sp = ex.setpoint(t, q, qd)
+            if states:
+                target = sp.q
+                if sp.qd is not None:  # velocity and acceleration feed-forward through the position target
+                    target = sp.q + (kd * sp.qd + (sp.qdd if sp.qdd is not None else 0.0)) / KP
+                action = np.concatenate([target, [1.0 if sp.gripper > 0 else -1.0]])
+            else:
+                action = np.asarray(sp.q, dtype=float).copy()
+        if sp is not None and states:
+            e = float(np.linalg.norm(q - sp.q))
+            res.joint_error_sum += e
+            res.joint_error_n += 1
+            res.chunk_error_sum[sp.index] = res.chunk_error_sum.get(sp.index, 0.0) + e
+            res.chunk_error_n[sp.index] = res.chunk_error_n.get(sp.index, 0) + 1
+        if log is not None:
+            log.joint_state(t, q, qd, q_des=sp.q if (sp is not None and states) else None, gripper=float(obs["robot0_gripper_qpos"][0]))
+        obs, _, _, _ = env.step(action)
+        t = round(t + h, 9)
+        history.append((t, policy_obs(obs)))
+        if len(history) > 200:
+            history = history[-200:]
+        if env._check_success():
+            res.success = True
+            res.duration = t
+            break
+    if log is not None:
+        log.episode(episode, "end", t, success=res.success)
+    return res

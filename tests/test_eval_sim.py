@@ -1,0 +1,64 @@
+"""race eval sim: results.json / episodes.csv / logs, determinism across runs and worker counts."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from racecli.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def tiny_policy(tmp_path_factory):
+    d = tmp_path_factory.mktemp("evsim")
+    raw, rel, pol = d / "lift.hdf5", d / "lift_states.hdf5", d / "policy"
+    assert runner.invoke(app, ["demos", "generate", "--task", "Lift", "--n", "2", "--seed", "5", "--out", str(raw)]).exit_code == 0
+    assert runner.invoke(app, ["relabel", str(raw), str(rel)]).exit_code == 0
+    r = runner.invoke(app, ["finetune", str(rel), "--out", str(pol), "--steps", "5", "--batch-size", "8"])
+    assert r.exit_code == 0, r.output
+    return raw, pol
+
+
+def _run(pol, raw, out, *extra):
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift",
+                            "--methods", "state-ff@2,race-async", "--episodes", "2", "--horizon", "1.0",
+                            "--delay", "0.1", "--n-candidates", "3", "--out", str(out), "--json", *extra])
+    assert r.exit_code == 0, r.output
+    return json.loads((out / "results.json").read_text())
+
+
+def test_eval_sim_outputs_and_determinism(tiny_policy, tmp_path):
+    raw, pol = tiny_policy
+    a = _run(pol, raw, tmp_path / "a")
+    assert a["schema_version"] == 1 and a["kind"] == "race.eval.sim" and a["task"] == "Lift"
+    pts = {p["method"]: p for p in a["points"]}
+    assert set(pts) == {"state-ff", "race-async"} and pts["state-ff"]["rate"] == 2.0
+    for p in a["points"]:
+        assert p["episodes"] == 2 and 0 <= p["sr"] <= 1 and p["inference_calls"] >= 1
+        assert p["joint_error"] is not None and p["joint_error"] >= 0
+    assert pts["race-async"]["controllability"] is not None and pts["race-async"]["fallback_rate"] is not None
+    rows = (tmp_path / "a" / "episodes.csv").read_text().splitlines()
+    assert rows[0].startswith("method,episode,seed,success") and len(rows) == 5
+    logs = sorted((tmp_path / "a" / "logs").glob("*.mcap"))
+    assert len(logs) == 4
+    r = runner.invoke(app, ["eval", "log", str(logs[0]), "--robot", "robosuite_panda", "--json"])
+    assert r.exit_code == 0, r.output
+    b = _run(pol, raw, tmp_path / "b")
+    c = _run(pol, raw, tmp_path / "c", "--workers", "2")
+    assert a["points"] == b["points"] == c["points"]
+
+
+def test_eval_sim_bad_inputs(tiny_policy, tmp_path):
+    raw, pol = tiny_policy
+
+    def err(args, *needles):
+        r = runner.invoke(app, ["eval", "sim", *args, "--out", str(tmp_path / "x")])
+        assert r.exit_code == 2, r.output
+        line = r.stderr.strip().splitlines()
+        assert len(line) == 1 and all(n in line[0] for n in needles), r.stderr
+
+    err(["--policy", str(pol), "--methods", "action-ff@2"], "--command-policy")
+    err(["--policy", str(pol), "--methods", "warp@9"], "unknown method", "race")
+    err(["--policy", str(pol), "--task", "Juggle", "--dataset", str(raw)], "unknown task", "Lift")
