@@ -83,7 +83,7 @@ def test_tiny_pipeline_runs_skips_and_forces(tiny):
     (('n = 2', 'n = 2\ncolour = "red"'), "unknown keys"),
     (('in = { log = "run.mcap" }', 'in = { log = "missing.mcap" }'), "does not exist"),
     (('in = { dataset = "@relabel" }', 'in = { dataset = "@nothing" }'), "names no earlier stage"),
-    (('type = "relabel"', 'type = "finetune"'), "not available"),
+    (('in = { dataset = "@relabel" }', 'in = { dataset = "@relabel", policy = "x" }'), "unknown ['policy']"),
 ])
 def test_bad_pipelines_fail_before_running(tiny, edit, needle):
     p = tiny / "p.toml"

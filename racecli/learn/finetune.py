@@ -84,6 +84,24 @@ def save_checkpoint(dirpath: Path, policy, pre, post, optimizer=None, scheduler=
     os.replace(tmp, dirpath)
 
 
+def train_step(policy, batch, optimizer, scheduler, clip: float):
+    """One update, as lerobot's ``update_policy`` (without accelerate): forward, backward, clip,
+    optimizer and scheduler steps, then the policy's own ``update`` hook if it has one."""
+    import torch
+
+    loss, _ = policy.forward(batch)
+    loss.backward()
+    if clip > 0:
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), clip)
+    optimizer.step()
+    optimizer.zero_grad()
+    if scheduler is not None:
+        scheduler.step()
+    if hasattr(policy, "update"):
+        policy.update()
+    return loss
+
+
 def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps: int = 1000, batch_size: int = 32,
              preset_name: str = "cpu-small", seed: int = 0, save_every: int = 0, resume: bool = False,
              overwrite: bool = False, progress=None, lr: float | None = None) -> FinetuneReport:
@@ -199,14 +217,7 @@ def _train(dataset, policy_type, target, out, from_ckpt, steps, batch_size, pres
     try:
         while step < steps:
             ts = time.perf_counter()
-            batch = pre(next(it))
-            loss, _ = policy.forward(batch)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), clip)
-            optimizer.step()
-            optimizer.zero_grad()
-            if scheduler is not None:
-                scheduler.step()
+            loss = train_step(policy, pre(next(it)), optimizer, scheduler, clip)
             step += 1
             step_times.append(time.perf_counter() - ts)
             loss_v = float(loss.item())

@@ -87,9 +87,9 @@ def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
         if not isinstance(ins, dict):
             raise FileFormatError(f"{where}: 'in' must be a table of named inputs ({', '.join(spec.inputs) or 'none'})")
         missing = [i for i in spec.inputs if i not in ins]
-        extra = [i for i in ins if i not in spec.inputs]
+        extra = [i for i in ins if i not in spec.inputs and i not in spec.optional]
         if missing or extra:
-            raise FileFormatError(f"{where}: inputs must be {list(spec.inputs)}; missing {missing}, unknown {extra}")
+            raise FileFormatError(f"{where}: inputs must be {list(spec.inputs)} (optional {list(spec.optional)}); missing {missing}, unknown {extra}")
         opts = {k: v for k, v in st.items() if k not in STAGE_KEYS}
         unknown = [k for k in opts if k not in spec.options]
         if unknown:

@@ -15,6 +15,7 @@ class StageType:
     options: dict  # option -> default
     run: Callable
     output_is_dir: bool = False
+    optional: tuple[str, ...] = ()  # optional input keys
 
 
 def _demos(inp, out, o):
@@ -81,6 +82,23 @@ def _report(inp, out, o):
     return {"rows": len(key_rows(inputs))}
 
 
+def _finetune(inp, out, o):
+    from racecli.learn.finetune import finetune
+
+    rep = finetune(inp["dataset"], o["policy"], o["target"], out, inp.get("from"), int(o["steps"]), int(o["batch_size"]),
+                   o["preset"], int(o["seed"]), overwrite=True)
+    return rep.as_dict()
+
+
+def _eval_sim(inp, out, o):
+    from racecli.sim.evaluate import evaluate
+
+    doc = evaluate(o["task"], list(o["methods"]), int(o["episodes"]), out, inp.get("policy"), inp.get("command_policy"),
+                   float(o["delay"]), int(o["seed"]), int(o["workers"]), int(o["n_candidates"]), float(o["horizon"]),
+                   inp.get("dataset"), use_tts=bool(o["tts"]), use_topp=bool(o["topp"]), overwrite=True, logs=bool(o["logs"]))
+    return {p["method"] + "@" + str(p["rate"]): p["sr"] for p in doc["points"]}
+
+
 STAGE_TYPES: dict[str, StageType] = {
     "demos": StageType("demos", (), {"task": "Lift", "n": 20, "seed": 0}, _demos),
     "relabel": StageType("relabel", ("dataset",), {"gripper": "command", "space": "joint", "state_keys": []}, _relabel),
@@ -89,7 +107,13 @@ STAGE_TYPES: dict[str, StageType] = {
                                                      "discard": "elapsed"}, _retime_log),
     "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log),
     "report": StageType("report", ("results",), {"title": "race report"}, _report),
+    "finetune": StageType("finetune", ("dataset",), {"policy": "diffusion", "target": "state", "steps": 1000,
+                                                     "batch_size": 32, "preset": "cpu-small", "seed": 0}, _finetune,
+                          output_is_dir=True, optional=("from",)),
+    "eval_sim": StageType("eval_sim", ("dataset",), {"task": "Lift", "methods": ["state-ff@1", "race"], "episodes": 50,
+                                                     "delay": 0.0, "seed": 0, "workers": 1, "n_candidates": 8,
+                                                     "horizon": 10.0, "logs": True, "tts": True, "topp": True}, _eval_sim, output_is_dir=True,
+                          optional=("policy", "command_policy")),
 }
-# Stages of the later issues (training and simulated evaluation) are named so that a pipeline using
-# them fails with a clear message rather than "unknown stage".
-PLANNED = {"finetune": "race finetune", "eval_sim": "race eval sim"}
+# Stage types named here exist in the design but not in this version (a clear message, not "unknown").
+PLANNED: dict[str, str] = {}

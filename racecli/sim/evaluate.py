@@ -110,6 +110,9 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
         cfg = Path(policy or command_policy) / "race_config.json"
         if cfg.is_file():
             dataset = json.loads(cfg.read_text()).get("dataset")
+    if dataset is not None and Path(dataset).is_dir():  # a LeRobot dataset converted from robomimic: use the source
+        info = json.loads((Path(dataset) / "meta" / "info.json").read_text()) if (Path(dataset) / "meta" / "info.json").is_file() else {}
+        dataset = info.get("race", {}).get("source", dataset)
     if dataset is None or not str(dataset).endswith((".hdf5", ".h5")):
         raise InputError("give --dataset DEMOS.hdf5 to measure the demonstrations' mean duration (for SOD)")
     demo_duration = demo_duration_of(dataset)
