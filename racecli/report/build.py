@@ -115,6 +115,19 @@ def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None
                      + _img(figures.joint_errors(allpts), "joint error per method and by index within a chunk"))
         parts.append("<h2 id='quality'>Smoothness, controllability, consistency (Fig. 9b)</h2>"
                      + _img(figures.quality_metrics(allpts), "smoothness, controllability and consistency per method"))
+        variants = defaultdict(dict)  # task -> variant -> point (from runs with --no-tts / --no-topp)
+        for _, doc in inputs.eval_sim:
+            cfg = doc.get("config", {})
+            tts, topp = cfg.get("use_tts", True), cfg.get("use_topp", True)
+            name = "RACE" if tts and topp else "w/o TTS" if topp else "w/o TOPP" if tts else "w/o TOPP, TTS"
+            for p in doc["points"]:
+                if p["method"] == "race-async":
+                    variants[doc.get("task", "")][name] = p
+        for task, vs in variants.items():
+            if len(vs) > 1:
+                order = [v for v in ("RACE", "w/o TTS", "w/o TOPP", "w/o TOPP, TTS") if v in vs]
+                parts.append(f"<h2 id='ablation'>Ablation ({html.escape(task)}, Table 2)</h2>"
+                             + _table(["variant", "SR", "SOD"], [[v, f"{vs[v]['sr']:.2f} ± {vs[v].get('sr_se') or 0:.2f}", _fmt(vs[v].get("sod"))] for v in order]))
         for path, doc in inputs.eval_sim:
             if doc.get("ablation"):
                 ab = doc["ablation"]
