@@ -46,3 +46,13 @@ def smooth_chunk(rng, robot_name, L=16, dt=0.05, speed=0.3, accel=0.5, wiggle=0.
     w = q0 + v * tt + 0.5 * a * tt**2 + amp * (np.sin(2 * np.pi * f * tt) - 2 * np.pi * f * tt * (1 if at_rest else 0))
     qd0 = np.zeros(n) if at_rest else v + amp * 2 * np.pi * f + rng.normal(0, misalign, n) * (misalign > 0)
     return w, q0, qd0, dt
+
+
+def assert_one_line_error(result, *needles):
+    """A CLI failure the brief's way: exit code 2, one line on stderr naming what went wrong, no traceback."""
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.output
+    for n in needles:
+        assert n in lines[0], lines[0]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import smooth_chunk
+from conftest import assert_one_line_error, smooth_chunk
 from racecli.cli import app
 
 runner = CliRunner()
@@ -23,13 +23,6 @@ def _chunk_file(tmp_path, name="chunk.json", **over):
     return p
 
 
-def _one_line_error(result, *needles):
-    assert result.exit_code == 2, (result.exit_code, result.output)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert "Traceback" not in result.output
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 def test_version_and_help():
@@ -54,7 +47,7 @@ def test_robots_list_and_show_json():
     doc = json.loads(r.stdout)
     assert doc["schema_version"] == 1 and doc["robot"]["nq"] == 6
     assert doc["robot"]["joints"][0]["name"] == "shoulder_pan_joint"
-    _one_line_error(runner.invoke(app, ["robots", "show", "kuka"]), "unknown robot 'kuka'", "panda")
+    assert_one_line_error(runner.invoke(app, ["robots", "show", "kuka"]), "unknown robot 'kuka'", "panda")
 
 
 def test_retime_json_and_npz(tmp_path):
@@ -82,7 +75,7 @@ def test_retime_existing_out_needs_overwrite(tmp_path):
     chunk = _chunk_file(tmp_path)
     out = tmp_path / "traj.npz"
     out.write_bytes(b"keep me")
-    _one_line_error(runner.invoke(app, ["retime", str(chunk), "--robot", "panda", "--out", str(out)]), "--overwrite")
+    assert_one_line_error(runner.invoke(app, ["retime", str(chunk), "--robot", "panda", "--out", str(out)]), "--overwrite")
     assert out.read_bytes() == b"keep me"
     r = runner.invoke(app, ["retime", str(chunk), "--robot", "panda", "--out", str(out), "--overwrite"])
     assert r.exit_code == 0 and out.read_bytes() != b"keep me"
@@ -92,20 +85,20 @@ def test_retime_existing_out_needs_overwrite(tmp_path):
 def test_retime_bad_inputs(tmp_path):
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", L=16)
     wrong = _chunk_file(tmp_path, "wrong.json", waypoints=w[:, :6].tolist())
-    _one_line_error(runner.invoke(app, ["retime", str(wrong), "--robot", "panda"]), "waypoints", "(L >= 1, 7)", "(16, 6)")
+    assert_one_line_error(runner.invoke(app, ["retime", str(wrong), "--robot", "panda"]), "waypoints", "(L >= 1, 7)", "(16, 6)")
     nan = tmp_path / "nan.json"
     nan.write_text(_chunk_file(tmp_path).read_text().replace(str(w[2][3]), "NaN", 1))
-    _one_line_error(runner.invoke(app, ["retime", str(nan), "--robot", "panda"]), "finite")
-    _one_line_error(runner.invoke(app, ["retime", str(_chunk_file(tmp_path)), "--robot", "fr3"]), "unknown robot", "panda")
+    assert_one_line_error(runner.invoke(app, ["retime", str(nan), "--robot", "panda"]), "finite")
+    assert_one_line_error(runner.invoke(app, ["retime", str(_chunk_file(tmp_path)), "--robot", "fr3"]), "unknown robot", "panda")
     bad = tmp_path / "bad.json"
     bad.write_text('{"q0": [0, 0')
-    _one_line_error(runner.invoke(app, ["retime", str(bad), "--robot", "panda"]), "not valid JSON")
+    assert_one_line_error(runner.invoke(app, ["retime", str(bad), "--robot", "panda"]), "not valid JSON")
     missing = tmp_path / "missing.json"
     missing.write_text(json.dumps({"q0": [0] * 7, "dt": 0.05}))
-    _one_line_error(runner.invoke(app, ["retime", str(missing), "--robot", "panda"]), "missing keys", "qd0", "waypoints")
-    _one_line_error(runner.invoke(app, ["retime", str(tmp_path / "nope.json"), "--robot", "panda"]), "not found")
+    assert_one_line_error(runner.invoke(app, ["retime", str(missing), "--robot", "panda"]), "missing keys", "qd0", "waypoints")
+    assert_one_line_error(runner.invoke(app, ["retime", str(tmp_path / "nope.json"), "--robot", "panda"]), "not found")
     neg = _chunk_file(tmp_path, "neg.json", dt=-0.05)
-    _one_line_error(runner.invoke(app, ["retime", str(neg), "--robot", "panda"]), "dt")
+    assert_one_line_error(runner.invoke(app, ["retime", str(neg), "--robot", "panda"]), "dt")
 
 
 def test_debug_env_shows_traceback(tmp_path, monkeypatch):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from conftest import assert_one_line_error
 from racecli.cli import app
 
 runner = CliRunner()
@@ -26,12 +27,6 @@ def _sha(p):
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def _err(result, *needles):
-    assert result.exit_code == 2, (result.exit_code, result.output)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -174,7 +169,7 @@ def test_relabel_bad_inputs(demos, tmp_path):
 
     def check(src, *needles, args=()):
         before = _sha(src) if src.exists() else None
-        _err(runner.invoke(app, ["relabel", str(src), str(out), *args]), *needles)
+        assert_one_line_error(runner.invoke(app, ["relabel", str(src), str(out), *args]), *needles)
         assert not out.exists() and not list(tmp_path.glob(".out.hdf5*"))
         if before:
             assert _sha(src) == before
@@ -204,11 +199,11 @@ def test_relabel_bad_inputs(demos, tmp_path):
     check(_copy_with(demos, tmp_path, "empty.hdf5", empty), "empty")
     check(tmp_path / "missing.hdf5", "not found")
     out.write_bytes(b"keep")
-    _err(runner.invoke(app, ["relabel", str(demos), str(out)]), "--overwrite")
+    assert_one_line_error(runner.invoke(app, ["relabel", str(demos), str(out)]), "--overwrite")
     assert out.read_bytes() == b"keep"
     out.unlink()
-    _err(runner.invoke(app, ["relabel", str(demos), str(out), "--gripper", "open"]), "gripper mode", "command")
-    _err(runner.invoke(app, ["convert", str(demos), str(tmp_path / "x"), "--to", "rlds"]), "lerobot")
+    assert_one_line_error(runner.invoke(app, ["relabel", str(demos), str(out), "--gripper", "open"]), "gripper mode", "command")
+    assert_one_line_error(runner.invoke(app, ["convert", str(demos), str(tmp_path / "x"), "--to", "rlds"]), "lerobot")
 
 
 def test_killed_relabel_leaves_no_output_and_rerun_succeeds(demos, tmp_path):

@@ -9,7 +9,7 @@ import pytest
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from conftest import HOME
+from conftest import assert_one_line_error, HOME
 from racecli.cli import app
 from racecli.io.race_log import SCHEMAS, RaceLogWriter
 from racecli.logs.synthetic import synthesize_run
@@ -28,12 +28,6 @@ def _sha(p):
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def _one_line_error(result, *needles):
-    assert result.exit_code == 2, (result.exit_code, result.output)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 def test_writer_messages_validate_against_their_schemas(run_log):
@@ -90,7 +84,7 @@ def test_retime_log_writes_plans_and_copies_channels(run_log, tmp_path):
     assert topics["/race/plan"] == s["chunks"] and topics["/race/plan_logged"] == s["chunks"]
     assert topics["/race/joint_state"] > 50
     # an existing OUT is kept without --overwrite
-    _one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--out", str(out)]), "--overwrite")
+    assert_one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--out", str(out)]), "--overwrite")
 
 
 def test_sweep_and_best_of(run_log):
@@ -99,8 +93,8 @@ def test_sweep_and_best_of(run_log):
     a, b = json.loads(r.stdout)["settings"]
     assert a["setting"] == "margin=0.5" and b["setting"] == "margin=1"
     assert a["retimed_total_s"] >= b["retimed_total_s"]
-    _one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--sweep", "gain=1,2"]), "--sweep")
-    _one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--best-of", "speed"]), "smoothness")
+    assert_one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--sweep", "gain=1,2"]), "--sweep")
+    assert_one_line_error(runner.invoke(app, ["retime-log", str(run_log), "--robot", "panda", "--best-of", "speed"]), "smoothness")
 
 
 def test_eval_log_metrics(run_log):
@@ -120,7 +114,7 @@ def test_truncated_log(run_log, tmp_path):
     cut.write_bytes(data[: int(len(data) * 0.6)])
     out = tmp_path / "o.mcap"
     r = runner.invoke(app, ["retime-log", str(cut), "--robot", "panda", "--out", str(out)])
-    _one_line_error(r, "truncated", "messages", "--recover")
+    assert_one_line_error(r, "truncated", "messages", "--recover")
     assert not out.exists() and not list(tmp_path.glob(".o.mcap*"))
     r = runner.invoke(app, ["retime-log", str(cut), "--robot", "panda", "--recover", "--json"])
     assert r.exit_code == 0, r.output
@@ -137,7 +131,7 @@ def _write(tmp_path, name, fn, robots):
 
 def _bad(args, out, *needles):
     r = runner.invoke(app, [*args, "--out", str(out)])
-    _one_line_error(r, *needles)
+    assert_one_line_error(r, *needles)
     assert not out.exists() and not list(out.parent.glob(f".{out.name}*"))
 
 
@@ -170,7 +164,7 @@ def test_bad_logs(tmp_path, robots):
     garbage = tmp_path / "garbage.mcap"
     garbage.write_bytes(b"not an mcap file at all")
     _bad(["retime-log", str(garbage), "--robot", "panda"], out, "MCAP")
-    _one_line_error(runner.invoke(app, ["eval", "log", str(tmp_path / "missing.mcap"), "--robot", "panda"]), "not found")
+    assert_one_line_error(runner.invoke(app, ["eval", "log", str(tmp_path / "missing.mcap"), "--robot", "panda"]), "not found")
 
 
 JOINT_STATE_DEF = """std_msgs/Header header
@@ -256,7 +250,7 @@ def test_ros2_log(tmp_path, robots):
     assert {"/joint_states", "/policy/chunk", "/race/plan"} <= topics
     # a JointState lacking a robot joint is refused with the names it has
     r = runner.invoke(app, ["retime-log", str(p), "--robot", "ur5", "--chunk-topic", "/policy/chunk"])
-    _one_line_error(r, "lacks joints", "shoulder_pan_joint")
+    assert_one_line_error(r, "lacks joints", "shoulder_pan_joint")
 
 
 def test_sigint_closes_the_log(tmp_path):
