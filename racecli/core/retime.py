@@ -320,7 +320,11 @@ def _nominal_timing(path: ChunkPath) -> Timing:
 
 
 def default_gridpoints(n_waypoints: int) -> int:
-    return 3 * n_waypoints + 1
+    return max(3 * n_waypoints + 1, 41)
+
+
+MAX_GRIDPOINTS = 401
+REFINE_ABOVE = 1.02  # an overshoot larger than this is a discretisation effect: refine the grid first
 
 
 # ---------------------------------------------------------------------------- main entry
@@ -367,9 +371,11 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
     scale = np.ones(3)
     k0 = (np.nan, np.nan)
     reason = ""
+    refine = False
     for it in range(CERTIFY_ITERATIONS):
-        if it == CERTIFY_ITERATIONS // 2:  # slow convergence: the overshoot is a discretisation effect, refine
+        if refine or it == CERTIFY_ITERATIONS // 2:  # the overshoot is a discretisation effect: refine
             grid = np.linspace(0.0, nominal, 2 * len(grid) - 1)
+            refine = False
         try:
             K, timing = time_optimal_profile(robot, path, grid, x0, (0.0, 1.0), tuple(scale), backend)
         except ProfileError as exc:
@@ -396,6 +402,9 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
                         scale,
                     )
             return result(STATUS_OK, "", timing, k0, ratios, scale)
+        if over.max() > REFINE_ABOVE and 2 * len(grid) - 1 <= MAX_GRIDPOINTS:
+            refine = True  # a finer grid first; tighten only what remains
+            continue
         # tighten what the solver sees for each exceeded limit and re-solve
         scale = np.where(over > 1.0 + CERTIFY_TOLERANCE, scale / over ** (1 + it / 2) * (1.0 - 2e-3), scale)
     else:

@@ -68,11 +68,13 @@ PROFILES: dict[str, Profile] = {
         description="robosuite's Panda (MJCF via pinocchio), torque limits from its actuators' ctrlrange",
         source="robosuite:panda",
         arm_joints=tuple(f"joint{i}" for i in range(1, 8)),
-        acceleration=PANDA_ACCEL,
-        acceleration_source="Franka Emika Panda datasheet",
+        # the simulator enforces torque limits only: acceleration is bounded by torque, not a datasheet table
+        acceleration=(100.0,) * 7,
+        acceleration_source="robosuite enforces no acceleration limit (torque-bound); 100 rad/s^2 placeholder",
         velocity=PANDA_VEL,
         notes=(
             "robosuite adds the gripper's mass at run time; this model is the arm alone",
+            "acceleration is left to the torque limits, as in the simulator; use 'panda' for the real arm's datasheet table",
             "joint damping (0.1/0.01 N m s/rad in robosuite) is not part of the planned torque",
         ),
     ),
