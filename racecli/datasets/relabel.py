@@ -67,6 +67,17 @@ def _read(group, key: str) -> np.ndarray:
     return out
 
 
+def _replace_actions(group, new: np.ndarray) -> None:
+    """actions -> actions_command, new actions written (h5py's low-level API: no per-call wrappers)."""
+    import h5py
+
+    group.id.move(b"actions", b"actions_command")
+    new = np.ascontiguousarray(new, dtype=np.float64)
+    space = h5py.h5s.create_simple(new.shape)
+    ds = h5py.h5d.create(group.id, b"actions", h5py.h5t.py_create(new.dtype), space)
+    ds.write(h5py.h5s.ALL, h5py.h5s.ALL, new)
+
+
 def _targets(demo, name: str, state_keys, gripper: str, where: str):
     """(new actions (T, d), command actions (T, c))."""
     if "actions" not in demo:
@@ -163,8 +174,7 @@ def relabel_robomimic(in_path, out_path, state_keys=None, gripper: str = "comman
                 for i, name in enumerate(names):
                     g = data[name]
                     new, cmd = _targets(g, name, keys, gripper, where)
-                    g.move("actions", "actions_command")
-                    g.create_dataset("actions", data=new)
+                    _replace_actions(g, new)
                     account(new, cmd)
                     if progress:
                         progress(i + 1, len(names))
