@@ -20,6 +20,34 @@ def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
+@njit(cache=True, fastmath=False, inline="always")
+def _joint_rotation(P, axis, angle):
+    """Rotation of a revolute joint's frame in its parent: placement P times Rot(axis, angle)."""
+    x, y, z = axis[0], axis[1], axis[2]
+    c, s = np.cos(angle), np.sin(angle)
+    C = 1.0 - c
+    j00 = c + x * x * C
+    j01 = x * y * C - z * s
+    j02 = x * z * C + y * s
+    j10 = y * x * C + z * s
+    j11 = c + y * y * C
+    j12 = y * z * C - x * s
+    j20 = z * x * C - y * s
+    j21 = z * y * C + x * s
+    j22 = c + z * z * C
+    return (
+        P[0, 0] * j00 + P[0, 1] * j10 + P[0, 2] * j20,
+        P[0, 0] * j01 + P[0, 1] * j11 + P[0, 2] * j21,
+        P[0, 0] * j02 + P[0, 1] * j12 + P[0, 2] * j22,
+        P[1, 0] * j00 + P[1, 1] * j10 + P[1, 2] * j20,
+        P[1, 0] * j01 + P[1, 1] * j11 + P[1, 2] * j21,
+        P[1, 0] * j02 + P[1, 1] * j12 + P[1, 2] * j22,
+        P[2, 0] * j00 + P[2, 1] * j10 + P[2, 2] * j20,
+        P[2, 0] * j01 + P[2, 1] * j11 + P[2, 2] * j21,
+        P[2, 0] * j02 + P[2, 1] * j12 + P[2, 2] * j22,
+    )
+
+
 @njit(cache=True, fastmath=False)
 def rnea(Rp, pp, axes, mass, com, inertia, gravity, q, qd, qdd, out, W):
     """tau = M(q) qdd + C(q, qd) qd + g(q) for a serial revolute chain (body-frame spatial algebra).
@@ -32,27 +60,7 @@ def rnea(Rp, pp, axes, mass, com, inertia, gravity, q, qd, qdd, out, W):
     pawx = pawy = pawz = 0.0
     for i in range(n):
         x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
-        c, s = np.cos(q[i]), np.sin(q[i])
-        C = 1.0 - c
-        j00 = c + x * x * C
-        j01 = x * y * C - z * s
-        j02 = x * z * C + y * s
-        j10 = y * x * C + z * s
-        j11 = c + y * y * C
-        j12 = y * z * C - x * s
-        j20 = z * x * C - y * s
-        j21 = z * y * C + x * s
-        j22 = c + z * z * C
-        P = Rp[i]
-        r00 = P[0, 0] * j00 + P[0, 1] * j10 + P[0, 2] * j20
-        r01 = P[0, 0] * j01 + P[0, 1] * j11 + P[0, 2] * j21
-        r02 = P[0, 0] * j02 + P[0, 1] * j12 + P[0, 2] * j22
-        r10 = P[1, 0] * j00 + P[1, 1] * j10 + P[1, 2] * j20
-        r11 = P[1, 0] * j01 + P[1, 1] * j11 + P[1, 2] * j21
-        r12 = P[1, 0] * j02 + P[1, 1] * j12 + P[1, 2] * j22
-        r20 = P[2, 0] * j00 + P[2, 1] * j10 + P[2, 2] * j20
-        r21 = P[2, 0] * j01 + P[2, 1] * j11 + P[2, 2] * j21
-        r22 = P[2, 0] * j02 + P[2, 1] * j12 + P[2, 2] * j22
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _joint_rotation(Rp[i], axes[i], q[i])
         W[i, 0], W[i, 1], W[i, 2] = r00, r01, r02
         W[i, 3], W[i, 4], W[i, 5] = r10, r11, r12
         W[i, 6], W[i, 7], W[i, 8] = r20, r21, r22
@@ -141,27 +149,7 @@ def _coeffs_one(Rp, pp, axes, mass, com, inertia, gravity, q, dq, ddq, Ao, Bo, C
     cl_x, cl_y, cl_z = -gravity[0], -gravity[1], -gravity[2]
     for i in range(n):
         x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
-        c, s = np.cos(q[i]), np.sin(q[i])
-        C_ = 1.0 - c
-        j00 = c + x * x * C_
-        j01 = x * y * C_ - z * s
-        j02 = x * z * C_ + y * s
-        j10 = y * x * C_ + z * s
-        j11 = c + y * y * C_
-        j12 = y * z * C_ - x * s
-        j20 = z * x * C_ - y * s
-        j21 = z * y * C_ + x * s
-        j22 = c + z * z * C_
-        P = Rp[i]
-        r00 = P[0, 0] * j00 + P[0, 1] * j10 + P[0, 2] * j20
-        r01 = P[0, 0] * j01 + P[0, 1] * j11 + P[0, 2] * j21
-        r02 = P[0, 0] * j02 + P[0, 1] * j12 + P[0, 2] * j22
-        r10 = P[1, 0] * j00 + P[1, 1] * j10 + P[1, 2] * j20
-        r11 = P[1, 0] * j01 + P[1, 1] * j11 + P[1, 2] * j21
-        r12 = P[1, 0] * j02 + P[1, 1] * j12 + P[1, 2] * j22
-        r20 = P[2, 0] * j00 + P[2, 1] * j10 + P[2, 2] * j20
-        r21 = P[2, 0] * j01 + P[2, 1] * j11 + P[2, 2] * j21
-        r22 = P[2, 0] * j02 + P[2, 1] * j12 + P[2, 2] * j22
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _joint_rotation(Rp[i], axes[i], q[i])
         W[i, 0], W[i, 1], W[i, 2] = r00, r01, r02
         W[i, 3], W[i, 4], W[i, 5] = r10, r11, r12
         W[i, 6], W[i, 7], W[i, 8] = r20, r21, r22
