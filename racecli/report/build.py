@@ -102,13 +102,16 @@ def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None
     rows = key_rows(inputs)
     parts.append("<h2 id='summary'>Summary</h2>" + _table(KEY_HEADERS, [_key_cells(r) for r in rows]))
     if inputs.eval_sim:
-        groups = {doc.get("task", str(path)): doc["points"] for path, doc in inputs.eval_sim}
+        groups: dict = defaultdict(list)  # runs of one task (e.g. with and without delay) share a panel
+        for path, doc in inputs.eval_sim:
+            groups[doc.get("task", str(path))].extend(doc["points"])
+        groups = dict(groups)
         if len(groups) > 1:
             groups["average over tasks"] = _average_over_tasks(inputs)
         parts.append("<h2 id='speed-vs-success'>Speed vs success (paper Fig. 4)</h2>"
                      "<p class='note'>One marker per method and rate; bars: standard error of the success rate; dashed: Pareto front.</p>"
                      + _img(figures.speed_vs_success(groups), "success rate against speedup over demonstration"))
-        multi = len(inputs.eval_sim) > 1
+        multi = len({doc.get("task") for _, doc in inputs.eval_sim}) > 1
         allpts = [{**p, "method": f"{doc.get('task', '?')}: {p['method']}"} if multi else p
                   for _, doc in inputs.eval_sim for p in doc["points"]]
         parts.append("<h2 id='joint-error'>Tracking: joint error and chunk-level error (Fig. 9a)</h2>"

@@ -37,7 +37,8 @@ def pareto_front(points):
 
 def label(p) -> str:
     rate = p.get("rate")
-    return p["method"] if rate is None or p["method"].startswith("race") else f"{p['method']}@{rate:g}x"
+    name = p["method"] if rate is None or p["method"].startswith("race") else f"{p['method']}@{rate:g}x"
+    return name + (f" ({p['delay']:g} s delay)" if p.get("delay") else "")
 
 
 def speed_vs_success(groups: dict) -> bytes:
