@@ -233,5 +233,4 @@ def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoot
         return StateFF(dt, k)
     if robot is None:
         raise InputError(f"{name} needs a robot profile for retiming")
-    return Race(dt, robot, asynchronous=name == "race-async", best_of=best_of if name == "race-async" else None,
-                use_topp=use_topp)
+    return Race(dt, robot, asynchronous=name == "race-async", best_of=best_of, use_topp=use_topp)

@@ -101,7 +101,7 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
             t_prev = t - dt / max(pace, 1e-6)
             prev = min(history, key=lambda p: abs(p[0] - t_prev))[1]
             sampler.set_history([prev, history[-1][1]])
-            n = n_candidates if (name == "race-async" and use_tts and sampler.stochastic) else 1
+            n = n_candidates if (name.startswith("race") and use_tts and sampler.stochastic) else 1
             raw = sampler.sample_chunks(None, n)  # (n, horizon, dim)
             res.inference_calls += 1
             start = sampler.n_obs - 1
