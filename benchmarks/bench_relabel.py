@@ -33,9 +33,27 @@ def build(src: Path, dst: Path, n: int):
 
 
 def plain_copy(src: Path, dst: Path):
+    """HDF5's native object copy of the whole tree (H5Ocopy: no data passes through Python)."""
     with h5py.File(src) as a, h5py.File(dst, "w") as b:
         for k in a.keys():
             a.copy(a[k], b, name=k)
+
+
+def dataset_copy(src: Path, dst: Path):
+    """A plain h5py script: every group, attribute and dataset read and written again."""
+    with h5py.File(src) as a, h5py.File(dst, "w") as b:
+        for k, v in a.attrs.items():
+            b.attrs[k] = v
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                b.create_dataset(name, data=obj[()])
+            else:
+                g = b.require_group(name)
+                for k, v in obj.attrs.items():
+                    g.attrs[k] = v
+
+        a.visititems(visit)
 
 
 def main():
@@ -47,17 +65,22 @@ def main():
         d = Path(d)
         big = d / "big.hdf5"
         build(ROOT / "sample_data" / "lift_ph.hdf5", big, a.demos)
-        t_copy, t_rel = [], []
+        t_copy, t_rel, t_ds = [], [], []
         for r in range(a.reps):
             t = time.perf_counter()
             plain_copy(big, d / f"copy{r}.hdf5")
             t_copy.append(time.perf_counter() - t)
             t = time.perf_counter()
+            dataset_copy(big, d / f"dscopy{r}.hdf5")
+            t_ds.append(time.perf_counter() - t)
+            t = time.perf_counter()
             relabel_robomimic(big, d / f"rel{r}.hdf5")
             t_rel.append(time.perf_counter() - t)
-        c, rl = min(t_copy), min(t_rel)
-        print(f"{a.demos} demos, {big.stat().st_size / 1e6:.1f} MB")
-        print(f"plain h5py copy: {c:.3f} s   race relabel: {rl:.3f} s   ratio relabel/copy = {rl / c:.2f} (best of {a.reps})")
+        c, rl, ds = min(t_copy), min(t_rel), min(t_ds)
+        print(f"{a.demos} demos, {big.stat().st_size / 1e6:.1f} MB (best of {a.reps})")
+        print(f"h5py native tree copy (H5Ocopy): {c:.3f} s   ratio relabel/that = {rl / c:.2f}")
+        print(f"h5py dataset-by-dataset copy:    {ds:.3f} s   ratio relabel/that = {rl / ds:.2f}")
+        print(f"race relabel:                    {rl:.3f} s")
 
 
 if __name__ == "__main__":
