@@ -278,24 +278,23 @@ def time_optimal_profile(robot, path: ChunkPath, grid: np.ndarray, x0: float, te
     Returns (K, Timing); raises ProfileError when the path or the start state is not controllable."""
     chain = _fast_chain(robot, backend)
     if chain is not None:
-        from racecli.core.fast.backend import fast_controllable_sets, fast_forward, fast_problem
+        from racecli.core.fast.backend import fast_profile
 
-        _, prob = fast_problem(robot, chain, path, len(grid), scale)
-        K = fast_controllable_sets(prob, terminal)
-        forward = lambda K, x0: fast_forward(prob, K, x0)  # noqa: E731
+        _, K, xs = fast_profile(robot, chain, path, len(grid), scale, x0, terminal)  # one compiled call
     else:
         try:
             inst = _instance(robot, path, grid, tuple(scale))
             K = controllable_sets(inst, float(terminal[0]), float(terminal[1]))
         except Exception as exc:  # toppra internal failure: a fallback, not a crash
             raise ProfileError(f"toppra failed: {type(exc).__name__}: {exc}") from exc
-        forward = lambda K, x0: forward_pass(inst, K, x0)  # noqa: E731
+        xs = None
     if np.isnan(K).any():
         bad = int(np.flatnonzero(np.isnan(K).any(axis=1)).max())
         raise ProfileError(f"path not controllable: empty controllable set at gridpoint {bad}/{len(grid) - 1}")
     if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
         raise ProfileError(f"start state not controllable: sdot0^2={x0:g} not in K0=[{K[0, 0]:.4g}, {K[0, 1]:.4g}]", K[0])
-    xs = forward(K, x0)
+    if xs is None:
+        xs = forward_pass(inst, K, x0)
     if np.isnan(xs).any():
         raise ProfileError("forward pass failed (numerical)", K[0])
     timing = Timing(s=np.asarray(grid, dtype=float), sd=np.sqrt(np.maximum(xs, 0.0)))

@@ -56,3 +56,28 @@ def fast_dense_ratios(robot, chain, path, grid, sd, samples_per_segment: int):
     coef = np.ascontiguousarray(np.einsum("clk,kn->cln", maps.coef, y_matrix(path)))
     return dense_ratios(chain.args, coef, path.dt, np.asarray(grid, float), np.asarray(sd, float), samples_per_segment,
                         robot.velocity_limit, robot.acceleration_limit, robot.effort_limit)
+
+
+def fast_profile(robot, chain, path, G: int, scale, x0: float, terminal):
+    """(status, K, xs) from one compiled call (see topp.solve_profile for the status codes)."""
+    from racecli.core.fast.topp import solve_profile
+
+    maps = spline_maps(path.n_waypoints, path.dt, G)
+    deltas = _deltas(maps)
+    K = np.empty((G, 2))
+    xs = np.empty(G)
+    status = solve_profile(maps.E0, maps.E1, maps.E2, y_matrix(path), chain.args, robot.velocity_limit * scale[0],
+                           robot.acceleration_limit * scale[1], robot.effort_limit * scale[2], deltas,
+                           float(terminal[0]), float(terminal[1]), float(x0), K, xs)
+    return status, K, xs
+
+
+_DELTAS: dict = {}
+
+
+def _deltas(maps):
+    key = (maps.L, maps.dt, maps.G)
+    d = _DELTAS.get(key)
+    if d is None:
+        d = _DELTAS[key] = np.diff(maps.grid)
+    return d

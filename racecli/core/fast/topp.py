@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from racecli.core.fast.rnea import rnea as rnea_
+from racecli.core.fast.rnea import _coeffs_one, rnea as rnea_  # noqa: F401
 
 A_EPS = 1e-10  # |a| below this: the row bounds x only
 FEAS_TOL = 1e-9
@@ -237,3 +237,58 @@ def dense_ratios(chain_args, coef, dt, grid, sd, M, vlim, alim, tlim):
                 if r > rt:
                     rt = r
     return rv, ra, rt
+
+
+@njit(cache=True)
+def solve_profile(E0, E1, E2, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs):
+    """The whole profile in one compiled call: gridpoint path values (linear maps of Y), torque
+    coefficients (fused RNEA), stage rows, velocity bound, backward and forward passes.
+    Returns 0 (ok), 1 (empty controllable set), 2 (start not controllable), 3 (forward failed)."""
+    G = E0.shape[0]
+    n = Y.shape[1]
+    m = Y.shape[0]
+    qs = np.zeros((G, n))
+    dqs = np.zeros((G, n))
+    ddqs = np.zeros((G, n))
+    for g in range(G):
+        for k in range(m):
+            e0, e1, e2 = E0[g, k], E1[g, k], E2[g, k]
+            for j in range(n):
+                y = Y[k, j]
+                qs[g, j] += e0 * y
+                dqs[g, j] += e1 * y
+                ddqs[g, j] += e2 * y
+    Rp, pp, axes, mass, com, inertia, gravity = chain_args
+    A = np.empty((G, n))
+    B = np.empty((G, n))
+    C = np.empty((G, n))
+    W = np.empty((n, 27))
+    for g in range(G):
+        _coeffs_one(Rp, pp, axes, mass, com, inertia, gravity, qs[g], dqs[g], ddqs[g], A[g], B[g], C[g], W)
+    Ra = np.empty((G, 4 * n))
+    Rb = np.empty((G, 4 * n))
+    Rlo = np.empty((G, 4 * n))
+    Rhi = np.empty((G, 4 * n))
+    _stage_rows(dqs, ddqs, A, B, C, alim, tlim, deltas, Ra, Rb, Rlo, Rhi)
+    xmax = np.empty(G)
+    for g in range(G):
+        best = np.inf
+        for j in range(n):
+            d = abs(dqs[g, j])
+            if d < 1e-8:
+                d = 1e-8
+            r = (vlim[j] / d) ** 2
+            if r < best:
+                best = r
+        xmax[g] = best
+    backward(Ra, Rb, Rlo, Rhi, xmax, deltas, Kend_lo, Kend_hi, K)
+    for g in range(G):
+        if np.isnan(K[g, 0]) or np.isnan(K[g, 1]):
+            return 1
+    if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
+        return 2
+    forward(Ra, Rb, Rlo, Rhi, xmax, deltas, K, x0, xs)
+    for g in range(G):
+        if np.isnan(xs[g]):
+            return 3
+    return 0
