@@ -183,8 +183,24 @@ def stage_rows(dqs, ddqs, A, B, C, alim, tlim, deltas):
     return Ra, Rb, Rlo, Rhi
 
 
+@njit(cache=True)
+def _velocity_xmax(dqs, vlim, out):
+    """Per gridpoint: x <= min_j (v_j / |q'_j|)^2 (|q'| floored at 1e-8, as toppra)."""
+    G, n = dqs.shape
+    for g in range(G):
+        best = np.inf
+        for j in range(n):
+            d = max(abs(dqs[g, j]), 1e-8)
+            r = (vlim[j] / d) ** 2
+            if r < best:
+                best = r
+        out[g] = best
+
+
 def velocity_xmax(dqs, vlim):
-    return np.min((vlim[None, :] / np.maximum(np.abs(dqs), 1e-8)) ** 2, axis=1)
+    out = np.empty(dqs.shape[0])
+    _velocity_xmax(np.ascontiguousarray(dqs), np.ascontiguousarray(vlim, dtype=float), out)
+    return out
 
 
 @njit(cache=True)
@@ -271,16 +287,7 @@ def solve_profile(E0, E1, E2, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, 
     Rhi = np.empty((G, 4 * n))
     _stage_rows(dqs, ddqs, A, B, C, alim, tlim, deltas, Ra, Rb, Rlo, Rhi)
     xmax = np.empty(G)
-    for g in range(G):
-        best = np.inf
-        for j in range(n):
-            d = abs(dqs[g, j])
-            if d < 1e-8:
-                d = 1e-8
-            r = (vlim[j] / d) ** 2
-            if r < best:
-                best = r
-        xmax[g] = best
+    _velocity_xmax(dqs, vlim, xmax)
     backward(Ra, Rb, Rlo, Rhi, xmax, deltas, Kend_lo, Kend_hi, K)
     for g in range(G):
         if np.isnan(K[g, 0]) or np.isnan(K[g, 1]):
