@@ -137,7 +137,7 @@ def report(
 ):
     """A self-contained HTML report with the paper's figures."""
     from racecli.io.atomic import check_output, write_text_atomic
-    from racecli.report.build import KEY_HEADERS, _key_cells, build_html, key_rows
+    from racecli.report.build import KEY_HEADERS, _key_cells, build_html, key_rows, plain
     from racecli.report.build import markdown as to_markdown
     from racecli.report.inputs import collect
 
@@ -151,7 +151,6 @@ def report(
     table = Table(title=title)
     for h in KEY_HEADERS:
         table.add_column(h)
-    plain = lambda v, d=3: "n/a" if v is None else (f"{v:.{d}g}" if isinstance(v, float) else str(v))  # noqa: E731
     for r in key_rows(inputs):
         table.add_row(*_key_cells(r, plain))
     console.print(table)

@@ -15,7 +15,7 @@ from racecli.cli._common import (
 eval_app = typer.Typer(help="Evaluation: simulated rollouts (`race eval sim`) and metrics on run logs (`race eval log`).", no_args_is_help=True)
 
 
-def _progress(total_bytes_hint: float):
+def _progress():
     return Progress(TextColumn("[bold]retiming[/]"), BarColumn(), TextColumn("t={task.completed:.1f} s"),
                     TimeElapsedColumn(), console=console, transient=True, disable=not console.is_terminal)
 
@@ -56,7 +56,7 @@ def retime_log_cmd(
     def loader(m):
         return load_robot(robot, urdf, joints, limits, m)
 
-    with _progress(0) as prog:
+    with _progress() as prog:
         task = prog.add_task("retime", total=None)
         t0 = [None]
 

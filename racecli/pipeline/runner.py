@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from racecli.errors import FileFormatError, InputError, UnknownNameError
-from racecli.pipeline.stages import PLANNED, STAGE_TYPES
+from racecli.pipeline.stages import STAGE_TYPES
 
 STAMP_DIR = ".race-stages"
 STAGE_KEYS = {"name", "type", "out", "in"}
@@ -78,8 +78,6 @@ def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
         where = f"{path}: stage {name!r}"
         if name in produced:
             raise FileFormatError(f"{where}: duplicate stage name")
-        if typ in PLANNED:
-            raise FileFormatError(f"{where}: stage type {typ!r} ({PLANNED[typ]}) is not available in this race version")
         if typ not in STAGE_TYPES:
             raise UnknownNameError("stage type", typ, STAGE_TYPES)
         spec = STAGE_TYPES[typ]

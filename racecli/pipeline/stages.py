@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 
@@ -14,7 +13,6 @@ class StageType:
     inputs: tuple[str, ...]  # required input keys
     options: dict  # option -> default
     run: Callable
-    output_is_dir: bool = False
     optional: tuple[str, ...] = ()  # optional input keys
 
 
@@ -102,18 +100,16 @@ def _eval_sim(inp, out, o):
 STAGE_TYPES: dict[str, StageType] = {
     "demos": StageType("demos", (), {"task": "Lift", "n": 20, "seed": 0}, _demos),
     "relabel": StageType("relabel", ("dataset",), {"gripper": "command", "space": "joint", "state_keys": []}, _relabel),
-    "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert, output_is_dir=True),
+    "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert),
     "retime_log": StageType("retime_log", ("log",), {"robot": "panda", "margin": 0.9, "sweep": "", "best_of": "",
                                                      "discard": "elapsed"}, _retime_log),
     "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log),
     "report": StageType("report", ("results",), {"title": "race report"}, _report),
     "finetune": StageType("finetune", ("dataset",), {"policy": "diffusion", "target": "state", "steps": 1000,
                                                      "batch_size": 32, "preset": "cpu-small", "seed": 0}, _finetune,
-                          output_is_dir=True, optional=("from",)),
+                          optional=("from",)),
     "eval_sim": StageType("eval_sim", ("dataset",), {"task": "Lift", "methods": ["state-ff@1", "race"], "episodes": 50,
                                                      "delay": 0.0, "seed": 0, "workers": 1, "n_candidates": 8,
-                                                     "horizon": 10.0, "logs": True, "tts": True, "topp": True}, _eval_sim, output_is_dir=True,
+                                                     "horizon": 10.0, "logs": True, "tts": True, "topp": True}, _eval_sim,
                           optional=("policy", "command_policy")),
 }
-# Stage types named here exist in the design but not in this version (a clear message, not "unknown").
-PLANNED: dict[str, str] = {}

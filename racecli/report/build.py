@@ -24,6 +24,13 @@ def _fmt(v, digits=3):
     return html.escape(str(v))
 
 
+def plain(v, digits=3) -> str:
+    """A value for the terminal and Markdown tables (no HTML escaping)."""
+    if v is None:
+        return "n/a"
+    return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
+
+
 def _table(headers, rows) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
@@ -61,7 +68,6 @@ def _key_cells(r, fmt=_fmt):
 
 def markdown(inputs: ReportInputs, title: str) -> str:
     rows = key_rows(inputs)
-    plain = lambda v, d=3: "n/a" if v is None else (f"{v:.{d}g}" if isinstance(v, float) else str(v))  # noqa: E731
     lines = [f"# {title}", "", "| " + " | ".join(KEY_HEADERS) + " |", "|" + "---|" * len(KEY_HEADERS)]
     lines += ["| " + " | ".join(_key_cells(r, plain)) + " |" for r in rows]
     return "\n".join(lines) + "\n"
