@@ -4,7 +4,9 @@ acceleration + torque constraints.
 - "profile": one TOPP-RA solve (controllable sets with the [0, 1] terminal set + forward pass)
   with the toppra backend (toppra's Seidel solver) and the fast backend (compiled).
 - "retime_chunk": the full call, including the dense certification between gridpoints.
-- "best-of-N K0": the controllable set K0 of N candidates (what controllability search needs).
+- "best-of-N": ranking N candidates by the size of K0 (controllability) or by the time-optimal
+  duration (K0 + forward pass): looping toppra vs `best_of_n` on the fast backend (one compiled call
+  for all candidates); and the smoothness proxy (eq. 2) for comparison.
 
     .venv/bin/python benchmarks/bench_retime.py [--reps 200]
 """
@@ -24,7 +26,6 @@ from conftest import smooth_chunk  # noqa: E402
 
 from racecli.core import best_of_n, retime_chunk  # noqa: E402
 from racecli.core import retime as R  # noqa: E402
-from racecli.core.fast.backend import chain_for, fast_controllable_sets, fast_problem  # noqa: E402
 from racecli.core.path import chunk_path  # noqa: E402
 from racecli.robots import Robot  # noqa: E402
 
@@ -44,7 +45,6 @@ def main():
     ap.add_argument("--reps", type=int, default=200)
     a = ap.parse_args()
     robot = Robot.load("panda")
-    chain = chain_for(robot)
     rng = np.random.default_rng(0)
     rows = []
     print("panda, velocity + acceleration + torque; medians in microseconds")
@@ -61,26 +61,35 @@ def main():
         print(f"{L:>3} {G:>4} | {t_tp:>14.0f} {t_fp:>12.0f} {t_tp / t_fp:>5.0f}x | {t_tr:>13.0f} {t_fr:>11.0f} {t_tr / t_fr:>5.0f}x")
         rows.append((L, G, t_tp, t_fp, t_tr, t_fr))
     print()
-    print(f"{'N':>3} (L=16, G=50) | {'toppra K0 loop':>14} {'fast K0':>10} {'x':>6} | {'smoothness':>10}")
+    print("Best-of-N (L=16, G=50): looping toppra (K0; K0 + forward pass) vs best_of_n on the fast backend")
+    print(f"{'N':>3} | {'toppra K0':>10} {'fast K0':>8} {'x':>5} | {'toppra dur':>10} {'fast dur':>8} {'x':>5} | {'smooth':>6}")
     w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
-    for N in (4, 8, 16):
+    table = []
+    for N in (4, 8, 16, 32):
         cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(N)])
-        paths = [chunk_path(c, q0, qd0, dt, robot.nq) for c in cands]
-        grid = np.linspace(0, paths[0].s_end, 50)
+        grid = np.linspace(0, 16 * dt, 50)
 
         def toppra_k0():
-            for p in paths:
-                R.controllable_sets(R._instance(robot, p, grid), 0.0, 1.0)
-
-        def fast_k0():
             for c in cands:
                 p = chunk_path(c, q0, qd0, dt, robot.nq)
-                fast_controllable_sets(fast_problem(robot, chain, p, 50)[1])
+                R.controllable_sets(R._instance(robot, p, grid), 0.0, 1.0)
 
-        t_t = median_us(toppra_k0, max(20, a.reps // 10))
-        t_f = median_us(fast_k0, a.reps)
+        def toppra_duration():
+            for c in cands:
+                p = chunk_path(c, q0, qd0, dt, robot.nq)
+                try:
+                    R.time_optimal_profile(robot, p, grid, 1.0, backend="toppra")
+                except R.ProfileError:
+                    pass
+
+        reps_t = max(10, a.reps // 10)
+        t_tk = median_us(toppra_k0, reps_t)
+        t_fk = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "controllability", gridpoints=50), a.reps)
+        t_td = median_us(toppra_duration, reps_t)
+        t_fd = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", gridpoints=50), a.reps)
         t_s = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt), a.reps)
-        print(f"{N:>3}              | {t_t:>14.0f} {t_f:>10.0f} {t_t / t_f:>5.0f}x | {t_s:>10.0f}")
+        print(f"{N:>3} | {t_tk:>10.0f} {t_fk:>8.0f} {t_tk / t_fk:>4.0f}x | {t_td:>10.0f} {t_fd:>8.0f} {t_td / t_fd:>4.0f}x | {t_s:>6.0f}")
+        table.append((N, t_tk, t_fk, t_td, t_fd, t_s))
 
 
 if __name__ == "__main__":

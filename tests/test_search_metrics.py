@@ -4,6 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import smooth_chunk
+from racecli.core import retime as R
+from racecli.core.path import chunk_path
 from racecli.core import best_of_n, chunk_error, consistency, controllability, joint_error
 from racecli.core import smoothness, smoothness_score, speedup_over_demo, success_rate
 from racecli.core.path import chunk_path, curvature_integral
@@ -53,12 +55,35 @@ def test_controllability_and_duration_objectives(robots):
     rng = np.random.default_rng(4)
     w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
     cands = np.stack([w, q0 + 2.5 * (w - q0), q0 + 0.5 * (w - q0)])
-    rc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability")
+    # the toppra reference retimes every candidate through retime_chunk
+    rc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", backend="toppra")
     sizes = [r.k0_size if r.ok else -np.inf for r in rc.results]
     assert rc.index == int(np.argmax(sizes))
-    rd = best_of_n(robot, cands, q0, qd0, dt, objective="duration")
+    rd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", backend="toppra")
     durs = [r.duration if r.ok else np.inf for r in rd.results]
     assert rd.index == int(np.argmin(durs))
+    # the fast backend scores all candidates in one compiled call: the same TOPP-RA quantities
+    G = 49
+    noisy = [w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(4)]
+    cands = np.concatenate([cands, np.stack(noisy)])
+    grid = np.linspace(0, 16 * dt, G)
+    ref_k0, ref_dur = [], []
+    for w_ in cands:
+        path = chunk_path(w_, q0, qd0, dt, robot.nq)
+        try:
+            K, timing = R.time_optimal_profile(robot, path, grid, 1.0, backend="toppra")
+            ref_k0.append(K[0, 1] - K[0, 0])
+            ref_dur.append(-timing.duration)
+        except R.ProfileError:
+            ref_k0.append(-np.inf)
+            ref_dur.append(-np.inf)
+    fc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", gridpoints=G)
+    fd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", gridpoints=G)
+    assert fc.results == () and fd.results == ()
+    np.testing.assert_allclose(fc.scores, ref_k0, rtol=1e-6)
+    np.testing.assert_allclose(fd.scores, ref_dur, rtol=1e-6)
+    assert fc.index == int(np.argmax(ref_k0)) and fd.index == int(np.argmax(ref_dur))
+    assert np.isfinite(fd.scores).sum() >= 2  # the test separates feasible candidates by duration
     with pytest.raises(UnknownNameError, match="smoothness"):
         best_of_n(robot, cands, q0, qd0, dt, objective="fastest")
     with pytest.raises(ShapeError):

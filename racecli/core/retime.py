@@ -56,6 +56,14 @@ class Timing:
         object.__setattr__(self, "t", np.concatenate([[0.0], np.cumsum(dts)]))
         object.__setattr__(self, "u", u)
 
+    @classmethod
+    def _solved(cls, s, sd, t, u) -> "Timing":
+        """From arrays the compiled solver already computed (the same formulas as __post_init__)."""
+        obj = object.__new__(cls)
+        for name, value in (("s", s), ("sd", sd), ("t", t), ("u", u)):
+            object.__setattr__(obj, name, value)
+        return obj
+
     @property
     def duration(self) -> float:
         return float(self.t[-1])
@@ -280,7 +288,12 @@ def time_optimal_profile(robot, path: ChunkPath, grid: np.ndarray, x0: float, te
     if chain is not None:
         from racecli.core.fast.backend import fast_profile
 
-        _, K, xs = fast_profile(robot, chain, path, len(grid), scale, x0, terminal)  # one compiled call
+        status, K, xs, law = fast_profile(robot, chain, path, len(grid), scale, x0, terminal)  # one compiled call
+        if status == 0:
+            timing = Timing._solved(np.asarray(grid, dtype=float), *law)
+            if not np.isfinite(timing.duration):
+                raise ProfileError("plan stalls (zero path velocity inside the path)", K[0])
+            return K, timing
     else:
         try:
             inst = _instance(robot, path, grid, tuple(scale))

@@ -74,9 +74,15 @@ def best_of_n(
     """Pick the candidate chunk with the best objective (ties: the lowest index).
 
     - ``smoothness``: paper eq. 2 (cheap, no retiming);
-    - ``controllability``: size of the initial controllable set K0 of the retimed chunk;
-    - ``duration``: shortest retimed duration, fallbacks ranked last.
-    """
+    - ``controllability``: size of the initial controllable set K0, candidates whose start state is
+      not controllable ranked last;
+    - ``duration``: shortest time-optimal duration, infeasible candidates ranked last.
+
+    With the fast backend the two retiming objectives solve all N candidates in one compiled call
+    (the TOPP-RA profile on the default grid; the chosen candidate is then retimed and certified by
+    the caller as usual) and ``results`` is empty; with ``backend="toppra"`` every candidate goes
+    through ``retime_chunk`` and ``results`` holds the plans. When no candidate is feasible, the
+    smoothest one is chosen."""
     if objective not in OBJECTIVES:
         raise UnknownNameError("objective", objective, OBJECTIVES)
     c = np.asarray(candidates, dtype=float)
@@ -85,11 +91,43 @@ def best_of_n(
     if objective == "smoothness":
         scores = smoothness_scores(c, q0, qd0, dt, end_index, nq=robot.nq)
         return SearchResult(int(np.argmax(scores)), scores, objective)
-    from racecli.core.retime import retime_chunk
+    from racecli.core.retime import _fast_chain, retime_chunk
 
-    results = tuple(retime_chunk(robot, w, q0, qd0, dt, gridpoints, backend=backend) for w in c)
-    if objective == "controllability":
-        scores = np.array([r.k0_size if r.ok else -np.inf for r in results])
+    chain = _fast_chain(robot, backend)
+    results: tuple = ()
+    if chain is not None:
+        scores = _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints)
     else:
-        scores = np.array([-r.duration if r.ok else -np.inf for r in results])
-    return SearchResult(int(np.argmax(scores)), scores, objective, results)
+        results = tuple(retime_chunk(robot, w, q0, qd0, dt, gridpoints, backend=backend) for w in c)
+        if objective == "controllability":
+            scores = np.array([r.k0_size if r.ok else -np.inf for r in results])
+        else:
+            scores = np.array([-r.duration if r.ok else -np.inf for r in results])
+    if np.all(scores == -np.inf):
+        index = int(np.argmax(smoothness_scores(c, q0, qd0, dt, end_index, nq=robot.nq)))
+    else:
+        index = int(np.argmax(scores))
+    return SearchResult(index, scores, objective, results)
+
+
+def _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints):
+    from racecli.core.fast.backend import fast_batch
+    from racecli.core.path import validate_chunk
+    from racecli.core.retime import AT_REST_VELOCITY, default_gridpoints
+    from racecli.errors import check_finite
+
+    validate_chunk(c[0], q0, qd0, dt, robot.nq)
+    check_finite("candidates", c)
+    N, L, n = c.shape
+    q0 = np.asarray(q0, float)
+    qd0 = np.asarray(qd0, float)
+    Y = np.empty((N, L + 2, n))
+    Y[:, 0] = q0
+    Y[:, 1:-1] = c
+    Y[:, -1] = qd0
+    G = default_gridpoints(L) if gridpoints is None else int(gridpoints)
+    x0 = 0.0 if float(np.max(np.abs(qd0))) <= AT_REST_VELOCITY else 1.0
+    k0, status, duration = fast_batch(robot, chain, Y, L, float(dt), G, x0, with_forward=objective == "duration")
+    if objective == "controllability":
+        return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)
+    return np.where((status == 0) & np.isfinite(duration), -duration, -np.inf)

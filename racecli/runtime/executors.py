@@ -156,19 +156,23 @@ class Race(Executor):
         t = chunk.t_ready
         q_ref, qd_ref = self._reference(t, q, qd)
         self.selected = None
+        L = len(chunk.waypoints)
+        # stale waypoints: those the reference passed during inference (time-based at the plan's pace)
+        pace = self.plan.speedup if (self.plan is not None and self.plan.ok) else 1.0
+        n = int(np.floor((chunk.t_ready - chunk.t_obs) * pace / self.dt + 1e-9)) if self.asynchronous else 0
+        offset = min(n, L - 1)
         if self.best_of and chunk.candidates is not None and len(chunk.candidates) > 1:
-            sr = best_of_n(self.robot, chunk.candidates, q_ref, qd_ref, self.dt, objective=self.best_of)
+            cands = np.asarray(chunk.candidates)
+            if self.best_of != "smoothness":  # the retiming objectives judge what will be retimed
+                cands = cands[:, offset:]
+            sr = best_of_n(self.robot, cands, q_ref, qd_ref, self.dt, objective=self.best_of, gridpoints=self.gridpoints)
             self.selected = sr.index
             wps = chunk.candidates[sr.index]
             grip = chunk.gripper_candidates[sr.index] if chunk.gripper_candidates is not None else chunk.gripper
             chunk = Chunk(wps, grip, chunk.t_obs, chunk.t_ready, chunk.candidates, chunk.gripper_candidates)
         self.chunk_id += 1
         self.chunk = chunk
-        L = len(chunk.waypoints)
-        # stale waypoints: those the reference passed during inference (time-based at the plan's pace)
-        pace = self.plan.speedup if (self.plan is not None and self.plan.ok) else 1.0
-        n = int(np.floor((chunk.t_ready - chunk.t_obs) * pace / self.dt + 1e-9)) if self.asynchronous else 0
-        self.plan_offset = min(n, L - 1)
+        self.plan_offset = offset
         self.plan = self._retime(chunk.waypoints[self.plan_offset :], q_ref, qd_ref)
         self.t_start = t
         self.plans.append((self.chunk_id, t, self.plan))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from racecli.core.fast.spline_maps import spline_maps
-from racecli.core.fast.topp import backward, forward, stage_rows, velocity_xmax
+from racecli.core.fast.topp import backward, forward
 
 
 def chain_for(robot):
@@ -24,28 +24,27 @@ def y_matrix(path) -> np.ndarray:
 
 
 def fast_problem(robot, chain, path, G: int, scale=(1.0, 1.0, 1.0)):
+    """(grid, problem): the stage lines the compiled passes work on (for tests and diagnostics)."""
+    from racecli.core.fast.topp import _alloc, _build
+
     maps = spline_maps(path.n_waypoints, path.dt, G)
-    Y = y_matrix(path)
-    dqs = maps.E1 @ Y
-    ddqs = maps.E2 @ Y
-    A, B, C = chain.coefficients(maps.E0 @ Y, dqs, ddqs)
-    deltas = np.diff(maps.grid)
-    Ra, Rb, Rlo, Rhi = stage_rows(dqs, ddqs, A, B, C, robot.acceleration_limit * scale[1], robot.effort_limit * scale[2], deltas)
-    xmax = velocity_xmax(dqs, robot.velocity_limit * scale[0])
-    return maps.grid, (Ra, Rb, Rlo, Rhi, xmax, deltas)
+    bufs = _alloc(G, path.q0.shape[0])
+    _build(maps.ET, y_matrix(path), chain.args, *_limits(robot, scale), _deltas(maps), bufs)
+    Lns, cnt, box = bufs[2], bufs[3], bufs[4]
+    return maps.grid, (Lns[0], Lns[1], Lns[2], cnt, box, _deltas(maps))
 
 
 def fast_controllable_sets(problem, terminal=(0.0, 1.0)) -> np.ndarray:
-    Ra, Rb, Rlo, Rhi, xmax, deltas = problem
-    K = np.empty((len(xmax), 2))
-    backward(Ra, Rb, Rlo, Rhi, xmax, deltas, float(terminal[0]), float(terminal[1]), K)
+    CL, CU, S, cnt, box, deltas = problem
+    K = np.empty((len(cnt), 2))
+    backward(CL, CU, S, cnt, box, deltas, float(terminal[0]), float(terminal[1]), K)
     return K
 
 
 def fast_forward(problem, K, x0: float) -> np.ndarray:
-    Ra, Rb, Rlo, Rhi, xmax, deltas = problem
-    xs = np.empty(len(xmax))
-    forward(Ra, Rb, Rlo, Rhi, xmax, deltas, K, float(x0), xs)
+    CL, CU, S, cnt, box, deltas = problem
+    xs = np.empty(len(cnt))
+    forward(CL, CU, S, cnt, box, deltas, K, float(x0), xs)
     return xs
 
 
@@ -59,17 +58,48 @@ def fast_dense_ratios(robot, chain, path, grid, sd, samples_per_segment: int):
 
 
 def fast_profile(robot, chain, path, G: int, scale, x0: float, terminal):
-    """(status, K, xs) from one compiled call (see topp.solve_profile for the status codes)."""
+    """(status, K, xs, (sd, t, u)) from one compiled call (see topp.solve_profile for the status codes)."""
     from racecli.core.fast.topp import solve_profile
 
     maps = spline_maps(path.n_waypoints, path.dt, G)
     deltas = _deltas(maps)
     K = np.empty((G, 2))
-    xs = np.empty(G)
-    status = solve_profile(maps.E0, maps.E1, maps.E2, y_matrix(path), chain.args, robot.velocity_limit * scale[0],
-                           robot.acceleration_limit * scale[1], robot.effort_limit * scale[2], deltas,
-                           float(terminal[0]), float(terminal[1]), float(x0), K, xs)
-    return status, K, xs
+    xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
+    vlim, alim, tlim = _limits(robot, scale)
+    status = solve_profile(maps.ET, y_matrix(path), chain.args, vlim, alim, tlim, deltas,
+                           float(terminal[0]), float(terminal[1]), float(x0), maps.grid, K, xs, sd, t, u)
+    return status, K, xs, (sd, t, u)
+
+
+def fast_batch(robot, chain, Ys: np.ndarray, L: int, dt: float, G: int, x0: float, terminal=(0.0, 1.0),
+               scale=(1.0, 1.0, 1.0), with_forward: bool = True):
+    """K0 (N, 2), status (N,) and time-optimal duration (N,) of N candidates Ys (N, L+2, n) that
+    share (L, dt, G), in one compiled call."""
+    from racecli.core.fast.topp import solve_batch
+
+    maps = spline_maps(L, dt, G)
+    N = Ys.shape[0]
+    k0, status, duration = np.empty((N, 2)), np.empty(N, dtype=np.int64), np.empty(N)
+    vlim, alim, tlim = _limits(robot, scale)
+    solve_batch(maps.ET, np.ascontiguousarray(Ys, dtype=float), chain.args, vlim, alim, tlim,
+                _deltas(maps), float(terminal[0]), float(terminal[1]), float(x0), maps.grid, k0, status, duration,
+                bool(with_forward))
+    return k0, status, duration
+
+
+_LIMITS: dict = {}
+
+
+def _limits(robot, scale):
+    key = (id(robot), tuple(scale))
+    v = _LIMITS.get(key)
+    if v is None or v[0] is not robot:
+        lims = tuple(np.ascontiguousarray(x * f, dtype=float) for x, f in
+                     zip((robot.velocity_limit, robot.acceleration_limit, robot.effort_limit), scale))
+        if len(_LIMITS) > 64:
+            _LIMITS.clear()
+        v = _LIMITS[key] = (robot, lims)
+    return v[1]
 
 
 _DELTAS: dict = {}

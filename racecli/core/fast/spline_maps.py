@@ -25,6 +25,7 @@ class SplineMaps:
     E2: np.ndarray  # q''
     coef: np.ndarray  # (4, L, L+2): spline coefficients per knot interval (scipy's c layout)
     knots: np.ndarray  # (L+1,)
+    ET: np.ndarray  # (3, L+2, G): [E0, E1, E2] transposed, contiguous (the compiled solver's layout)
 
 
 @lru_cache(maxsize=256)
@@ -35,7 +36,9 @@ def spline_maps(L: int, dt: float, G: int) -> SplineMaps:
     pts = basis[: L + 1]  # (L+1, L+2): column k is the k-th unit datum
     bc0 = basis[L + 1]  # start derivative data
     sp = CubicSpline(knots, pts, axis=0, bc_type=((1, bc0), (2, np.zeros(L + 2))))
-    return SplineMaps(L, dt, G, grid, sp(grid, 0), sp(grid, 1), sp(grid, 2), np.array(sp.c), knots)
+    E = (sp(grid, 0), sp(grid, 1), sp(grid, 2))
+    ET = np.ascontiguousarray(np.stack([e.T for e in E]))
+    return SplineMaps(L, dt, G, grid, *E, np.array(sp.c), knots, ET)
 
 
 @lru_cache(maxsize=256)

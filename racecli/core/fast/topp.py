@@ -12,81 +12,115 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from racecli.core.fast.rnea import _coeffs_one, rnea as rnea_  # noqa: F401
+from racecli.core.fast.rnea import coeffs_soa, rnea as rnea_
 
 A_EPS = 1e-10  # |a| below this: the row bounds x only
 FEAS_TOL = 1e-9
 TINY = 1e-8  # toppra.constants.TINY
 MAX_TRIES = 10  # toppra.constants.MAX_TRIES
+HI_GUESS = 1.02  # backward: first try the upper end below this times the next stage's
 
 
 @njit(cache=True)
-def _g(x, Ra, Rb, Rlo, Rhi, two_d, Klo, Khi, left):
-    """(g, slope) at x; slope is the one-sided derivative towards smaller x (left) or larger x."""
-    Lv = -np.inf
-    Ls = 0.0
-    Uv = np.inf
-    Us = 0.0
-    # next-stage set: Klo <= x + 2 d u <= Khi
-    lo = (Klo - x) / two_d
-    hi = (Khi - x) / two_d
-    sl = -1.0 / two_d
-    Lv, Ls, Uv, Us = lo, sl, hi, sl
-    m = Ra.shape[0]
-    for k in range(m):
-        a = Ra[k]
-        if abs(a) <= A_EPS:
-            continue
-        b = Rb[k]
-        if a > 0:
-            l = (Rlo[k] - b * x) / a
-            u = (Rhi[k] - b * x) / a
-        else:
-            l = (Rhi[k] - b * x) / a
-            u = (Rlo[k] - b * x) / a
-        s = -b / a
-        tol = 1e-13 * (1.0 + abs(l))
-        if l > Lv + tol:
-            Lv, Ls = l, s
-        elif l >= Lv - tol:
-            if (left and s < Ls) or ((not left) and s > Ls):
+def _add_row(a, b, lo, hi, CL, CU, S, c, xlo, xhi):
+    """One row lo <= a u + b x <= hi: as the parallel lines u >= CL + S x, u <= CU + S x
+    (|a| > A_EPS), else folded into the x box. Returns (lines used, xlo, xhi)."""
+    if abs(a) <= A_EPS:
+        if b > A_EPS:
+            xlo = max(xlo, lo / b)
+            xhi = min(xhi, hi / b)
+        elif b < -A_EPS:
+            xlo = max(xlo, hi / b)
+            xhi = min(xhi, lo / b)
+        elif lo > FEAS_TOL or hi < -FEAS_TOL:
+            xlo, xhi = 1.0, -1.0
+        return c, xlo, xhi
+    ia = 1.0 / a
+    S[c] = -b * ia
+    if a > 0:
+        CL[c] = lo * ia
+        CU[c] = hi * ia
+    else:
+        CL[c] = hi * ia
+        CU[c] = lo * ia
+    return c + 1, xlo, xhi
+
+
+@njit(cache=True)
+def _lines(dqT, ddqT, AT, BT, CT, vlim, alim, tlim, deltas, CL, CU, S, cnt, box):
+    """Stage i's rows with toppra's interpolation discretisation for acceleration and torque
+    (collocation rows at i, plus the rows at i+1 reached with u held over the stage:
+    a' = a_{i+1} + 2 d_i b_{i+1}; the last stage repeats its own rows, as toppra does), as lines
+    (divisions done once here, not per Newton step). The velocity bound x <= min_j (v_j/|q'_j|)^2
+    (|q'| floored at 1e-8, as toppra) and rows with a ~ 0 form the box ``box[i]`` (xlo > xhi: empty).
+    Inputs are (n, G): joints outermost."""
+    n, G = dqT.shape
+    for i in range(G):
+        nxt = i + 1 if i < G - 1 else i
+        d2 = 2.0 * deltas[i] if i < G - 1 else 0.0
+        xlo = 0.0
+        xhi = np.inf
+        for j in range(n):
+            d = max(abs(dqT[j, i]), 1e-8)
+            xhi = min(xhi, (vlim[j] / d) ** 2)
+        CLi, CUi, Si = CL[i], CU[i], S[i]
+        c = 0
+        for j in range(n):
+            al, tl = alim[j], tlim[j]
+            c, xlo, xhi = _add_row(dqT[j, i], ddqT[j, i], -al, al, CLi, CUi, Si, c, xlo, xhi)
+            c, xlo, xhi = _add_row(AT[j, i], BT[j, i], -tl - CT[j, i], tl - CT[j, i], CLi, CUi, Si, c, xlo, xhi)
+            c, xlo, xhi = _add_row(dqT[j, nxt] + d2 * ddqT[j, nxt], ddqT[j, nxt], -al, al, CLi, CUi, Si, c, xlo, xhi)
+            c, xlo, xhi = _add_row(AT[j, nxt] + d2 * BT[j, nxt], BT[j, nxt], -tl - CT[j, nxt], tl - CT[j, nxt], CLi, CUi,
+                                   Si, c, xlo, xhi)
+        cnt[i] = c
+        box[i, 0] = xlo
+        box[i, 1] = xhi
+
+
+@njit(cache=True, fastmath=True)
+def _bounds(x, CL, CU, S, c, inv2d, Klo, Khi):
+    """(L, U) at x: the largest lower and smallest upper bound on u over the stage's lines and the
+    next-stage set Klo <= x + 2 d u <= Khi (a branch-free reduction)."""
+    Lv = (Klo - x) * inv2d
+    Uv = (Khi - x) * inv2d
+    for k in range(c):
+        s = S[k]
+        Lv = max(Lv, CL[k] + s * x)
+        Uv = min(Uv, CU[k] + s * x)
+    return Lv, Uv
+
+
+@njit(cache=True)
+def _slope(x, Lv, Uv, CL, CU, S, c, inv2d, Klo, Khi, left):
+    """The one-sided slope of g = L - U at x, towards smaller x (left) or larger: the extreme
+    slopes among the lines that attain L and U at x (within 1e-13 relative)."""
+    sl = -inv2d
+    tl = 1e-13 * (1.0 + abs(Lv))
+    tu = 1e-13 * (1.0 + abs(Uv))
+    Ls = sl if (Klo - x) * inv2d >= Lv - tl else np.nan
+    Us = sl if (Khi - x) * inv2d <= Uv + tu else np.nan
+    for k in range(c):
+        s = S[k]
+        if CL[k] + s * x >= Lv - tl:
+            if np.isnan(Ls) or (left and s < Ls) or ((not left) and s > Ls):
                 Ls = s
-            if l > Lv:
-                Lv = l
-        tol = 1e-13 * (1.0 + abs(u))
-        if u < Uv - tol:
-            Uv, Us = u, s
-        elif u <= Uv + tol:
-            if (left and s > Us) or ((not left) and s < Us):
+        if CU[k] + s * x <= Uv + tu:
+            if np.isnan(Us) or (left and s > Us) or ((not left) and s < Us):
                 Us = s
-            if u < Uv:
-                Uv = u
-    return Lv - Uv, Ls - Us, Uv, Lv
+    return Ls - Us
 
 
 @njit(cache=True)
-def _x_box(Ra, Rb, Rlo, Rhi, xlo, xhi):
-    for k in range(Ra.shape[0]):
-        if abs(Ra[k]) <= A_EPS:
-            b = Rb[k]
-            if b > A_EPS:
-                xlo = max(xlo, Rlo[k] / b)
-                xhi = min(xhi, Rhi[k] / b)
-            elif b < -A_EPS:
-                xlo = max(xlo, Rhi[k] / b)
-                xhi = min(xhi, Rlo[k] / b)
-            elif Rlo[k] > FEAS_TOL or Rhi[k] < -FEAS_TOL:
-                return 1.0, -1.0
-    return xlo, xhi
-
-
-@njit(cache=True)
-def _extreme(Ra, Rb, Rlo, Rhi, two_d, Klo, Khi, xlo, xhi, want_max):
+def _extreme(CL, CU, S, c, inv2d, Klo, Khi, xlo, xhi, want_max):
+    """The largest (want_max) or smallest x in [xlo, xhi] with g(x) <= 0 (g is convex and
+    piecewise linear: Newton steps along the active lines reach it exactly); NaN when none."""
     x = xhi if want_max else xlo
     for _ in range(100):
-        g, s, Uv, Lv = _g(x, Ra, Rb, Rlo, Rhi, two_d, Klo, Khi, want_max)
+        Lv, Uv = _bounds(x, CL, CU, S, c, inv2d, Klo, Khi)
+        g = Lv - Uv
         if g <= FEAS_TOL * (1.0 + abs(Uv)):
             return x
+        s = _slope(x, Lv, Uv, CL, CU, S, c, inv2d, Klo, Khi, want_max)
         if want_max:
             if s <= 0:
                 return np.nan
@@ -103,21 +137,31 @@ def _extreme(Ra, Rb, Rlo, Rhi, two_d, Klo, Khi, xlo, xhi, want_max):
 
 
 @njit(cache=True)
-def backward(Ra, Rb, Rlo, Rhi, xmax, deltas, Kend_lo, Kend_hi, K):
+def backward(CL, CU, S, cnt, box, deltas, Kend_lo, Kend_hi, K):
     """K (N+1, 2) controllable sets; rows of NaN from the first empty stage down."""
     N = deltas.shape[0]
     K[:, :] = np.nan
     K[N, 0] = Kend_lo
     K[N, 1] = Kend_hi
     for i in range(N - 1, -1, -1):
-        xlo, xhi = _x_box(Ra[i], Rb[i], Rlo[i], Rhi[i], 0.0, xmax[i])
+        xlo, xhi = box[i, 0], box[i, 1]
         if xlo > xhi:
             return
-        two_d = 2.0 * deltas[i]
-        hi = _extreme(Ra[i], Rb[i], Rlo[i], Rhi[i], two_d, K[i + 1, 0], K[i + 1, 1], xlo, xhi, True)
+        inv2d = 0.5 / deltas[i]
+        c = cnt[i]
+        # the set changes little from stage to stage: first look for the upper end below a bound
+        # just above the next stage's (fewer Newton steps); the full search when it is not there
+        hi = np.nan
+        x_try = HI_GUESS * K[i + 1, 1] + 1e-9
+        if x_try < xhi:
+            hi = _extreme(CL[i], CU[i], S[i], c, inv2d, K[i + 1, 0], K[i + 1, 1], xlo, x_try, True)
+            if hi == x_try:  # feasible there: the end may lie further up
+                hi = np.nan
+        if np.isnan(hi):
+            hi = _extreme(CL[i], CU[i], S[i], c, inv2d, K[i + 1, 0], K[i + 1, 1], xlo, xhi, True)
         if np.isnan(hi):
             return
-        lo = _extreme(Ra[i], Rb[i], Rlo[i], Rhi[i], two_d, K[i + 1, 0], K[i + 1, 1], xlo, hi, False)
+        lo = _extreme(CL[i], CU[i], S[i], c, inv2d, K[i + 1, 0], K[i + 1, 1], xlo, hi, False)
         if np.isnan(lo):
             return
         K[i, 0] = max(lo, 0.0)
@@ -125,7 +169,7 @@ def backward(Ra, Rb, Rlo, Rhi, xmax, deltas, Kend_lo, Kend_hi, K):
 
 
 @njit(cache=True)
-def forward(Ra, Rb, Rlo, Rhi, xmax, deltas, K, x0, xs):
+def forward(CL, CU, S, cnt, box, deltas, K, x0, xs):
     N = deltas.shape[0]
     xs[:] = np.nan
     xs[0] = x0
@@ -134,8 +178,9 @@ def forward(Ra, Rb, Rlo, Rhi, xmax, deltas, K, x0, xs):
     while i < N:
         x = xs[i]
         two_d = 2.0 * deltas[i]
-        xlo, xhi = _x_box(Ra[i], Rb[i], Rlo[i], Rhi[i], 0.0, xmax[i])
-        g, s, Uv, Lv = _g(x, Ra[i], Rb[i], Rlo[i], Rhi[i], two_d, K[i + 1, 0], K[i + 1, 1], True)
+        xlo, xhi = box[i, 0], box[i, 1]
+        Lv, Uv = _bounds(x, CL[i], CU[i], S[i], cnt[i], 0.5 / deltas[i], K[i + 1, 0], K[i + 1, 1])
+        g = Lv - Uv
         ok = g <= FEAS_TOL * (1.0 + abs(Uv)) and x <= xhi + 1e-12 and x >= xlo - 1e-12
         if not ok:
             if i > 0 and tries < MAX_TRIES:
@@ -149,58 +194,6 @@ def forward(Ra, Rb, Rlo, Rhi, xmax, deltas, K, x0, xs):
         x_next = max(x_next - TINY, 0.9999 * x_next)
         xs[i + 1] = min(K[i + 1, 1], max(K[i + 1, 0], x_next))
         i += 1
-
-
-@njit(cache=True)
-def _stage_rows(dqs, ddqs, A, B, C, alim, tlim, deltas, Ra, Rb, Rlo, Rhi):
-    G, n = dqs.shape
-    m = 2 * n
-    for i in range(G):
-        nxt = i + 1 if i < G - 1 else i
-        d2 = 2.0 * deltas[i] if i < G - 1 else 0.0
-        for j in range(n):
-            # collocation rows at i: acceleration then torque
-            Ra[i, j], Rb[i, j] = dqs[i, j], ddqs[i, j]
-            Rlo[i, j], Rhi[i, j] = -alim[j], alim[j]
-            Ra[i, n + j], Rb[i, n + j] = A[i, j], B[i, j]
-            Rlo[i, n + j], Rhi[i, n + j] = -tlim[j] - C[i, j], tlim[j] - C[i, j]
-            # interpolation rows: the constraint at i+1 reached with u held over the stage
-            Ra[i, m + j], Rb[i, m + j] = dqs[nxt, j] + d2 * ddqs[nxt, j], ddqs[nxt, j]
-            Rlo[i, m + j], Rhi[i, m + j] = -alim[j], alim[j]
-            Ra[i, m + n + j], Rb[i, m + n + j] = A[nxt, j] + d2 * B[nxt, j], B[nxt, j]
-            Rlo[i, m + n + j], Rhi[i, m + n + j] = -tlim[j] - C[nxt, j], tlim[j] - C[nxt, j]
-
-
-def stage_rows(dqs, ddqs, A, B, C, alim, tlim, deltas):
-    """Rows per stage with toppra's interpolation discretisation for acceleration and torque:
-    collocation rows at i plus rows at i+1 with a' = a_{i+1} + 2 d_i b_{i+1} (the last stage
-    repeats its own rows, as toppra does)."""
-    G, n = dqs.shape
-    shape = (G, 4 * n)
-    Ra, Rb, Rlo, Rhi = np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape)
-    _stage_rows(dqs, ddqs, A, B, C, np.ascontiguousarray(alim, dtype=float), np.ascontiguousarray(tlim, dtype=float),
-                deltas, Ra, Rb, Rlo, Rhi)
-    return Ra, Rb, Rlo, Rhi
-
-
-@njit(cache=True)
-def _velocity_xmax(dqs, vlim, out):
-    """Per gridpoint: x <= min_j (v_j / |q'_j|)^2 (|q'| floored at 1e-8, as toppra)."""
-    G, n = dqs.shape
-    for g in range(G):
-        best = np.inf
-        for j in range(n):
-            d = max(abs(dqs[g, j]), 1e-8)
-            r = (vlim[j] / d) ** 2
-            if r < best:
-                best = r
-        out[g] = best
-
-
-def velocity_xmax(dqs, vlim):
-    out = np.empty(dqs.shape[0])
-    _velocity_xmax(np.ascontiguousarray(dqs), np.ascontiguousarray(vlim, dtype=float), out)
-    return out
 
 
 @njit(cache=True)
@@ -256,46 +249,115 @@ def dense_ratios(chain_args, coef, dt, grid, sd, M, vlim, alim, tlim):
 
 
 @njit(cache=True)
-def solve_profile(E0, E1, E2, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs):
-    """The whole profile in one compiled call: gridpoint path values (linear maps of Y), torque
-    coefficients (fused RNEA), stage rows, velocity bound, backward and forward passes.
-    Returns 0 (ok), 1 (empty controllable set), 2 (start not controllable), 3 (forward failed)."""
-    G = E0.shape[0]
-    n = Y.shape[1]
-    m = Y.shape[0]
-    qs = np.zeros((G, n))
-    dqs = np.zeros((G, n))
-    ddqs = np.zeros((G, n))
-    for g in range(G):
-        for k in range(m):
-            e0, e1, e2 = E0[g, k], E1[g, k], E2[g, k]
-            for j in range(n):
+def _alloc(G, n):
+    """Scratch for one candidate: path values (3, n, G) and torque coefficients (3, n, G), the stage
+    lines (3, G, 4n), line counts, the x box, and the RNEA's work arrays."""
+    return (np.empty((3, n, G)), np.empty((3, n, G)), np.empty((3, G, 4 * n)), np.empty(G, dtype=np.int64),
+            np.empty((G, 2)), np.empty((23, G)), np.empty((n, 27, G)))
+
+
+@njit(cache=True)
+def _build(ET, Y, chain_args, vlim, alim, tlim, deltas, bufs):
+    """The stage lines of one candidate: path values at the gridpoints (the linear maps ET (3, m, G)
+    applied to Y (m, n)), torque coefficients (three fused RNEA channels, gridpoints innermost),
+    then the lines (into ``bufs``)."""
+    P, T, Lns, cnt, box, ST, WT = bufs
+    m, n = Y.shape
+    G = ET.shape[2]
+    for c in range(3):
+        for j in range(n):
+            out = P[c, j]
+            for g in range(G):
+                out[g] = 0.0
+            for k in range(m):
                 y = Y[k, j]
-                qs[g, j] += e0 * y
-                dqs[g, j] += e1 * y
-                ddqs[g, j] += e2 * y
+                e = ET[c, k]
+                for g in range(G):
+                    out[g] += y * e[g]
     Rp, pp, axes, mass, com, inertia, gravity = chain_args
-    A = np.empty((G, n))
-    B = np.empty((G, n))
-    C = np.empty((G, n))
-    W = np.empty((n, 27))
+    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, P[0], P[1], P[2], T[0], T[1], T[2], ST, WT)
+    _lines(P[1], P[2], T[0], T[1], T[2], vlim, alim, tlim, deltas, Lns[0], Lns[1], Lns[2], cnt, box)
+
+
+@njit(cache=True)
+def _time_law(grid, xs, sd, t, u):
+    """sd = sqrt(x), gridpoint times t and per-segment u of the constant-sddot time law (Timing's)."""
+    G = grid.shape[0]
     for g in range(G):
-        _coeffs_one(Rp, pp, axes, mass, com, inertia, gravity, qs[g], dqs[g], ddqs[g], A[g], B[g], C[g], W)
-    Ra = np.empty((G, 4 * n))
-    Rb = np.empty((G, 4 * n))
-    Rlo = np.empty((G, 4 * n))
-    Rhi = np.empty((G, 4 * n))
-    _stage_rows(dqs, ddqs, A, B, C, alim, tlim, deltas, Ra, Rb, Rlo, Rhi)
-    xmax = np.empty(G)
-    _velocity_xmax(dqs, vlim, xmax)
-    backward(Ra, Rb, Rlo, Rhi, xmax, deltas, Kend_lo, Kend_hi, K)
+        sd[g] = np.sqrt(max(xs[g], 0.0))
+    t[0] = 0.0
+    for g in range(G - 1):
+        ds = grid[g + 1] - grid[g]
+        den = sd[g] + sd[g + 1]
+        t[g + 1] = t[g] + (2.0 * ds / den if den > 0 else np.inf)
+        u[g] = (sd[g + 1] ** 2 - sd[g] ** 2) / (2.0 * ds) if ds > 0 else 0.0
+
+
+@njit(cache=True)
+def _solve_one(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs, bufs):
+    _build(ET, Y, chain_args, vlim, alim, tlim, deltas, bufs)
+    Lns, cnt, box = bufs[2], bufs[3], bufs[4]
+    CL, CU, S = Lns[0], Lns[1], Lns[2]
+    backward(CL, CU, S, cnt, box, deltas, Kend_lo, Kend_hi, K)
+    G = ET.shape[2]
     for g in range(G):
         if np.isnan(K[g, 0]) or np.isnan(K[g, 1]):
             return 1
     if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
         return 2
-    forward(Ra, Rb, Rlo, Rhi, xmax, deltas, K, x0, xs)
+    forward(CL, CU, S, cnt, box, deltas, K, x0, xs)
     for g in range(G):
         if np.isnan(xs[g]):
             return 3
     return 0
+
+
+@njit(cache=True)
+def solve_profile(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, grid, K, xs, sd, t, u):
+    """The whole profile in one compiled call (path values, fused RNEA, rows, backward and forward
+    passes, the time law). Returns 0 (ok), 1 (empty controllable set), 2 (start not controllable),
+    3 (forward failed)."""
+    bufs = _alloc(ET.shape[2], Y.shape[1])
+    status = _solve_one(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs, bufs)
+    if status == 0:
+        _time_law(grid, xs, sd, t, u)
+    return status
+
+
+@njit(cache=True)
+def solve_batch(ET, Ys, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, grid, k0, status, duration,
+                with_forward):
+    """N candidates sharing (L, dt, G) in one call: K0 (N, 2) of each and, with ``with_forward``,
+    the status (as solve_profile) and time-optimal duration (inf unless status 0)."""
+    G = ET.shape[2]
+    bufs = _alloc(G, Ys.shape[2])
+    K = np.empty((G, 2))
+    xs = np.empty(G)
+    for c in range(Ys.shape[0]):
+        _build(ET, Ys[c], chain_args, vlim, alim, tlim, deltas, bufs)
+        Lns, cnt, box = bufs[2], bufs[3], bufs[4]
+        CL, CU, S = Lns[0], Lns[1], Lns[2]
+        backward(CL, CU, S, cnt, box, deltas, Kend_lo, Kend_hi, K)
+        k0[c, 0] = K[0, 0]
+        k0[c, 1] = K[0, 1]
+        duration[c] = np.inf
+        st = 0
+        for g in range(G):
+            if np.isnan(K[g, 0]) or np.isnan(K[g, 1]):
+                st = 1
+                break
+        if st == 0 and not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
+            st = 2
+        if st == 0 and with_forward:
+            forward(CL, CU, S, cnt, box, deltas, K, x0, xs)
+            total = 0.0
+            for g in range(G - 1):
+                a = np.sqrt(max(xs[g], 0.0))
+                b = np.sqrt(max(xs[g + 1], 0.0))
+                if np.isnan(xs[g + 1]):
+                    st = 3
+                    break
+                total += 2.0 * (grid[g + 1] - grid[g]) / (a + b) if a + b > 0 else np.inf
+            if st == 0:
+                duration[c] = total
+        status[c] = st
