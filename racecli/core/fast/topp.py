@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from racecli.core.fast.rnea import coeffs_soa, rnea as rnea_
+from racecli.core.fast.rnea import coeffs_soa
 
 A_EPS = 1e-10  # |a| below this: the row bounds x only
 FEAS_TOL = 1e-9
@@ -196,28 +196,42 @@ def forward(CL, CU, S, cnt, box, deltas, K, x0, xs):
         i += 1
 
 
+DENSE_BLOCK = 64  # samples per RNEA sweep in dense_ratios (keeps the work arrays in cache)
+
+
 @njit(cache=True)
 def dense_ratios(chain_args, coef, dt, grid, sd, M, vlim, alim, tlim):
-    """Max |qd|/v, |qdd|/a, |tau|/tau over M+1 samples per segment of the constant-u time law."""
+    """Max |qd|/v, |qdd|/a, |tau|/tau over M+1 samples per segment of the constant-u time law.
+    Torques come from the gridpoint-batched RNEA sweep (tau = channel b + channel c with
+    q' = qd, q'' = qdd), DENSE_BLOCK samples at a time."""
     Rp, pp, axes, mass, com, inertia, gravity = chain_args
     L = coef.shape[1]
     n = coef.shape[2]
-    q = np.empty(n)
-    qd = np.empty(n)
-    qdd = np.empty(n)
-    tau = np.empty(n)
-    W = np.empty((n, 15))
+    B_ = DENSE_BLOCK
+    qT = np.empty((n, B_))
+    qdT = np.empty((n, B_))
+    qddT = np.empty((n, B_))
+    AT = np.empty((n, B_))
+    BT = np.empty((n, B_))
+    CT = np.empty((n, B_))
+    ST = np.empty((23, B_))
+    WT = np.empty((n, 27, B_))
     rv = 0.0
     ra = 0.0
     rt = 0.0
-    for i in range(grid.shape[0] - 1):
-        ds = grid[i + 1] - grid[i]
-        sd0, sd1 = sd[i], sd[i + 1]
-        if sd0 + sd1 <= 0:
-            continue
-        T = 2.0 * ds / (sd0 + sd1)
-        u = (sd1 * sd1 - sd0 * sd0) / (2.0 * ds)
-        for j in range(M + 1):
+    b = 0
+    nseg = grid.shape[0] - 1
+    for i in range(nseg + 1):
+        if i < nseg:
+            ds = grid[i + 1] - grid[i]
+            sd0, sd1 = sd[i], sd[i + 1]
+            live = sd0 + sd1 > 0
+            T = 2.0 * ds / (sd0 + sd1) if live else 0.0
+            u = (sd1 * sd1 - sd0 * sd0) / (2.0 * ds) if live else 0.0
+            count = M + 1 if live else 0
+        else:
+            count = 0
+        for j in range(count):
             t = T * j / M
             s = grid[i] + sd0 * t + 0.5 * u * t * t
             v = sd0 + u * t
@@ -229,22 +243,29 @@ def dense_ratios(chain_args, coef, dt, grid, sd, M, vlim, alim, tlim):
             x = s - k * dt
             for jj in range(n):
                 c0, c1, c2, c3 = coef[0, k, jj], coef[1, k, jj], coef[2, k, jj], coef[3, k, jj]
-                q[jj] = ((c0 * x + c1) * x + c2) * x + c3
                 d1 = (3.0 * c0 * x + 2.0 * c1) * x + c2
                 d2 = 6.0 * c0 * x + 2.0 * c1
-                qd[jj] = d1 * v
-                qdd[jj] = d2 * v * v + d1 * u
-                r = abs(qd[jj]) / vlim[jj]
-                if r > rv:
-                    rv = r
-                r = abs(qdd[jj]) / alim[jj]
-                if r > ra:
-                    ra = r
-            rnea_(Rp, pp, axes, mass, com, inertia, gravity, q, qd, qdd, tau, W)
-            for jj in range(n):
-                r = abs(tau[jj]) / tlim[jj]
-                if r > rt:
-                    rt = r
+                qT[jj, b] = ((c0 * x + c1) * x + c2) * x + c3
+                qd = d1 * v
+                qdd = d2 * v * v + d1 * u
+                qdT[jj, b] = qd
+                qddT[jj, b] = qdd
+                rv = max(rv, abs(qd) / vlim[jj])
+                ra = max(ra, abs(qdd) / alim[jj])
+            b += 1
+            if b == B_:
+                coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT, qdT, qddT, AT, BT, CT, ST, WT)
+                for jj in range(n):
+                    for g in range(B_):
+                        rt = max(rt, abs(BT[jj, g] + CT[jj, g]) / tlim[jj])
+                b = 0
+    if b > 0:  # the last, partial block (C-contiguous copies: the sweep is compiled for those)
+        At, Bt, Ct = np.empty((n, b)), np.empty((n, b)), np.empty((n, b))
+        coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT[:, :b].copy(), qdT[:, :b].copy(), qddT[:, :b].copy(),
+                   At, Bt, Ct, np.empty((23, b)), np.empty((n, 27, b)))
+        for jj in range(n):
+            for g in range(b):
+                rt = max(rt, abs(Bt[jj, g] + Ct[jj, g]) / tlim[jj])
     return rv, ra, rt
 
 
