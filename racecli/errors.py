@@ -74,3 +74,13 @@ def check_finite(name: str, array) -> None:
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         raise NonFiniteError(f"{name} must be finite; found {array[idx]} at index {idx}")
+
+
+class JobsFailedError(RaceError):
+    """Distributed jobs failed: an error inside a job, or a worker lost more often than retried."""
+
+
+class InterruptedRunError(RaceError):
+    """A run was interrupted (Ctrl-C); what finished is kept and the run can be resumed."""
+
+    exit_code = 130

@@ -62,3 +62,66 @@ def test_eval_sim_bad_inputs(tiny_policy, tmp_path):
     err(["--policy", str(pol), "--methods", "action-ff@2"], "--command-policy")
     err(["--policy", str(pol), "--methods", "warp@9"], "unknown method", "race")
     err(["--policy", str(pol), "--task", "Juggle", "--dataset", str(raw)], "unknown task", "Lift")
+
+
+def test_eval_sim_resume_and_settings_check(tiny_policy, tmp_path):
+    raw, pol = tiny_policy
+    out = tmp_path / "r"
+    full = _run(pol, raw, out)
+    done = sorted((out / "episodes").glob("*.json"))
+    assert len(done) == 4
+    # as after an interruption: two episodes missing, no results yet
+    done[0].unlink()
+    done[3].unlink()
+    (out / "results.json").unlink()
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift",
+                            "--methods", "state-ff@2,race-async", "--episodes", "2", "--horizon", "1.0",
+                            "--delay", "0.1", "--n-candidates", "3", "--resume", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout[r.stdout.index("{\n"):])["run"]["resumed_episodes"] == 2
+    assert json.loads((out / "results.json").read_text()) == full
+    # a resumed run must have the settings of the first
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift",
+                            "--methods", "state-ff@2,race-async", "--episodes", "2", "--horizon", "1.0",
+                            "--delay", "0.2", "--n-candidates", "3", "--resume", str(out)])
+    assert r.exit_code == 2 and "delay=0.1" in r.stderr and "delay=0.2" in r.stderr, r.output
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--resume", str(tmp_path)])
+    assert r.exit_code == 2 and "run.json" in r.stderr
+    # an existing run is replaced only with --overwrite
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--methods", "state-ff@2",
+                            "--episodes", "1", "--horizon", "1.0", "--out", str(out)])
+    assert r.exit_code == 2 and "--overwrite" in r.stderr
+
+
+def test_eval_sim_tts_objectives_are_recorded(tiny_policy, tmp_path):
+    raw, pol = tiny_policy
+    for obj in ("controllability", "duration"):
+        d = _run(pol, raw, tmp_path / obj, "--tts-objective", obj)
+        assert d["config"]["tts_objective"] == obj
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--tts-objective", "fastest",
+                            "--out", str(tmp_path / "bad")])
+    assert r.exit_code == 2 and "smoothness" in r.stderr
+
+
+def test_eval_sim_local_pool_survives_a_killed_worker(tiny_policy, tmp_path, monkeypatch):
+    raw, pol = tiny_policy
+    clean = _run(pol, raw, tmp_path / "clean")
+    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crashed"))
+    faulty = _run(pol, raw, tmp_path / "faulty", "--workers", "2")
+    assert (tmp_path / "crashed").exists()  # the fault fired: a worker died mid-run
+    assert faulty["retries"]["worker_failures"] == 1 and faulty["retries"]["retried_episodes"] >= 1
+    assert faulty["points"] == clean["points"]
+
+
+def test_eval_sim_on_ray_matches_local_and_retries_a_killed_worker(tiny_policy, tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    raw, pol = tiny_policy
+    local = _run(pol, raw, tmp_path / "local")
+    on_ray = _run(pol, raw, tmp_path / "ray", "--backend", "ray", "--workers", "2")  # ray.init(num_cpus=2)
+    assert on_ray == local  # the whole results.json
+    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crashed"))
+    faulty = _run(pol, raw, tmp_path / "ray_faulty", "--backend", "ray", "--workers", "2")
+    assert (tmp_path / "crashed").exists()
+    assert faulty["retries"] == {"worker_failures": 1, "retried_episodes": 1}
+    assert faulty["points"] == local["points"]
+    assert len(list((tmp_path / "ray_faulty" / "episodes").glob("*.json"))) == 4

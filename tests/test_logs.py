@@ -1,6 +1,7 @@
 """Run logs: writer/reader round trip with schema validation, ROS 2 logs, retime-log and eval log."""
 
 import hashlib
+from pathlib import Path
 import json
 
 import jsonschema
@@ -290,3 +291,56 @@ def test_discard_rules():
     assert discard_count(w, w[9], 0.0, 5.0, 0.05, "none") == 0
     with pytest.raises(UnknownNameError, match="elapsed"):
         discard_count(w, w[0], 0, 0, 0.05, "oldest")
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory, robots):
+    d = tmp_path_factory.mktemp("fleet")
+    paths = []
+    for k in range(3):
+        p = d / f"run{k}.mcap"
+        synthesize_run(p, robots("panda"), HOME["panda"], episodes=1, demo_duration=1.5, seed=10 + k)
+        paths.append(p)
+    return paths
+
+
+def _single(p):
+    r = runner.invoke(app, ["retime-log", str(p), "--robot", "panda", "--json"])
+    assert r.exit_code == 0, r.output
+    return json.loads(r.stdout)["settings"][0]
+
+
+def _many(paths, out, *extra):
+    r = runner.invoke(app, ["retime-log", *map(str, paths), "--robot", "panda", "--out", str(out), "--json", *extra])
+    assert r.exit_code == 0, r.output
+    return json.loads(r.stdout[r.stdout.index("{\n"):])  # (Ray's workers may print before)
+
+
+def test_retime_several_logs_into_a_folder(fleet, tmp_path):
+    singles = [_single(p) for p in fleet]
+    doc = _many(fleet, tmp_path / "out", "--workers", "2")
+    assert [Path(x["input"]).name for x in doc["logs"]] == [p.name for p in fleet]  # input order, whatever finished first
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [p.name for p in fleet]
+    tot = doc["settings"][0]
+    assert tot["chunks"] == sum(s["chunks"] for s in singles) and tot["ok"] == sum(s["ok"] for s in singles)
+    assert tot["retimed_total_s"] == pytest.approx(sum(s["retimed_total_s"] for s in singles), rel=1e-12)
+    assert doc["retries"] == {"worker_failures": 0, "retried_logs": 0}
+    # serial gives the same summary; outputs are not replaced without --overwrite
+    serial = _many(fleet, tmp_path / "out", "--overwrite")
+    assert serial["settings"] == doc["settings"]
+    assert_one_line_error(runner.invoke(app, ["retime-log", *map(str, fleet), "--robot", "panda", "--out", str(tmp_path / "out")]),
+                          "--overwrite")
+    same_name = [fleet[0], tmp_path / "out" / fleet[0].name]
+    assert_one_line_error(runner.invoke(app, ["retime-log", *map(str, same_name), "--robot", "panda", "--out", str(tmp_path / "o2")]),
+                          "collide")
+
+
+def test_retime_several_logs_on_ray(fleet, tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    local = _many(fleet, tmp_path / "local")
+    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crashed"))
+    on_ray = _many(fleet, tmp_path / "ray", "--backend", "ray", "--workers", "2")
+    assert (tmp_path / "crashed").exists()
+    assert on_ray["settings"] == local["settings"]
+    assert on_ray["retries"] == {"worker_failures": 1, "retried_logs": 1}
+    assert sorted(p.name for p in (tmp_path / "ray").iterdir()) == [p.name for p in fleet]

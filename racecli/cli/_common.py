@@ -73,16 +73,9 @@ def provenance(inputs: dict, config: dict) -> dict:
 
 
 def load_robot(robot: str | None, urdf: str | None, joints: str | None, limits: str | None, margin: float):
-    from racecli.errors import InputError
-    from racecli.robots import Robot
+    from racecli.robots import resolve_robot
 
-    if urdf:
-        if robot:
-            raise InputError("give either --robot or --urdf, not both")
-        return Robot.from_urdf(urdf, joints.split(",") if joints else None, limits, margin)
-    if not robot:
-        raise InputError(f"--robot is required (one of: {', '.join(Robot.profiles())}) or --urdf with --limits")
-    return Robot.load(robot, margin=margin, limits_toml=limits)
+    return resolve_robot(robot, urdf, joints, limits, margin)
 
 
 RobotOpt = typer.Option(None, "--robot", "-r", help="Robot profile (see `race robots`).")

@@ -22,13 +22,14 @@ def _progress():
 
 @handle_errors
 def retime_log_cmd(
-    log: Path = typer.Argument(..., help="Run log (race MCAP, or a ROS 2 MCAP with JointState/JointTrajectory)."),
+    logs: list[Path] = typer.Argument(..., help="Run log(s) (race MCAP, or ROS 2 MCAP with JointState/JointTrajectory)."),
     robot: str = RobotOpt,
     urdf: str = UrdfOpt,
     joints: str = JointsOpt,
     limits: str = LimitsOpt,
     margin: float = MarginOpt,
-    out: Path = typer.Option(None, "--out", help="Write OUT.mcap: input channels plus the retimed /race/plan."),
+    out: Path = typer.Option(None, "--out", help="Write OUT.mcap: input channels plus the retimed /race/plan "
+                             "(several logs: a folder, one output per input)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
     best_of: str = typer.Option(None, "--best-of", help="Re-select among logged candidates: smoothness|controllability|duration."),
     sweep: str = typer.Option(None, "--sweep", help="Compare settings in one pass, e.g. margin=0.8,0.9,1.0."),
@@ -38,16 +39,28 @@ def retime_log_cmd(
     plan_hz: float = typer.Option(100.0, "--plan-hz", help="Sampling rate of the plans written to --out."),
     discard: str = typer.Option("elapsed", "--discard", help="Stale leading waypoints when the log does not say: elapsed|nearest|none."),
     detail: bool = typer.Option(False, "--detail", help="Per-chunk rows."),
+    backend: str = typer.Option("local", "--backend", help="Several logs: local (process pool) | ray."),
+    workers: int = typer.Option(1, "--workers", help="Several logs: files retimed at once."),
+    address: str = typer.Option(None, "--address", help="Ray cluster: auto or HOST:PORT (default: start a local Ray)."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON."),
 ):
-    """Replay a logged run through offline retiming: how fast could it have been, was it feasible?"""
+    """Replay logged runs through offline retiming: how fast could they have been, were they feasible?"""
     from racecli.core.search import OBJECTIVES
-    from racecli.errors import UnknownNameError
+    from racecli.errors import InputError, UnknownNameError
     from racecli.io.atomic import check_output
     from racecli.logs.retime_log import parse_sweep, retime_log
 
     if best_of is not None and best_of not in OBJECTIVES:
         raise UnknownNameError("objective", best_of, OBJECTIVES)
+    if address is not None and backend != "ray":
+        raise InputError("--address is for --backend ray")
+    if len(logs) > 1 or backend != "local" or workers > 1:
+        if detail:
+            raise InputError("--detail is for one log")
+        return _retime_many(logs, (robot, urdf, joints, limits), out, parse_sweep(sweep, margin), best_of, recover,
+                            overwrite, plan_hz, joint_state_topic, chunk_topic, discard, backend, workers, address,
+                            json_out, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of})
+    log = logs[0]
     if out is not None:
         check_output(out, overwrite, (log,))
     settings = parse_sweep(sweep, margin)
@@ -93,6 +106,36 @@ def retime_log_cmd(
         console.print(dt)
     if out is not None:
         console.print(f"wrote {out}", highlight=False)
+
+
+def _retime_many(logs, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard, backend,
+                 workers, address, json_out, config):
+    from racecli.logs.retime_many import retime_logs
+
+    load_robot(*spec, settings[0][1])  # fail fast on a bad robot
+    prog = Progress(TextColumn("[bold]retiming logs[/]"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                    TimeElapsedColumn(), console=console, transient=True, disable=not console.is_terminal)
+    with prog:
+        task = prog.add_task("logs", total=len(logs))
+        rep = retime_logs(logs, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard,
+                          backend, workers, address, progress=lambda k, n: prog.update(task, completed=k))
+    doc = {**provenance({"logs": [str(x) for x in logs]}, {**config, "backend": backend, "workers": workers}), **rep}
+    if json_out:
+        print_json(doc)
+        return
+    table = Table(title=f"retime-log: {len(logs)} logs ({backend}, {workers} workers)")
+    for col in ("log", "setting", "chunks", "ok/fb", "nominal->retimed s", "speedup"):
+        table.add_column(col, justify="right")
+    for r in rep["logs"] + [{"input": "all", "settings": rep["settings"]}]:
+        for s in r["settings"]:
+            table.add_row(Path(r["input"]).name, s["setting"], str(s["chunks"]), f"{s['ok']}/{s['fallback']}",
+                          f"{s['nominal_total_s']:.2f}->{s['retimed_total_s']:.2f}", f"{s['total_speedup'] or float('nan'):.2f}x")
+    console.print(table)
+    if rep["retries"]["retried_logs"]:
+        console.print(f"{rep['retries']['retried_logs']} logs retried after {rep['retries']['worker_failures']} lost workers",
+                      highlight=False)
+    if out is not None:
+        console.print(f"wrote {len(logs)} logs into {out}", highlight=False)
 
 
 @eval_app.command("log")
@@ -147,7 +190,12 @@ def eval_sim_cmd(
     no_topp: bool = typer.Option(False, "--no-topp", help="Ablation: no retiming (nominal rate)."),
     dataset: Path = typer.Option(None, "--dataset", help="Demonstrations (HDF5) for SOD; default: the policy's training data."),
     horizon: float = typer.Option(10.0, "--horizon", help="Episode time limit (s)."),
-    out: Path = typer.Option(..., "--out", help="RUN_DIR: results.json, episodes.csv, logs/*.mcap."),
+    tts_objective: str = typer.Option("smoothness", "--tts-objective",
+                                      help="Best-of-N ranking: smoothness (eq. 2)|controllability (K0 size)|duration (retimed)."),
+    out: Path = typer.Option(None, "--out", help="RUN_DIR: results.json, episodes.csv, episodes/*.json, logs/*.mcap."),
+    resume: Path = typer.Option(None, "--resume", help="RUN_DIR of an interrupted run: run only its missing episodes."),
+    backend: str = typer.Option("local", "--backend", help="local (process pool) | ray."),
+    address: str = typer.Option(None, "--address", help="Ray cluster: auto or HOST:PORT (default: start a local Ray)."),
     no_logs: bool = typer.Option(False, "--no-logs"),
     overwrite: bool = typer.Option(False, "--overwrite"),
     json_out: bool = typer.Option(False, "--json"),
@@ -155,7 +203,17 @@ def eval_sim_cmd(
     """Simulated rollouts in robosuite: RACE against the paper's baselines, same initial states for all."""
     from rich.live import Live
 
+    from racecli.errors import InputError
     from racecli.sim.evaluate import evaluate
+
+    if resume is not None:
+        if out is not None and Path(out).resolve() != Path(resume).resolve():
+            raise InputError(f"--resume {resume} and --out {out} name different run directories")
+        out = resume
+    if out is None:
+        raise InputError("--out RUN_DIR is required (or --resume RUN_DIR)")
+    if address is not None and backend != "ray":
+        raise InputError("--address is for --backend ray")
 
     d = delay if delay_steps is None else delay_steps * 0.05
     method_list = [m.strip() for m in methods.split(",") if m.strip()]
@@ -176,7 +234,8 @@ def eval_sim_cmd(
             live.update(render())
 
         doc = evaluate(task, method_list, episodes, out, policy, command_policy, d, seed, workers, n_candidates, horizon,
-                       dataset, not no_tts, not no_topp, logs=not no_logs, overwrite=overwrite, progress=tick)
+                       dataset, not no_tts, not no_topp, logs=not no_logs, overwrite=overwrite, progress=tick,
+                       tts_objective=tts_objective, backend=backend, address=address, resume=resume is not None)
     if json_out:
         print_json(doc)
         return
@@ -189,4 +248,11 @@ def eval_sim_cmd(
         t.add_row(label, f"{p['sr']:.2f} ± {p['sr_se']:.2f}", f(p["sod"]), f(p["joint_error"]), f(p["fallback_rate"]),
                   f(p["controllability"]), f(p["smoothness"]), f(p["consistency"]))
     console.print(t)
-    console.print(f"results: {out}/results.json", highlight=False)
+    run = doc["run"]
+    extra = []
+    if run["resumed_episodes"]:
+        extra.append(f"{run['resumed_episodes']} episodes resumed")
+    if run["retried_jobs"]:
+        extra.append(f"{run['retried_jobs']} episodes retried after {run['worker_failures']} lost workers")
+    console.print(f"results: {out}/results.json ({run['backend']}, {run['workers']} workers"
+                  + "".join(f"; {x}" for x in extra) + ")", highlight=False)

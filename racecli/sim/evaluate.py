@@ -48,16 +48,18 @@ def _init_worker(task, policy, command_policy, robot_name):
 
 
 def _run_one(job):
+    """One episode in a worker (after _init_worker); returns the EpisodeResult as a dict."""
     from racecli.io.race_log import RaceLogWriter
     from racecli.sim.rollout import run_episode
 
-    spec, episode, seed, delay, n_candidates, horizon_s, use_tts, use_topp, log_path = job
+    spec, episode, seed, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log_path = job
     sampler = _WORKER["command"] if spec.startswith("action-ff") else _WORKER["state"]
     log = RaceLogWriter(log_path, _WORKER["robot"].name, _WORKER["robot"].joint_names, overwrite=True,
                         handle_sigint=False) if log_path else None
     try:
         r = run_episode(_WORKER["task"], _WORKER["kw"], spec, sampler, _WORKER["robot"], episode, seed, delay,
-                        n_candidates, horizon_s, use_tts=use_tts, use_topp=use_topp, log=log, env_cache=_WORKER["envs"])
+                        n_candidates, horizon_s, use_tts=use_tts, use_topp=use_topp, log=log, env_cache=_WORKER["envs"],
+                        tts_objective=tts_objective)
     finally:
         if log is not None:
             log.close()
@@ -90,16 +92,71 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
     }
 
 
+RESULT_AFFECTING = ("task", "methods", "episodes", "delay", "seed", "n_candidates", "horizon_s", "use_tts", "use_topp",
+                    "tts_objective", "robot", "policy", "command_policy", "dataset", "logs")
+
+
+def _episode_file(out_dir: Path, method: str, episode: int) -> Path:
+    return out_dir / "episodes" / f"{method.replace('@', '_')}_ep{episode:03d}.json"
+
+
+def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: bool) -> None:
+    """Create RUN_DIR; with resume, check it was made with the same settings (run.json)."""
+    from racecli.errors import OutputExistsError
+    from racecli.io.atomic import write_text_atomic
+
+    run_file = out_dir / "run.json"
+    if resume:
+        if not run_file.is_file():
+            raise InputError(f"--resume: {out_dir} holds no run.json (not a `race eval sim` run directory)")
+        try:
+            prev = json.loads(run_file.read_text()).get("config", {})
+        except json.JSONDecodeError as exc:
+            raise FileFormatError(f"{run_file}: not valid JSON ({exc.msg})") from None
+        diff = [k for k in RESULT_AFFECTING if prev.get(k) != run_config.get(k)]
+        if diff:
+            k = diff[0]
+            raise InputError(f"--resume: {out_dir} was run with {k}={prev.get(k)!r}, this run has {k}={run_config.get(k)!r} "
+                             f"(differing: {', '.join(diff)})")
+        return
+    if ((out_dir / "results.json").exists() or (out_dir / "episodes").exists()) and not overwrite:
+        raise OutputExistsError(out_dir / "results.json")
+    if (out_dir / "episodes").exists():
+        import shutil
+
+        shutil.rmtree(out_dir / "episodes")
+    (out_dir / "episodes").mkdir(parents=True, exist_ok=True)
+    if run_config.get("logs"):
+        (out_dir / "logs").mkdir(parents=True, exist_ok=True)
+    from racecli import SCHEMA_VERSION, __version__
+
+    write_text_atomic(run_file, json.dumps({"schema_version": SCHEMA_VERSION, "kind": "race.eval.run", "race_version": __version__,
+                                            "config": run_config}, indent=1), overwrite=True)
+
+
 def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None, command_policy=None, delay: float = 0.0,
              seed: int = 0, workers: int = 1, n_candidates: int = 8, horizon_s: float = 10.0, dataset=None,
              use_tts: bool = True, use_topp: bool = True, robot_name: str = "robosuite_panda", logs: bool = True,
-             overwrite: bool = False, progress=None) -> dict:
+             overwrite: bool = False, progress=None, tts_objective: str = "smoothness", backend: str = "local",
+             address: str | None = None, resume: bool = False) -> dict:
+    """Run every (method, episode) and write results.json / episodes.csv into ``out_dir``.
+
+    Each finished episode is saved at once (episodes/*.json; its MCAP log under logs/), so an
+    interrupted run keeps them and ``resume=True`` runs only the missing ones. Results do not depend
+    on ``workers``, ``backend`` or resuming: episodes are seeded by index and merged in job order.
+    ``backend="ray"`` runs episodes as Ray tasks (``address``: "auto", HOST:PORT or None for a local
+    Ray); logs are then written by the workers, so RUN_DIR must be on a filesystem they share."""
     from racecli import SCHEMA_VERSION, __version__
-    from racecli.errors import OutputExistsError
+    from racecli.core.search import OBJECTIVES
+    from racecli.errors import InterruptedRunError, UnknownNameError
+    from racecli.io.atomic import write_text_atomic
+    from racecli.parallel import run_jobs
     from racecli.runtime.executors import parse_method
 
     out_dir = Path(out_dir)
     parsed = [parse_method(m) for m in methods]
+    if tts_objective not in OBJECTIVES:
+        raise UnknownNameError("objective", tts_objective, OBJECTIVES)
     if any(n.startswith("action-ff") for n, _ in parsed) and not command_policy:
         raise InputError("action-ff methods need --command-policy (a policy trained with --target command)")
     if any(not n.startswith("action-ff") for n, _ in parsed) and not policy:
@@ -116,53 +173,62 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     if dataset is None or not str(dataset).endswith((".hdf5", ".h5")):
         raise InputError("give --dataset DEMOS.hdf5 to measure the demonstrations' mean duration (for SOD)")
     demo_duration = demo_duration_of(dataset)
-    if (out_dir / "results.json").exists() and not overwrite:
-        raise OutputExistsError(out_dir / "results.json")
-    (out_dir / "logs").mkdir(parents=True, exist_ok=True)
+    config = {"methods": methods, "episodes": episodes, "delay": delay, "seed": seed, "n_candidates": n_candidates,
+              "horizon_s": horizon_s, "use_tts": use_tts, "use_topp": use_topp, "tts_objective": tts_objective,
+              "robot": robot_name}
+    inputs = {"policy": str(policy) if policy else None, "command_policy": str(command_policy) if command_policy else None,
+              "dataset": str(dataset)}
+    _prepare_run_dir(out_dir, {"task": task, **config, **inputs, "logs": bool(logs)}, resume, overwrite)
+    rows: dict = {}
     jobs = []
     for m in methods:
         for e in range(episodes):
+            f = _episode_file(out_dir, m, e)
+            if resume and f.is_file():
+                try:
+                    rows[(m, e)] = json.loads(f.read_text())
+                    continue
+                except json.JSONDecodeError:
+                    pass  # a damaged row: run the episode again
             log = str(out_dir / "logs" / f"{m.replace('@', '_')}_ep{e:03d}.mcap") if logs else None
-            jobs.append((m, e, seed * 100_003 + e, delay, n_candidates, horizon_s, use_tts, use_topp, log))
+            jobs.append(((m, e), (m, e, seed * 100_003 + e, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log)))
+    total = len(methods) * episodes
+    resumed = len(rows)
     t0 = time.perf_counter()
-    rows = []
-    if workers <= 1:
-        _init_worker(task, policy, command_policy, robot_name)
-        for k, j in enumerate(jobs):
-            rows.append(_run_one(j))
-            if progress:
-                progress(k + 1, len(jobs), rows[-1])
-    else:
-        import multiprocessing as mp
 
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(task, policy, command_policy, robot_name)) as pool:
-            for k, r in enumerate(pool.imap(_run_one, jobs)):
-                rows.append(r)
-                if progress:
-                    progress(k + 1, len(jobs), r)
+    def on_result(key, row):
+        row = json.loads(json.dumps(row, default=float))  # as a resumed run reads it back
+        write_text_atomic(_episode_file(out_dir, *key), json.dumps(row, default=float), overwrite=True)
+        rows[key] = row
+        if progress:
+            progress(len(rows), total, row)
+
+    try:
+        stats = run_jobs("racecli.sim.evaluate:_run_one", jobs, init="racecli.sim.evaluate:_init_worker",
+                         init_args=(task, str(policy) if policy else None, str(command_policy) if command_policy else None,
+                                    robot_name), backend=backend, workers=workers, address=address, on_result=on_result)
+    except KeyboardInterrupt:
+        raise InterruptedRunError(f"interrupted: {len(rows)} of {total} episodes finished and kept in {out_dir}; "
+                                  f"run again with --resume {out_dir} to finish") from None
+    ordered = [rows[(m, e)] for m in methods for e in range(episodes)]
     points = []
     for m, (name, rate) in zip(methods, parsed):
-        mrows = [r for r in rows if r["method"] == m]
+        mrows = [r for r in ordered if r["method"] == m]
         points.append({"method": name, "rate": rate, "delay": delay, **aggregate(mrows, demo_duration)})
     doc = {
         "schema_version": SCHEMA_VERSION, "kind": "race.eval.sim", "race_version": __version__, "task": task,
-        "demo_duration": demo_duration, "points": points,
-        "inputs": {"policy": str(policy) if policy else None, "command_policy": str(command_policy) if command_policy else None,
-                   "dataset": str(dataset)},
-        "config": {"methods": methods, "episodes": episodes, "delay": delay, "seed": seed, "n_candidates": n_candidates,
-                   "horizon_s": horizon_s, "use_tts": use_tts, "use_topp": use_topp, "robot": robot_name},
+        "demo_duration": demo_duration, "points": points, "inputs": inputs, "config": config,
+        "retries": {"worker_failures": stats.worker_failures, "retried_episodes": stats.retried_jobs},
     }
-    from racecli.io.atomic import write_text_atomic
-
     write_text_atomic(out_dir / "results.json", json.dumps(doc, indent=1, default=float), overwrite=True)
     tmp = out_dir / ".episodes.csv.tmp"
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["method", "episode", "seed", "success", "duration", "joint_error", "plans", "fallbacks", "inference_calls"])
-        for r in rows:
+        for r in ordered:
             je = r["joint_error_sum"] / r["joint_error_n"] if r["joint_error_n"] else ""
             w.writerow([r["method"], r["episode"], r["seed"], int(r["success"]), f"{r['duration']:.3f}", je, r["plans"], r["fallbacks"], r["inference_calls"]])
     os.replace(tmp, out_dir / "episodes.csv")
     doc["seconds"] = time.perf_counter() - t0
+    doc["run"] = {**stats.as_dict(), "resumed_episodes": resumed}
     return doc

@@ -63,7 +63,8 @@ def policy_obs(o) -> dict:
 
 def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, episode: int, seed: int,
                 delay: float = 0.0, n_candidates: int = 8, horizon_s: float = 10.0, dt: float = 0.05,
-                use_tts: bool = True, use_topp: bool = True, log=None, env_cache: dict | None = None) -> EpisodeResult:
+                use_tts: bool = True, use_topp: bool = True, log=None, env_cache: dict | None = None,
+                tts_objective: str = "smoothness") -> EpisodeResult:
     from racecli.core import consistency as consistency_metric
     from racecli.core import smoothness as smoothness_metric
     from racecli.runtime.executors import Chunk, make_executor, parse_method
@@ -77,7 +78,7 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
         kw = joint_position_kwargs(env_kwargs_base, hz) if states else osc_kwargs(env_kwargs_base, hz)
         env_cache[key] = make_env(task, kw)
     env = env_cache[key]
-    ex = make_executor(spec, dt, robot=robot, best_of="smoothness" if use_tts else None, use_topp=use_topp)
+    ex = make_executor(spec, dt, robot=robot, best_of=tts_objective if use_tts else None, use_topp=use_topp)
     obs = reset_env(env, seed)
     sampler.reset()
     if getattr(sampler, "reseed", None):

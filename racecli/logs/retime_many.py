@@ -1,0 +1,86 @@
+"""`race retime-log` over several logs: one job per file (local pool or Ray), one summary for all."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _retime_one(args) -> dict:
+    """Worker: retime one log; returns its report and the per-setting samples the summary merges."""
+    from racecli.logs.retime_log import retime_log
+    from racecli.robots import resolve_robot
+
+    (log, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard) = args
+    rep = retime_log(log, lambda m: resolve_robot(*spec, m), out, settings, best_of, recover, overwrite, plan_hz,
+                     js_topic, chunk_topic, keep_rows=False, discard=discard)
+    samples = {s.name: {"speedups": list(map(float, s.speedups)), "k0_sizes": list(map(float, s.k0_sizes)),
+                        "smoothness": list(map(float, s.smoothness)), "reasons": dict(s.reasons)} for s in rep.settings}
+    return {"report": rep.as_dict(), "samples": samples}
+
+
+def output_paths(logs: list[Path], out_dir: Path | None) -> list[Path | None]:
+    """One output per input inside ``out_dir`` (the input's file name); names must not collide."""
+    from racecli.errors import InputError
+
+    if out_dir is None:
+        return [None] * len(logs)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out must be a folder when retiming several logs; found the file {out_dir}")
+    seen: dict = {}
+    for log in logs:
+        if log.name in seen:
+            raise InputError(f"two inputs share the file name {log.name!r} ({seen[log.name]} and {log}); "
+                             "their outputs would collide in --out")
+        seen[log.name] = log
+    return [out_dir / log.name for log in logs]
+
+
+def retime_logs(logs: list[Path], robot_spec: tuple, out_dir: Path | None, settings, best_of=None, recover=False,
+                overwrite=False, plan_hz=100.0, joint_state_topic="/joint_states", chunk_topic=None, discard="elapsed",
+                backend="local", workers=1, address=None, progress=None) -> dict:
+    """Retime every log (``robot_spec`` = (robot, urdf, joints, limits)); returns the per-log
+    reports and a summary per setting over all of them. ``progress(done, total)`` after each file."""
+    from racecli.io.atomic import check_output
+    from racecli.logs.retime_log import SettingSummary
+    from racecli.parallel import run_jobs
+
+    outs = output_paths(logs, out_dir)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    for log, out in zip(logs, outs):
+        if not Path(log).is_file():
+            from racecli.errors import InputError
+
+            raise InputError(f"log not found: {log}")
+        if out is not None:
+            check_output(out, overwrite, tuple(logs))
+    jobs = [(k, (str(log), tuple(robot_spec), str(out) if out else None, list(settings), best_of, recover, overwrite,
+                 plan_hz, joint_state_topic, chunk_topic, discard)) for k, (log, out) in enumerate(zip(logs, outs))]
+    results: dict = {}
+
+    def on_result(k, value):
+        results[k] = value
+        if progress:
+            progress(len(results), len(jobs))
+
+    stats = run_jobs("racecli.logs.retime_many:_retime_one", jobs, backend=backend, workers=workers, address=address,
+                     on_result=on_result)
+    merged = {}
+    for name, margin in settings:
+        s = SettingSummary(name, margin)
+        for k in range(len(jobs)):
+            rep = next(x for x in results[k]["report"]["settings"] if x["setting"] == name)
+            smp = results[k]["samples"][name]
+            s.chunks += rep["chunks"]
+            s.ok += rep["ok"]
+            s.fallback += rep["fallback"]
+            s.reasons.update(smp["reasons"])
+            s.nominal_total += rep["nominal_total_s"]
+            s.retimed_total += rep["retimed_total_s"]
+            s.speedups += smp["speedups"]
+            s.k0_sizes += smp["k0_sizes"]
+            s.smoothness += smp["smoothness"]
+        merged[name] = s.as_dict()
+    return {"logs": [results[k]["report"] for k in range(len(jobs))], "settings": list(merged.values()),
+            "retries": {"worker_failures": stats.worker_failures, "retried_logs": stats.retried_jobs},
+            "run": stats.as_dict()}

@@ -1,0 +1,64 @@
+"""The local backend: this process, or a spawn process pool that is rebuilt when a worker dies."""
+
+from __future__ import annotations
+
+from racecli.parallel.worker import call_job
+
+
+def run_local(fn, jobs, init, init_args, workers, max_retries, on_result, stats) -> None:
+    from racecli.errors import JobsFailedError, RaceError
+
+    if workers <= 1:
+        from racecli.parallel.worker import resolve
+
+        if init is not None:
+            resolve(init)(*init_args)
+        f = resolve(fn)
+        for key, args in jobs:
+            value = f(args)
+            stats.completed += 1
+            if on_result:
+                on_result(key, value)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    todo = list(jobs)
+    attempts: dict = {}
+    ctx = mp.get_context("spawn")
+    while todo:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        broken = False
+        try:
+            pending = {pool.submit(call_job, fn, init, init_args, args): (key, args) for key, args in todo}
+            todo = []
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    key, args = pending.pop(fut)
+                    try:
+                        value = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        todo.append((key, args))
+                        continue
+                    except RaceError:
+                        raise
+                    except Exception as exc:
+                        raise JobsFailedError(f"job {key} failed: {type(exc).__name__}: {exc}") from exc
+                    stats.completed += 1
+                    if on_result:
+                        on_result(key, value)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+        if broken:
+            stats.worker_failures += 1
+            for key, _ in todo:
+                attempts[key] = attempts.get(key, 1) + 1
+                if attempts[key] > max_retries + 1:
+                    raise JobsFailedError(f"job {key}: its worker died {attempts[key] - 1} times (max retries {max_retries})")
+            stats.retried_jobs += len(todo)
+            stats.attempts.update({k: attempts[k] for k, _ in todo})
