@@ -64,7 +64,16 @@ def policy_obs(o) -> dict:
 def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, episode: int, seed: int,
                 delay: float = 0.0, n_candidates: int = 8, horizon_s: float = 10.0, dt: float = 0.05,
                 use_tts: bool = True, use_topp: bool = True, log=None, env_cache: dict | None = None,
-                tts_objective: str = "smoothness") -> EpisodeResult:
+                tts_objective: str = "smoothness", timers: dict | None = None) -> EpisodeResult:
+    """One episode. ``timers`` (optional): seconds spent in policy inference, in the executor
+    (planning: on_chunk and setpoint) and in simulation (env.step) are added to it, and the
+    control steps to ``steps``."""
+    import time
+
+    clock = time.perf_counter
+    tm = timers if timers is not None else {}
+    for k in ("inference", "planning", "simulation"):
+        tm.setdefault(k, 0.0)
     from racecli.core import consistency as consistency_metric
     from racecli.core import smoothness as smoothness_metric
     from racecli.runtime.executors import Chunk, make_executor, parse_method
@@ -103,7 +112,9 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
             prev = min(history, key=lambda p: abs(p[0] - t_prev))[1]
             sampler.set_history([prev, history[-1][1]])
             n = n_candidates if (name.startswith("race") and use_tts and sampler.stochastic) else 1
+            c0 = clock()
             raw = sampler.sample_chunks(None, n)  # (n, horizon, dim)
+            tm["inference"] += clock() - c0
             res.inference_calls += 1
             start = sampler.n_obs - 1
             T_a = sampler.n_action_steps
@@ -117,7 +128,9 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
                 log.chunk(res.inference_calls - 1, t, t + delay, dt / (1 if name.startswith("race") else rate), q, qd,
                           wps if states else np.zeros((T_a, nq)), gripper=grip, n_candidates=n)
         if pending is not None and t >= pending.t_ready - 1e-9:
+            c0 = clock()
             ex.on_chunk(pending, q, qd)
+            tm["planning"] += clock() - c0
             chunk = ex.chunk
             if states:
                 q_ref = ex.plans[-1][2].path.q0 if ex.plans else q
@@ -143,7 +156,9 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
             action = np.concatenate([q, [-1.0]]) if states else np.zeros(env.action_dim)
             sp = None
         else:
+            c0 = clock()
             sp = ex.setpoint(t, q, qd)
+            tm["planning"] += clock() - c0
             if states:
                 target = sp.q
                 if sp.qd is not None:  # velocity and acceleration feed-forward through the position target
@@ -159,7 +174,10 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
             res.chunk_error_n[sp.index] = res.chunk_error_n.get(sp.index, 0) + 1
         if log is not None:
             log.joint_state(t, q, qd, q_des=sp.q if (sp is not None and states) else None, gripper=float(obs["robot0_gripper_qpos"][0]))
+        c0 = clock()
         obs, _, _, _ = env.step(action)
+        tm["simulation"] += clock() - c0
+        tm["steps"] = tm.get("steps", 0) + 1
         t = round(t + h, 9)
         history.append((t, policy_obs(obs)))
         if len(history) > 200:

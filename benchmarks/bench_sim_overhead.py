@@ -1,0 +1,63 @@
+"""RACE's planning cost inside the simulated control loop, as a share of simulation time.
+
+Runs episodes of each method in one process (robosuite Lift, the robosuite Panda profile,
+race at 100 Hz) and splits wall time into policy inference, the executor (planning: retiming and
+Best-of-N in on_chunk, plan sampling in setpoint) and simulation (env.step), per method.
+
+    .venv/bin/python benchmarks/bench_sim_overhead.py --policy runs/lift_state_policy_120 --episodes 5
+    (without --policy, a tiny 5-step policy is trained on the shipped demos first: same planning
+     work per chunk, other motions)
+"""
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--policy", default=None)
+    ap.add_argument("--dataset", default="sample_data/lift_ph.hdf5")
+    ap.add_argument("--episodes", type=int, default=5)
+    ap.add_argument("--methods", default="state-ff@1,race,race-async")
+    ap.add_argument("--delay", type=float, default=0.1)
+    a = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    from racecli.learn.policy_adapter import PolicySampler
+    from racecli.robots import Robot
+    from racecli.sim.robosuite_env import env_kwargs
+    from racecli.sim.rollout import run_episode
+
+    with tempfile.TemporaryDirectory() as d:
+        policy = a.policy
+        if policy is None:
+            from racecli.datasets.relabel import relabel_robomimic
+            from racecli.learn.finetune import finetune
+
+            relabel_robomimic(a.dataset, Path(d) / "states.hdf5")
+            finetune(str(Path(d) / "states.hdf5"), "diffusion", "state", Path(d) / "policy", steps=5, batch_size=8)
+            policy = Path(d) / "policy"
+        sampler = PolicySampler(policy)
+        robot = Robot.load("robosuite_panda")
+        kw = env_kwargs("Lift")
+        cache: dict = {}
+        print(f"Lift, {a.episodes} episodes per method, delay {a.delay:g} s for the async method; seconds of wall time")
+        print(f"{'method':>11} | {'steps':>6} {'sim s':>7} {'planning s':>10} {'inference s':>11} | {'planning/sim':>12} {'per step us':>11}")
+        for m in a.methods.split(","):
+            tm: dict = {}
+            for e in range(a.episodes):
+                run_episode("Lift", kw, m, sampler, robot, e, 1000 + e, a.delay if m.endswith("async") else 0.0,
+                            env_cache=cache, timers=tm)
+            steps = tm["steps"]
+            print(f"{m:>11} | {steps:>6} {tm['simulation']:>7.2f} {tm['planning']:>10.2f} {tm['inference']:>11.2f} | "
+                  f"{tm['planning'] / tm['simulation']:>11.1%} {1e6 * tm['planning'] / max(steps, 1):>11.0f}")
+
+
+if __name__ == "__main__":
+    main()
