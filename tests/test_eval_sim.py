@@ -125,3 +125,35 @@ def test_eval_sim_on_ray_matches_local_and_retries_a_killed_worker(tiny_policy, 
     assert faulty["retries"] == {"worker_failures": 1, "retried_episodes": 1}
     assert faulty["points"] == local["points"]
     assert len(list((tmp_path / "ray_faulty" / "episodes").glob("*.json"))) == 4
+
+
+def test_inpainting_holds_the_known_actions(tiny_policy):
+    import numpy as np
+
+    from racecli.learn.policy_adapter import PolicySampler
+
+    raw, pol = tiny_policy
+    s = PolicySampler(pol, seed=3)
+    obs = {"observation.state": np.zeros(9), "observation.environment_state": np.zeros(10)}
+    free = s.sample_chunks(obs, 2)
+    known = free[0, 1:6] + 0.05  # five steps from index 1 on, not what the policy would sample
+    held = s.sample_chunks(None, 2, known=known, known_at=1)
+    assert held.shape == free.shape
+    np.testing.assert_allclose(held[:, 1:6], np.broadcast_to(known, (2, 5, known.shape[1])), atol=1e-4)
+    assert not np.allclose(held[:, 6:], free[:, 6:], atol=1e-3)  # the rest is sampled, not copied
+    with pytest.raises(Exception, match="shape"):
+        s.sample_chunks(None, 1, known=known[:, :3], known_at=1)
+
+
+def test_eval_sim_inpainting_baseline(tiny_policy, tmp_path):
+    raw, pol = tiny_policy
+    cmd = tmp_path / "cmd_policy"
+    r = runner.invoke(app, ["finetune", str(raw), "--target", "command", "--out", str(cmd), "--steps", "3", "--batch-size", "8"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["eval", "sim", "--command-policy", str(cmd), "--dataset", str(raw), "--task", "Lift",
+                            "--methods", "action-ff-async@2,action-ff-inpaint@2", "--episodes", "1", "--horizon", "1.0",
+                            "--delay", "0.1", "--out", str(tmp_path / "ip"), "--no-logs", "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "ip" / "results.json").read_text())
+    assert [p["method"] for p in doc["points"]] == ["action-ff-async", "action-ff-inpaint"]
+    assert all(p["inference_calls"] > 1 for p in doc["points"])

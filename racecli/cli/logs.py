@@ -179,7 +179,7 @@ def eval_sim_cmd(
     command_policy: Path = typer.Option(None, "--command-policy", help="Command-target policy, for action-ff methods."),
     task: str = typer.Option("Lift", "--task"),
     methods: str = typer.Option("state-ff@1,state-ff@2,race", "--methods",
-                                help="Comma-separated: action-ff@k, state-ff@k, action-ff-async@k, race, race-async."),
+                                help="Comma-separated: action-ff@k, state-ff@k, action-ff-async@k, action-ff-inpaint@k, race, race-async."),
     episodes: int = typer.Option(50, "--episodes"),
     delay: float = typer.Option(0.0, "--delay", help="Inference delay in simulation seconds."),
     delay_steps: int = typer.Option(None, "--delay-steps", help="Inference delay in policy steps (App. E.6)."),

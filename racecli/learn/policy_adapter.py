@@ -64,8 +64,14 @@ class PolicySampler:
             else:
                 q.append(v)
 
-    def sample_chunks(self, obs: dict | None = None, n: int = 1) -> np.ndarray:
-        """(n, horizon, action_dim) in robot units; diffusion: n different noise samples."""
+    def sample_chunks(self, obs: dict | None = None, n: int = 1, known: np.ndarray | None = None,
+                      known_at: int = 0) -> np.ndarray:
+        """(n, horizon, action_dim) in robot units; diffusion: n different noise samples.
+
+        ``known`` (K, action_dim), robot units: inpainting. The sample's steps known_at ..
+        known_at+K-1 (clipped to the horizon) are held to these values through the denoising
+        (at each step replaced by the known values noised to that step's level, exactly at the end),
+        so the rest of the chunk is sampled consistent with them. Diffusion policies only."""
         torch = self.torch
         if obs is not None:
             self.observe(obs)
@@ -80,10 +86,49 @@ class PolicySampler:
                 d = self.policy.diffusion
                 batch = {k: batch[k].expand(n, *batch[k].shape[1:]) for k in batch}
                 cond = d._prepare_global_conditioning(batch)
-                actions = d.conditional_sample(n, global_cond=cond, generator=self.gen)  # (n, horizon, dim), normalised
+                if known is None or len(known) == 0:
+                    actions = d.conditional_sample(n, global_cond=cond, generator=self.gen)  # (n, horizon, dim), normalised
+                else:
+                    actions = self._inpaint(d, n, cond, np.asarray(known, dtype=np.float64), int(known_at))
             else:
+                if known is not None:
+                    raise InputError(f"inpainting needs a diffusion policy; this checkpoint is {self.type}")
                 batch = {k: torch.from_numpy(q[-1][None]) for k, q in self.history.items()}
                 batch = {k: v for k, v in self.pre(batch).items() if k.startswith("observation.")}
                 actions = self.policy.predict_action_chunk(batch)
             out = self.post(actions)
         return np.asarray(out.detach().cpu().numpy(), dtype=np.float64)
+
+    def _normaliser(self):
+        """(offset, scale) with robot = offset + scale * normalised (the post-processor is affine)."""
+        if getattr(self, "_affine", None) is None:
+            torch = self.torch
+            dim = int(self.policy.config.action_feature.shape[0])
+            lo = np.asarray(self.post(torch.zeros(1, 1, dim)).numpy(), dtype=np.float64).reshape(dim)
+            hi = np.asarray(self.post(torch.ones(1, 1, dim)).numpy(), dtype=np.float64).reshape(dim)
+            self._affine = (lo, hi - lo)
+        return self._affine
+
+    def _inpaint(self, d, n: int, cond, known: np.ndarray, at: int):
+        torch = self.torch
+        H = int(d.config.horizon)
+        dim = int(d.config.action_feature.shape[0])
+        if known.ndim != 2 or known.shape[1] != dim:
+            raise InputError(f"known actions must have shape (K, {dim}); found {known.shape}")
+        if not 0 <= at < H:
+            raise InputError(f"known_at must be in [0, {H - 1}]; found {at}")
+        K = min(len(known), H - at)
+        offset, scale = self._normaliser()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kn = np.where(scale != 0, (known[:K] - offset) / np.where(scale != 0, scale, 1.0), 0.0)
+        x0 = torch.from_numpy(kn.astype(np.float32))[None].expand(n, K, dim)
+        sched = d.noise_scheduler
+        sched.set_timesteps(d.num_inference_steps)
+        sample = torch.randn((n, H, dim), generator=self.gen)
+        for t in sched.timesteps:
+            noise = torch.randn((n, K, dim), generator=self.gen)
+            sample[:, at : at + K] = sched.add_noise(x0, noise, torch.full((n,), int(t), dtype=torch.long))
+            out = d.unet(sample, torch.full((n,), int(t), dtype=torch.long), global_cond=cond)
+            sample = sched.step(out, t, sample, generator=self.gen).prev_sample
+        sample[:, at : at + K] = x0
+        return sample

@@ -90,6 +90,16 @@ class Executor:
             return False
         return True if self.asynchronous else self.remaining(t) <= 1e-9
 
+    def unexecuted(self, t: float) -> np.ndarray | None:
+        """The current chunk's waypoints from the one running at time t on (what an inpainting
+        policy conditions its next chunk on); None before the first chunk or after the last."""
+        c = self.chunk
+        if c is None:
+            return None
+        k = self.offset + int(np.floor((t - self.t_start) / self.step_dt() + 1e-9))
+        k = max(k, self.offset)
+        return None if k >= len(c.waypoints) else np.asarray(c.waypoints[k:], dtype=float)
+
     def setpoint(self, t: float, q, qd) -> Setpoint:
         c = self.chunk
         if c is None:
@@ -115,6 +125,14 @@ class StateFF(Executor):
 
 class ActionFFAsync(ActionFF):
     asynchronous = True
+
+
+class ActionFFInpaint(ActionFFAsync):
+    """The async baseline whose next chunk is sampled conditioned on the still-unexecuted part of
+    the running one (diffusion inpainting, as RTC does; App. E.2): the control loop passes
+    ``unexecuted(t_obs)`` to the sampler; execution is action-ff-async's."""
+
+    inpaint = True
 
 
 class Race(Executor):
@@ -209,7 +227,7 @@ class Race(Executor):
         return sp
 
 
-EXECUTORS = ("action-ff", "state-ff", "action-ff-async", "race", "race-async")
+EXECUTORS = ("action-ff", "state-ff", "action-ff-async", "action-ff-inpaint", "race", "race-async")
 
 
 def parse_method(spec: str) -> tuple[str, float]:
@@ -233,6 +251,8 @@ def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoot
         return ActionFF(dt, k)
     if name == "action-ff-async":
         return ActionFFAsync(dt, k)
+    if name == "action-ff-inpaint":
+        return ActionFFInpaint(dt, k)
     if name == "state-ff":
         return StateFF(dt, k)
     if robot is None:

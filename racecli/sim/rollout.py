@@ -79,7 +79,7 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
     from racecli.runtime.executors import Chunk, make_executor, parse_method
 
     name, rate = parse_method(spec)
-    states = name != "action-ff" and name != "action-ff-async"
+    states = not name.startswith("action-ff")
     hz = STATE_CONTROL_HZ if name.startswith("race") else 20.0 * rate
     key = (name.startswith("race") or states, hz)
     env_cache = env_cache if env_cache is not None else {}
@@ -113,7 +113,9 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
             sampler.set_history([prev, history[-1][1]])
             n = n_candidates if (name.startswith("race") and use_tts and sampler.stochastic) else 1
             c0 = clock()
-            raw = sampler.sample_chunks(None, n)  # (n, horizon, dim)
+            known = ex.unexecuted(t) if getattr(ex, "inpaint", False) else None
+            # (n, horizon, dim); inpainting: the running chunk's rest fixed from the current step on
+            raw = sampler.sample_chunks(None, n, known=known, known_at=sampler.n_obs - 1)
             tm["inference"] += clock() - c0
             res.inference_calls += 1
             start = sampler.n_obs - 1
