@@ -122,11 +122,29 @@ def parse_sweep(spec: str | None, margin: float) -> list[tuple[str, float]]:
 
 
 
-def _plan_starts(reader: LogReader) -> dict[int, float]:
+def _plan_starts(in_path, reader_factory) -> dict[int, float]:
+    """chunk_id -> t_start of the plans logged in the input. Uses the MCAP summary and index when
+    the file has them (no plan channel: nothing to read; else only that channel's messages);
+    a file without a summary (truncated) is scanned."""
     import json
 
+    from mcap.reader import make_reader
+
     starts = {}
-    for raw in reader._records():
+    try:
+        with open(in_path, "rb") as fh:
+            r = make_reader(fh)
+            summary = r.get_summary()
+            if summary is not None and summary.chunk_indexes:
+                if not any(c.topic == TOPIC_PLAN for c in summary.channels.values()):
+                    return starts
+                for _, _, msg in r.iter_messages(topics=[TOPIC_PLAN]):
+                    m = json.loads(msg.data)
+                    starts[int(m["chunk_id"])] = float(m["t_start"])
+                return starts
+    except Exception:  # a damaged summary: scan as for a truncated file
+        starts = {}
+    for raw in reader_factory()._records():
         if raw.topic == TOPIC_PLAN:
             m = json.loads(raw.data)
             starts[int(m["chunk_id"])] = float(m["t_start"])
@@ -160,7 +178,7 @@ def retime_log(
     robots = [(name, m, robot_loader(m)) for name, m in settings]
     joint_names = robots[0][2].joint_names
     reader = LogReader(in_path, joint_names, recover, joint_state_topic, chunk_topic)
-    starts = _plan_starts(LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))
+    starts = _plan_starts(in_path, lambda: LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))
     summaries = [SettingSummary(name, m) for name, m, _ in robots]
     rows: list[ChunkRow] = []
     plan_topics = [TOPIC_PLAN if len(robots) == 1 else f"{TOPIC_PLAN}/{name}" for name, _, _ in robots]
