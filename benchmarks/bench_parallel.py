@@ -9,13 +9,11 @@ user's run does; the results must be identical across rows (checked).
 
 import argparse
 import json
-import os
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from _policy import policy_or_tiny
 
 
 def main():
@@ -31,14 +29,7 @@ def main():
 
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
-        policy = a.policy
-        if policy is None:
-            from racecli.datasets.relabel import relabel_robomimic
-            from racecli.learn.finetune import finetune
-
-            relabel_robomimic(a.dataset, d / "states.hdf5")
-            finetune(str(d / "states.hdf5"), "diffusion", "state", d / "policy", steps=5, batch_size=8)
-            policy = d / "policy"
+        policy = policy_or_tiny(a.policy, a.dataset, d)
         rows = [("local", 1), ("local", 2)] + ([] if a.no_ray else [("ray", 2)])
         ref = None
         print(f"{a.episodes} episodes of {a.methods} (horizon {a.horizon:g} s)")

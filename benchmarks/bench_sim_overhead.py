@@ -10,12 +10,9 @@ Best-of-N in on_chunk, plan sampling in setpoint) and simulation (env.step), per
 """
 
 import argparse
-import os
 import tempfile
-from pathlib import Path
 
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from _policy import policy_or_tiny
 
 
 def main():
@@ -35,14 +32,7 @@ def main():
     from racecli.sim.rollout import run_episode
 
     with tempfile.TemporaryDirectory() as d:
-        policy = a.policy
-        if policy is None:
-            from racecli.datasets.relabel import relabel_robomimic
-            from racecli.learn.finetune import finetune
-
-            relabel_robomimic(a.dataset, Path(d) / "states.hdf5")
-            finetune(str(Path(d) / "states.hdf5"), "diffusion", "state", Path(d) / "policy", steps=5, batch_size=8)
-            policy = Path(d) / "policy"
+        policy = policy_or_tiny(a.policy, a.dataset, d)
         sampler = PolicySampler(policy)
         robot = Robot.load("robosuite_panda")
         kw = env_kwargs("Lift")

@@ -1,5 +1,8 @@
 """A compiled serial-chain RNEA built from a pinocchio model, validated against pinocchio.rnea.
 
+One sweep (``coeffs_soa``) computes three channels for G states at once, gridpoints innermost:
+M q', M q'' + C(q, q') q' and g(q); inverse dynamics is the sum of the last two.
+
 Supports chains of 1-DoF revolute joints (RX/RY/RZ and unaligned revolute) whose parent is the
 previous joint; anything else makes ``compile_rnea`` return None and the caller uses pinocchio.
 """
@@ -10,155 +13,30 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _cross(ax, ay, az, bx, by, bz):
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
-
-@njit(cache=True, fastmath=True, inline="always")
-def _joint_rotation(P, axis, angle):
-    """Rotation of a revolute joint's frame in its parent: placement P times Rot(axis, angle)."""
-    x, y, z = axis[0], axis[1], axis[2]
-    c, s = np.cos(angle), np.sin(angle)
-    C = 1.0 - c
-    j00 = c + x * x * C
-    j01 = x * y * C - z * s
-    j02 = x * z * C + y * s
-    j10 = y * x * C + z * s
-    j11 = c + y * y * C
-    j12 = y * z * C - x * s
-    j20 = z * x * C - y * s
-    j21 = z * y * C + x * s
-    j22 = c + z * z * C
-    return (
-        P[0, 0] * j00 + P[0, 1] * j10 + P[0, 2] * j20,
-        P[0, 0] * j01 + P[0, 1] * j11 + P[0, 2] * j21,
-        P[0, 0] * j02 + P[0, 1] * j12 + P[0, 2] * j22,
-        P[1, 0] * j00 + P[1, 1] * j10 + P[1, 2] * j20,
-        P[1, 0] * j01 + P[1, 1] * j11 + P[1, 2] * j21,
-        P[1, 0] * j02 + P[1, 1] * j12 + P[1, 2] * j22,
-        P[2, 0] * j00 + P[2, 1] * j10 + P[2, 2] * j20,
-        P[2, 0] * j01 + P[2, 1] * j11 + P[2, 2] * j21,
-        P[2, 0] * j02 + P[2, 1] * j12 + P[2, 2] * j22,
-    )
-
-
-@njit(cache=True, fastmath=False)
-def rnea(Rp, pp, axes, mass, com, inertia, gravity, q, qd, qdd, out, W):
-    """tau = M(q) qdd + C(q, qd) qd + g(q) for a serial revolute chain (body-frame spatial algebra).
-
-    Allocation-free: ``W`` is a work array of shape (n, 15) (rotation 9, force 6)."""
-    n = q.shape[0]
-    pvlx = pvly = pvlz = 0.0
-    pvwx = pvwy = pvwz = 0.0
-    palx, paly, palz = -gravity[0], -gravity[1], -gravity[2]
-    pawx = pawy = pawz = 0.0
-    for i in range(n):
-        x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _joint_rotation(Rp[i], axes[i], q[i])
-        W[i, 0], W[i, 1], W[i, 2] = r00, r01, r02
-        W[i, 3], W[i, 4], W[i, 5] = r10, r11, r12
-        W[i, 6], W[i, 7], W[i, 8] = r20, r21, r22
-        px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
-        # parent motion in this body's frame: w = R^T w_p, v = R^T (v_p - p x w_p)
-        cx, cy, cz = _cross(px, py, pz, pvwx, pvwy, pvwz)
-        tx, ty, tz = pvlx - cx, pvly - cy, pvlz - cz
-        vx = r00 * tx + r10 * ty + r20 * tz
-        vy = r01 * tx + r11 * ty + r21 * tz
-        vz = r02 * tx + r12 * ty + r22 * tz
-        wx = r00 * pvwx + r10 * pvwy + r20 * pvwz
-        wy = r01 * pvwx + r11 * pvwy + r21 * pvwz
-        wz = r02 * pvwx + r12 * pvwy + r22 * pvwz
-        cx, cy, cz = _cross(px, py, pz, pawx, pawy, pawz)
-        tx, ty, tz = palx - cx, paly - cy, palz - cz
-        alx = r00 * tx + r10 * ty + r20 * tz
-        aly = r01 * tx + r11 * ty + r21 * tz
-        alz = r02 * tx + r12 * ty + r22 * tz
-        awx = r00 * pawx + r10 * pawy + r20 * pawz
-        awy = r01 * pawx + r11 * pawy + r21 * pawz
-        awz = r02 * pawx + r12 * pawy + r22 * pawz
-        qdi, qddi = qd[i], qdd[i]
-        sjx, sjy, sjz = x * qdi, y * qdi, z * qdi
-        wx, wy, wz = wx + sjx, wy + sjy, wz + sjz
-        # a += S qdd + v x (S qd)
-        cx, cy, cz = _cross(wx, wy, wz, sjx, sjy, sjz)
-        awx, awy, awz = awx + x * qddi + cx, awy + y * qddi + cy, awz + z * qddi + cz
-        cx, cy, cz = _cross(vx, vy, vz, sjx, sjy, sjz)
-        alx, aly, alz = alx + cx, aly + cy, alz + cz
-        # f = I a + v x* (I v)
-        m = mass[i]
-        gx, gy, gz = com[i, 0], com[i, 1], com[i, 2]
-        I = inertia[i]
-        cx, cy, cz = _cross(gx, gy, gz, wx, wy, wz)
-        ivlx, ivly, ivlz = m * (vx - cx), m * (vy - cy), m * (vz - cz)
-        cx, cy, cz = _cross(gx, gy, gz, ivlx, ivly, ivlz)
-        ivnx = I[0, 0] * wx + I[0, 1] * wy + I[0, 2] * wz + cx
-        ivny = I[1, 0] * wx + I[1, 1] * wy + I[1, 2] * wz + cy
-        ivnz = I[2, 0] * wx + I[2, 1] * wy + I[2, 2] * wz + cz
-        cx, cy, cz = _cross(gx, gy, gz, awx, awy, awz)
-        ialx, ialy, ialz = m * (alx - cx), m * (aly - cy), m * (alz - cz)
-        cx, cy, cz = _cross(gx, gy, gz, ialx, ialy, ialz)
-        ianx = I[0, 0] * awx + I[0, 1] * awy + I[0, 2] * awz + cx
-        iany = I[1, 0] * awx + I[1, 1] * awy + I[1, 2] * awz + cy
-        ianz = I[2, 0] * awx + I[2, 1] * awy + I[2, 2] * awz + cz
-        cx, cy, cz = _cross(wx, wy, wz, ivlx, ivly, ivlz)
-        W[i, 9], W[i, 10], W[i, 11] = ialx + cx, ialy + cy, ialz + cz
-        cx, cy, cz = _cross(wx, wy, wz, ivnx, ivny, ivnz)
-        dx, dy, dz = _cross(vx, vy, vz, ivlx, ivly, ivlz)
-        W[i, 12], W[i, 13], W[i, 14] = ianx + cx + dx, iany + cy + dy, ianz + cz + dz
-        pvlx, pvly, pvlz, pvwx, pvwy, pvwz = vx, vy, vz, wx, wy, wz
-        palx, paly, palz, pawx, pawy, pawz = alx, aly, alz, awx, awy, awz
-    for i in range(n - 1, -1, -1):
-        out[i] = axes[i, 0] * W[i, 12] + axes[i, 1] * W[i, 13] + axes[i, 2] * W[i, 14]
-        if i > 0:
-            r00, r01, r02 = W[i, 0], W[i, 1], W[i, 2]
-            r10, r11, r12 = W[i, 3], W[i, 4], W[i, 5]
-            r20, r21, r22 = W[i, 6], W[i, 7], W[i, 8]
-            flx, fly, flz = W[i, 9], W[i, 10], W[i, 11]
-            fnx, fny, fnz = W[i, 12], W[i, 13], W[i, 14]
-            fpx = r00 * flx + r01 * fly + r02 * flz
-            fpy = r10 * flx + r11 * fly + r12 * flz
-            fpz = r20 * flx + r21 * fly + r22 * flz
-            cx, cy, cz = _cross(pp[i, 0], pp[i, 1], pp[i, 2], fpx, fpy, fpz)
-            W[i - 1, 9] += fpx
-            W[i - 1, 10] += fpy
-            W[i - 1, 11] += fpz
-            W[i - 1, 12] += r00 * fnx + r01 * fny + r02 * fnz + cx
-            W[i - 1, 13] += r10 * fnx + r11 * fny + r12 * fnz + cy
-            W[i - 1, 14] += r20 * fnx + r21 * fny + r22 * fnz + cz
-
-
-@njit(cache=True, fastmath=False)
-def torques(Rp, pp, axes, mass, com, inertia, gravity, q, qd, qdd, out):
-    W = np.empty((q.shape[1], 15))
-    for k in range(q.shape[0]):
-        rnea(Rp, pp, axes, mass, com, inertia, gravity, q[k], qd[k], qdd[k], out[k], W)
-
-
 class CompiledChain:
     """The model's arrays for the compiled RNEA."""
 
     def __init__(self, Rp, pp, axes, mass, com, inertia, gravity):
         self.args = (Rp, pp, axes, mass, com, inertia, gravity)
 
-    def rnea(self, q, qd, qdd):
-        q = np.asarray(q, float)
-        out = np.empty(q.shape[0])
-        rnea(*self.args, q, np.asarray(qd, float), np.asarray(qdd, float), out, np.empty((q.shape[0], 15)))
-        return out
-
-    def coefficients(self, qs, dqs, ddqs):
-        """(A, B, C), each (G, n): a = M q', b = M q'' + q'^T C q', c = g(q) at G states."""
+    def _sweep(self, qs, dqs, ddqs):
         G, n = qs.shape
         qT, dqT, ddqT = (np.ascontiguousarray(np.asarray(a, float).T) for a in (qs, dqs, ddqs))
         AT, BT, CT = np.empty((n, G)), np.empty((n, G)), np.empty((n, G))
         coeffs_soa(*self.args, qT, dqT, ddqT, AT, BT, CT, np.empty((23, G)), np.empty((n, 27, G)))
         return AT.T, BT.T, CT.T
 
+    def coefficients(self, qs, dqs, ddqs):
+        """(A, B, C), each (G, n): a = M q', b = M q'' + q'^T C q', c = g(q) at G states."""
+        return self._sweep(qs, dqs, ddqs)
+
     def torques(self, q, qd, qdd):
-        out = np.empty_like(q)
-        torques(*self.args, q, qd, qdd, out)
-        return out
+        """Inverse dynamics M qdd + C(q, qd) qd + g at K states (K, n): channels b + c of the sweep."""
+        _, B, C = self._sweep(np.atleast_2d(q), np.atleast_2d(qd), np.atleast_2d(qdd))
+        return B + C
+
+    def rnea(self, q, qd, qdd):
+        return self.torques(q, qd, qdd)[0]
 
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
