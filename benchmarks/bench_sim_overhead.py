@@ -37,6 +37,9 @@ def main():
         robot = Robot.load("robosuite_panda")
         kw = env_kwargs("Lift")
         cache: dict = {}
+        # warm-up (not timed): the first chunk validates the compiled RNEA against pinocchio and loads
+        # the compiled functions from numba's cache (~1 s once per process)
+        run_episode("Lift", kw, "race", sampler, robot, 0, 999, env_cache=cache, horizon_s=1.0)
         print(f"Lift, {a.episodes} episodes per method, delay {a.delay:g} s for the async method; seconds of wall time")
         print(f"{'method':>11} | {'steps':>6} {'sim s':>7} {'planning s':>10} {'inference s':>11} | {'planning/sim':>12} {'per step us':>11}")
         for m in a.methods.split(","):
