@@ -69,6 +69,11 @@ def test_retime_json_and_npz(tmp_path):
     # table output
     r = runner.invoke(app, ["retime", str(chunk), "--robot", "panda"])
     assert r.exit_code == 0 and "speedup" in r.stdout
+    # the toppra reference solver gives the same plan
+    r = runner.invoke(app, ["retime", str(chunk), "--robot", "panda", "--json", "--solver", "toppra"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["duration"] == pytest.approx(doc["duration"], rel=1e-6)
+    assert_one_line_error(runner.invoke(app, ["retime", str(chunk), "--robot", "panda", "--solver", "gurobi"]), "fast", "toppra")
 
 
 def test_retime_existing_out_needs_overwrite(tmp_path):

@@ -30,6 +30,7 @@ def retime(
     limits: str = LimitsOpt,
     margin: float = MarginOpt,
     gridpoints: int = typer.Option(None, "--gridpoints", help="Number of gridpoints (default 3 per waypoint + 1)."),
+    solver: str = typer.Option("fast", "--solver", help="fast (compiled, default) | toppra (the reference)."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     out: Path = typer.Option(None, "--out", help="Write the sampled plan to TRAJ.npz (arrays t, q, qd, qdd)."),
     hz: float = typer.Option(1000.0, "--hz", help="Sampling rate of --out."),
@@ -50,7 +51,7 @@ def retime(
             raise InputError(f"--hz must be positive; found {hz}")
     c = read_chunk_json(chunk)
     rb = load_robot(robot, urdf, joints, limits, margin)
-    res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, gridpoints)
+    res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, gridpoints, backend=solver)
     rep = verify_trajectory(rb, res)
     summary = {**res.summary(), "max_limit_ratio": rep.max_ratio}
     prov = provenance({"chunk": str(chunk)}, {"robot": rb.name, "margin": margin, "gridpoints": res.gridpoints})
