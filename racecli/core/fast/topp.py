@@ -90,23 +90,30 @@ def _bounds(x, CL, CU, S, c, inv2d, Klo, Khi):
     return Lv, Uv
 
 
-@njit(cache=True)
+BIG = 1e300  # finite sentinel (fastmath assumes no infinities)
+
+
+@njit(cache=True, fastmath=True)
 def _slope(x, Lv, Uv, CL, CU, S, c, inv2d, Klo, Khi, left):
     """The one-sided slope of g = L - U at x, towards smaller x (left) or larger: the extreme
-    slopes among the lines that attain L and U at x (within 1e-13 relative)."""
+    slopes among the lines that attain L and U at x (within 1e-13 relative); branch-free."""
     sl = -inv2d
-    tl = 1e-13 * (1.0 + abs(Lv))
-    tu = 1e-13 * (1.0 + abs(Uv))
-    Ls = sl if (Klo - x) * inv2d >= Lv - tl else np.nan
-    Us = sl if (Khi - x) * inv2d <= Uv + tu else np.nan
-    for k in range(c):
-        s = S[k]
-        if CL[k] + s * x >= Lv - tl:
-            if np.isnan(Ls) or (left and s < Ls) or ((not left) and s > Ls):
-                Ls = s
-        if CU[k] + s * x <= Uv + tu:
-            if np.isnan(Us) or (left and s > Us) or ((not left) and s < Us):
-                Us = s
+    tl = Lv - 1e-13 * (1.0 + abs(Lv))
+    tu = Uv + 1e-13 * (1.0 + abs(Uv))
+    if left:  # smallest active lower slope, largest active upper slope
+        Ls = sl if (Klo - x) * inv2d >= tl else BIG
+        Us = sl if (Khi - x) * inv2d <= tu else -BIG
+        for k in range(c):
+            s = S[k]
+            Ls = min(Ls, s if CL[k] + s * x >= tl else BIG)
+            Us = max(Us, s if CU[k] + s * x <= tu else -BIG)
+    else:
+        Ls = sl if (Klo - x) * inv2d >= tl else -BIG
+        Us = sl if (Khi - x) * inv2d <= tu else BIG
+        for k in range(c):
+            s = S[k]
+            Ls = max(Ls, s if CL[k] + s * x >= tl else -BIG)
+            Us = min(Us, s if CU[k] + s * x <= tu else BIG)
     return Ls - Us
 
 
