@@ -43,7 +43,10 @@ def median_us(fn, reps):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=200)
+    ap.add_argument("--table", action="store_true", help="Only the L x G x N table (duration ranking).")
     a = ap.parse_args()
+    if a.table:
+        return lxgxn_table(a.reps)
     robot = Robot.load("panda")
     rng = np.random.default_rng(0)
     rows = []
@@ -90,6 +93,42 @@ def main():
         t_s = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt), a.reps)
         print(f"{N:>3} | {t_tk:>10.0f} {t_fk:>8.0f} {t_tk / t_fk:>4.0f}x | {t_td:>10.0f} {t_fd:>8.0f} {t_td / t_fd:>4.0f}x | {t_s:>6.0f}")
         table.append((N, t_tk, t_fk, t_td, t_fd, t_s))
+
+
+def lxgxn_table(reps):
+    """Time-optimal duration of N candidates (N = 1: one chunk): looping toppra's profile vs
+    best_of_n(objective="duration") on the fast backend, for every chunk length and grid."""
+    robot = Robot.load("panda")
+    rng = np.random.default_rng(1)
+    print("duration of N candidates: toppra loop vs fast best_of_n (N=1: time_optimal_profile); medians in us")
+    print(f"{'L':>3} {'G':>4} {'N':>3} | {'toppra':>9} {'fast':>8} {'x':>5}")
+    for L in (8, 16, 32):
+        w, q0, qd0, dt = smooth_chunk(rng, "panda", L=L)
+        for G in (20, 50, 100):
+            grid = np.linspace(0, L * dt, G)
+            for N in (1, 4, 16):
+                cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(N)])
+                paths = [chunk_path(c, q0, qd0, dt, robot.nq) for c in cands]
+
+                def toppra_loop():
+                    for p in paths:
+                        try:
+                            R.time_optimal_profile(robot, p, grid, 1.0, backend="toppra")
+                        except R.ProfileError:
+                            pass
+
+                if N == 1:
+                    def fast():
+                        try:
+                            R.time_optimal_profile(robot, paths[0], grid, 1.0)
+                        except R.ProfileError:
+                            pass
+                else:
+                    def fast():
+                        best_of_n(robot, cands, q0, qd0, dt, "duration", gridpoints=G)
+                t_t = median_us(toppra_loop, max(10, reps // (5 * N)))
+                t_f = median_us(fast, reps)
+                print(f"{L:>3} {G:>4} {N:>3} | {t_t:>9.0f} {t_f:>8.0f} {t_t / t_f:>4.0f}x")
 
 
 if __name__ == "__main__":
