@@ -1,0 +1,47 @@
+"""racecli.parallel: results by key whatever the worker count, lost workers resubmitted and
+counted, a job's own error fails the run with one line."""
+
+import pytest
+
+from racecli.errors import JobsFailedError, UnknownNameError
+from racecli.parallel import run_jobs
+
+JOBS = [(k, float(k * k)) for k in range(8)]
+
+
+def _collect(**kw):
+    out = {}
+    stats = run_jobs("math:sqrt", JOBS, on_result=lambda k, v: out.__setitem__(k, v), **kw)
+    return out, stats
+
+
+def test_local_serial_and_pool_give_the_same_results():
+    serial, s1 = _collect(workers=1)
+    pooled, s2 = _collect(workers=2)
+    assert serial == pooled == {k: float(k) for k in range(8)}
+    assert s1.completed == s2.completed == 8 and s2.worker_failures == 0
+
+
+def test_a_killed_worker_is_replaced_and_counted(tmp_path, monkeypatch):
+    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crash"))
+    out, stats = _collect(workers=2)
+    assert (tmp_path / "crash").exists()
+    assert out == {k: float(k) for k in range(8)}
+    assert stats.worker_failures == 1 and stats.retried_jobs >= 1 and stats.completed == 8
+
+
+def test_job_errors_and_bad_options():
+    with pytest.raises(JobsFailedError, match="job 1 failed: ValueError"):
+        run_jobs("math:sqrt", [(0, 1.0), (1, -1.0)], workers=2)
+    with pytest.raises(UnknownNameError, match="local, ray"):
+        run_jobs("math:sqrt", JOBS, backend="slurm")
+    with pytest.raises(Exception, match="--workers"):
+        run_jobs("math:sqrt", JOBS, workers=0)
+
+
+def test_ray_backend_same_results_and_retry(tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crash"))
+    out, stats = _collect(backend="ray", workers=2)
+    assert out == {k: float(k) for k in range(8)}
+    assert stats.worker_failures == 1 and stats.retried_jobs == 1 and stats.attempts
