@@ -190,6 +190,8 @@ def eval_sim_cmd(
     no_topp: bool = typer.Option(False, "--no-topp", help="Ablation: no retiming (nominal rate)."),
     dataset: Path = typer.Option(None, "--dataset", help="Demonstrations (HDF5) for SOD; default: the policy's training data."),
     horizon: float = typer.Option(10.0, "--horizon", help="Episode time limit (s)."),
+    margin: float = typer.Option(None, "--margin", help="Safety margin of the planner's limits (default 0.9)."),
+    limits: Path = typer.Option(None, "--limits", help="Limits TOML overriding the robosuite_panda profile's."),
     tts_objective: str = typer.Option("smoothness", "--tts-objective",
                                       help="Best-of-N ranking: smoothness (eq. 2)|controllability (K0 size)|duration (retimed)."),
     out: Path = typer.Option(None, "--out", help="RUN_DIR: results.json, episodes.csv, episodes/*.json, logs/*.mcap."),
@@ -235,7 +237,8 @@ def eval_sim_cmd(
 
         doc = evaluate(task, method_list, episodes, out, policy, command_policy, d, seed, workers, n_candidates, horizon,
                        dataset, not no_tts, not no_topp, logs=not no_logs, overwrite=overwrite, progress=tick,
-                       tts_objective=tts_objective, backend=backend, address=address, resume=resume is not None)
+                       tts_objective=tts_objective, backend=backend, address=address, resume=resume is not None,
+                       margin=margin, limits=limits)
     if json_out:
         print_json(doc)
         return

@@ -31,7 +31,7 @@ def demo_duration_of(dataset: str | Path, fps: float = 20.0) -> float:
 _WORKER = {}
 
 
-def _init_worker(task, policy, command_policy, robot_name):
+def _init_worker(task, policy, command_policy, robot_name, margin=None, limits=None):
     import torch
 
     torch.set_num_threads(1)
@@ -42,7 +42,9 @@ def _init_worker(task, policy, command_policy, robot_name):
     _WORKER["kw"] = env_kwargs(task)
     _WORKER["state"] = PolicySampler(policy) if policy else None
     _WORKER["command"] = PolicySampler(command_policy) if command_policy else None
-    _WORKER["robot"] = Robot.load(robot_name)
+    from racecli.robots import DEFAULT_MARGIN
+
+    _WORKER["robot"] = Robot.load(robot_name, margin=DEFAULT_MARGIN if margin is None else margin, limits_toml=limits)
     _WORKER["envs"] = {}
     _WORKER["task"] = task
 
@@ -93,7 +95,7 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
 
 
 RESULT_AFFECTING = ("task", "methods", "episodes", "delay", "seed", "n_candidates", "horizon_s", "use_tts", "use_topp",
-                    "tts_objective", "robot", "policy", "command_policy", "dataset", "logs")
+                    "tts_objective", "robot", "margin", "limits", "policy", "command_policy", "dataset", "logs")
 
 
 def _episode_file(out_dir: Path, method: str, episode: int) -> Path:
@@ -138,7 +140,8 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
              seed: int = 0, workers: int = 1, n_candidates: int = 8, horizon_s: float = 10.0, dataset=None,
              use_tts: bool = True, use_topp: bool = True, robot_name: str = "robosuite_panda", logs: bool = True,
              overwrite: bool = False, progress=None, tts_objective: str = "smoothness", backend: str = "local",
-             address: str | None = None, resume: bool = False) -> dict:
+             address: str | None = None, resume: bool = False, margin: float | None = None,
+             limits: str | None = None) -> dict:
     """Run every (method, episode) and write results.json / episodes.csv into ``out_dir``.
 
     Each finished episode is saved at once (episodes/*.json; its MCAP log under logs/), so an
@@ -175,7 +178,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     demo_duration = demo_duration_of(dataset)
     config = {"methods": methods, "episodes": episodes, "delay": delay, "seed": seed, "n_candidates": n_candidates,
               "horizon_s": horizon_s, "use_tts": use_tts, "use_topp": use_topp, "tts_objective": tts_objective,
-              "robot": robot_name}
+              "robot": robot_name, "margin": margin, "limits": str(limits) if limits else None}
     inputs = {"policy": str(policy) if policy else None, "command_policy": str(command_policy) if command_policy else None,
               "dataset": str(dataset)}
     _prepare_run_dir(out_dir, {"task": task, **config, **inputs, "logs": bool(logs)}, resume, overwrite)
@@ -206,7 +209,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     try:
         stats = run_jobs("racecli.sim.evaluate:_run_one", jobs, init="racecli.sim.evaluate:_init_worker",
                          init_args=(task, str(policy) if policy else None, str(command_policy) if command_policy else None,
-                                    robot_name), backend=backend, workers=workers, address=address, on_result=on_result)
+                                    robot_name, margin, str(limits) if limits else None), backend=backend, workers=workers, address=address, on_result=on_result)
     except KeyboardInterrupt:
         raise InterruptedRunError(f"interrupted: {len(rows)} of {total} episodes finished and kept in {out_dir}; "
                                   f"run again with --resume {out_dir} to finish") from None
