@@ -62,6 +62,8 @@ def test_eval_sim_bad_inputs(tiny_policy, tmp_path):
     err(["--policy", str(pol), "--methods", "action-ff@2"], "--command-policy")
     err(["--policy", str(pol), "--methods", "warp@9"], "unknown method", "race")
     err(["--policy", str(pol), "--task", "Juggle", "--dataset", str(raw)], "unknown task", "Lift")
+    err(["--policy", str(pol), "--dataset", str(raw), "--backend", "slurm"], "unknown backend", "local, ray")
+    err(["--policy", str(pol), "--dataset", str(raw), "--address", "auto"], "--backend ray")
 
 
 def test_eval_sim_resume_and_settings_check(tiny_policy, tmp_path):

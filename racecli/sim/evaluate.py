@@ -160,6 +160,10 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     parsed = [parse_method(m) for m in methods]
     if tts_objective not in OBJECTIVES:
         raise UnknownNameError("objective", tts_objective, OBJECTIVES)
+    from racecli.parallel import BACKENDS
+
+    if backend not in BACKENDS:
+        raise UnknownNameError("backend", backend, BACKENDS)
     if any(n.startswith("action-ff") for n, _ in parsed) and not command_policy:
         raise InputError("action-ff methods need --command-policy (a policy trained with --target command)")
     if any(not n.startswith("action-ff") for n, _ in parsed) and not policy:
