@@ -330,6 +330,10 @@ def test_retime_several_logs_into_a_folder(fleet, tmp_path):
     assert serial["settings"] == doc["settings"]
     assert_one_line_error(runner.invoke(app, ["retime-log", *map(str, fleet), "--robot", "panda", "--out", str(tmp_path / "out")]),
                           "--overwrite")
+    missing = [fleet[0], tmp_path / "nowhere.mcap"]
+    assert_one_line_error(runner.invoke(app, ["retime-log", *map(str, missing), "--robot", "panda", "--out", str(tmp_path / "o3")]),
+                          "log not found", "nowhere.mcap")
+    assert not (tmp_path / "o3").exists()  # nothing left behind
     same_name = [fleet[0], tmp_path / "out" / fleet[0].name]
     assert_one_line_error(runner.invoke(app, ["retime-log", *map(str, same_name), "--robot", "panda", "--out", str(tmp_path / "o2")]),
                           "collide")

@@ -331,6 +331,12 @@ def _nominal_timing(path: ChunkPath) -> Timing:
     return Timing(s=path.knots.copy(), sd=np.ones_like(path.knots))
 
 
+def start_x0(qd0) -> float:
+    """sdot_0^2 of a chunk's path at the start: 1 (the clamped spline starts at the current
+    velocity), or 0 when the arm is at rest."""
+    return 0.0 if float(np.max(np.abs(qd0))) <= AT_REST_VELOCITY else 1.0
+
+
 def default_gridpoints(n_waypoints: int) -> int:
     return max(3 * n_waypoints + 1, 41)
 
@@ -378,7 +384,7 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
     if motion < HOLD_MOTION and speed0 < HOLD_VELOCITY:
         return result(STATUS_OK, f"hold: near-zero motion ({motion:.2e} rad), held for the nominal time", nominal_timing)
 
-    x0 = 0.0 if speed0 <= AT_REST_VELOCITY else 1.0
+    x0 = start_x0(path.qd0)
     grid = np.linspace(0.0, nominal, G)
     scale = np.ones(3)
     k0 = (np.nan, np.nan)

@@ -34,25 +34,34 @@ def smoothness_score(waypoints, q0, qd0, dt: float, end_index: int | None = None
     return float(s_end / integral) if integral > 0 else float("inf")
 
 
-def smoothness_scores(candidates, q0, qd0, dt: float, end_index: int | None = None, nq: int | None = None) -> np.ndarray:
-    """Eq. 2 for N candidates at once: the curvature integral is a fixed quadratic form of
-    [q0; w; qd0] for a given (L, dt, end_index), applied to all candidates and joints together."""
-    from racecli.core.fast.spline_maps import curvature_form
+def _stacked(candidates, q0, qd0, dt: float, nq: int | None) -> np.ndarray:
+    """Y (N, L+2, n) = [q0; w; qd0] per candidate, after checking shapes and values."""
     from racecli.core.path import validate_chunk
+    from racecli.errors import check_finite
 
     c = np.asarray(candidates, dtype=float)
     if c.ndim != 3 or c.shape[0] < 1:
         raise ShapeError(f"candidates must have shape (N >= 1, L, n); found shape {c.shape}")
-    for w in c[:1]:
-        validate_chunk(w, q0, qd0, dt, nq)
-    from racecli.errors import check_finite
-
+    q0, qd0 = validate_chunk(c[0], q0, qd0, dt, nq)[1:3]
     check_finite("candidates", c)
     N, L, n = c.shape
+    Y = np.empty((N, L + 2, n))
+    Y[:, 0] = q0
+    Y[:, 1:-1] = c
+    Y[:, -1] = qd0
+    return Y
+
+
+def smoothness_scores(candidates, q0, qd0, dt: float, end_index: int | None = None, nq: int | None = None) -> np.ndarray:
+    """Eq. 2 for N candidates at once: the curvature integral is a fixed quadratic form of
+    [q0; w; qd0] for a given (L, dt, end_index), applied to all candidates and joints together."""
+    from racecli.core.fast.spline_maps import curvature_form
+
+    Y = _stacked(candidates, q0, qd0, dt, nq)
+    L = Y.shape[1] - 2
     e = L - 1 if end_index is None else int(end_index)
     if not (0 <= e < L):
         raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
-    Y = np.concatenate([np.broadcast_to(np.asarray(q0, float), (N, 1, n)), c, np.broadcast_to(np.asarray(qd0, float), (N, 1, n))], axis=1)
     Q = curvature_form(L, float(dt), e)
     integral = np.einsum("akj,kl,alj->a", Y, Q, Y)
     s_end = (e + 1) * float(dt)
@@ -112,21 +121,12 @@ def best_of_n(
 
 def _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints):
     from racecli.core.fast.backend import fast_batch
-    from racecli.core.path import validate_chunk
-    from racecli.core.retime import AT_REST_VELOCITY, default_gridpoints
-    from racecli.errors import check_finite
+    from racecli.core.retime import default_gridpoints, start_x0
 
-    validate_chunk(c[0], q0, qd0, dt, robot.nq)
-    check_finite("candidates", c)
-    N, L, n = c.shape
-    q0 = np.asarray(q0, float)
-    qd0 = np.asarray(qd0, float)
-    Y = np.empty((N, L + 2, n))
-    Y[:, 0] = q0
-    Y[:, 1:-1] = c
-    Y[:, -1] = qd0
+    Y = _stacked(c, q0, qd0, dt, robot.nq)
+    L = Y.shape[1] - 2
     G = default_gridpoints(L) if gridpoints is None else int(gridpoints)
-    x0 = 0.0 if float(np.max(np.abs(qd0))) <= AT_REST_VELOCITY else 1.0
+    x0 = start_x0(Y[0, -1])
     k0, status, duration = fast_batch(robot, chain, Y, L, float(dt), G, x0, with_forward=objective == "duration")
     if objective == "controllability":
         return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)

@@ -44,15 +44,15 @@ def retime_logs(logs: list[Path], robot_spec: tuple, out_dir: Path | None, setti
     from racecli.logs.retime_log import SettingSummary
     from racecli.parallel import run_jobs
 
-    outs = output_paths(logs, out_dir)
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    for log, out in zip(logs, outs):
-        if not Path(log).is_file():
-            from racecli.errors import InputError
+    from racecli.errors import InputError
 
+    outs = output_paths(logs, out_dir)
+    for log in logs:
+        if not Path(log).is_file():
             raise InputError(f"log not found: {log}")
-        if out is not None:
+    if out_dir is not None:  # only once the inputs are there: nothing is left behind otherwise
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for out in outs:
             check_output(out, overwrite, tuple(logs))
     jobs = [(k, (str(log), tuple(robot_spec), str(out) if out else None, list(settings), best_of, recover, overwrite,
                  plan_hz, joint_state_topic, chunk_topic, discard)) for k, (log, out) in enumerate(zip(logs, outs))]

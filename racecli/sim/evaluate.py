@@ -98,8 +98,12 @@ RESULT_AFFECTING = ("task", "methods", "episodes", "delay", "seed", "n_candidate
                     "tts_objective", "robot", "margin", "limits", "policy", "command_policy", "dataset", "logs")
 
 
+def _episode_stem(method: str, episode: int) -> str:
+    return f"{method.replace('@', '_')}_ep{episode:03d}"
+
+
 def _episode_file(out_dir: Path, method: str, episode: int) -> Path:
-    return out_dir / "episodes" / f"{method.replace('@', '_')}_ep{episode:03d}.json"
+    return out_dir / "episodes" / f"{_episode_stem(method, episode)}.json"
 
 
 def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: bool) -> None:
@@ -153,15 +157,13 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     from racecli.core.search import OBJECTIVES
     from racecli.errors import InterruptedRunError, UnknownNameError
     from racecli.io.atomic import write_text_atomic
-    from racecli.parallel import run_jobs
+    from racecli.parallel import BACKENDS, run_jobs
     from racecli.runtime.executors import parse_method
 
     out_dir = Path(out_dir)
     parsed = [parse_method(m) for m in methods]
     if tts_objective not in OBJECTIVES:
         raise UnknownNameError("objective", tts_objective, OBJECTIVES)
-    from racecli.parallel import BACKENDS
-
     if backend not in BACKENDS:
         raise UnknownNameError("backend", backend, BACKENDS)
     if any(n.startswith("action-ff") for n, _ in parsed) and not command_policy:
@@ -197,7 +199,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
                     continue
                 except json.JSONDecodeError:
                     pass  # a damaged row: run the episode again
-            log = str(out_dir / "logs" / f"{m.replace('@', '_')}_ep{e:03d}.mcap") if logs else None
+            log = str(out_dir / "logs" / f"{_episode_stem(m, e)}.mcap") if logs else None
             jobs.append(((m, e), (m, e, seed * 100_003 + e, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log)))
     total = len(methods) * episodes
     resumed = len(rows)
@@ -212,8 +214,8 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
 
     try:
         stats = run_jobs("racecli.sim.evaluate:_run_one", jobs, init="racecli.sim.evaluate:_init_worker",
-                         init_args=(task, str(policy) if policy else None, str(command_policy) if command_policy else None,
-                                    robot_name, margin, str(limits) if limits else None), backend=backend, workers=workers, address=address, on_result=on_result)
+                         init_args=(task, inputs["policy"], inputs["command_policy"], robot_name, margin, config["limits"]),
+                         backend=backend, workers=workers, address=address, on_result=on_result)
     except KeyboardInterrupt:
         raise InterruptedRunError(f"interrupted: {len(rows)} of {total} episodes finished and kept in {out_dir}; "
                                   f"run again with --resume {out_dir} to finish") from None

@@ -92,8 +92,8 @@ def compile_rnea(model, n_checks: int = 20, tol: float = 1e-10) -> CompiledChain
 
 @njit(cache=True, fastmath=True)
 def coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT, dqT, ddqT, AT, BT, CT, ST, WT):
-    """The three RNEA channels of ``_coeffs_one`` for all G gridpoints at once, gridpoints innermost
-    (structure of arrays, so the compiler can use SIMD across gridpoints).
+    """Three RNEA channels sharing the joint transforms, for all G states at once, gridpoints
+    innermost: a = M(q) q' (v = 0), b = M(q) q'' + C(q, q') q' (no gravity), c = g(q).
 
     qT, dqT, ddqT, AT, BT, CT: (n, G); ST: (23, G) the parent body's motion per channel plus sin/cos;
     WT: (n, 27, G) rotations and the three force channels per body."""

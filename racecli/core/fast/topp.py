@@ -207,11 +207,21 @@ DENSE_BLOCK = 64  # samples per RNEA sweep in dense_ratios (keeps the work array
 
 
 @njit(cache=True)
+def _torque_ratio(chain_args, qT, qdT, qddT, AT, BT, CT, ST, WT, tlim, rt):
+    """max(rt, max |tau| / tau_lim) over one block of states (tau = channels b + c of the sweep)."""
+    Rp, pp, axes, mass, com, inertia, gravity = chain_args
+    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT, qdT, qddT, AT, BT, CT, ST, WT)
+    for jj in range(qT.shape[0]):
+        for g in range(qT.shape[1]):
+            rt = max(rt, abs(BT[jj, g] + CT[jj, g]) / tlim[jj])
+    return rt
+
+
+@njit(cache=True)
 def dense_ratios(chain_args, coef, dt, grid, sd, M, vlim, alim, tlim):
     """Max |qd|/v, |qdd|/a, |tau|/tau over M+1 samples per segment of the constant-u time law.
     Torques come from the gridpoint-batched RNEA sweep (tau = channel b + channel c with
     q' = qd, q'' = qdd), DENSE_BLOCK samples at a time."""
-    Rp, pp, axes, mass, com, inertia, gravity = chain_args
     L = coef.shape[1]
     n = coef.shape[2]
     B_ = DENSE_BLOCK
@@ -261,18 +271,13 @@ def dense_ratios(chain_args, coef, dt, grid, sd, M, vlim, alim, tlim):
                 ra = max(ra, abs(qdd) / alim[jj])
             b += 1
             if b == B_:
-                coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT, qdT, qddT, AT, BT, CT, ST, WT)
-                for jj in range(n):
-                    for g in range(B_):
-                        rt = max(rt, abs(BT[jj, g] + CT[jj, g]) / tlim[jj])
+                rt = _torque_ratio(chain_args, qT, qdT, qddT, AT, BT, CT, ST, WT, tlim, rt)
                 b = 0
-    if b > 0:  # the last, partial block (C-contiguous copies: the sweep is compiled for those)
-        At, Bt, Ct = np.empty((n, b)), np.empty((n, b)), np.empty((n, b))
-        coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT[:, :b].copy(), qdT[:, :b].copy(), qddT[:, :b].copy(),
-                   At, Bt, Ct, np.empty((23, b)), np.empty((n, 27, b)))
-        for jj in range(n):
-            for g in range(b):
-                rt = max(rt, abs(Bt[jj, g] + Ct[jj, g]) / tlim[jj])
+    if b > 0:  # the last, partial block: pad with its last sample (the maximum is unchanged)
+        for g in range(b, B_):
+            for jj in range(n):
+                qT[jj, g], qdT[jj, g], qddT[jj, g] = qT[jj, b - 1], qdT[jj, b - 1], qddT[jj, b - 1]
+        rt = _torque_ratio(chain_args, qT, qdT, qddT, AT, BT, CT, ST, WT, tlim, rt)
     return rv, ra, rt
 
 
@@ -322,7 +327,8 @@ def _time_law(grid, xs, sd, t, u):
 
 
 @njit(cache=True)
-def _solve_one(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs, bufs):
+def _solve_one(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs, bufs, with_forward):
+    """Status of one candidate (see solve_profile); K filled, and xs when ``with_forward``."""
     _build(ET, Y, chain_args, vlim, alim, tlim, deltas, bufs)
     Lns, cnt, box = bufs[2], bufs[3], bufs[4]
     CL, CU, S = Lns[0], Lns[1], Lns[2]
@@ -333,6 +339,8 @@ def _solve_one(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0
             return 1
     if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
         return 2
+    if not with_forward:
+        return 0
     forward(CL, CU, S, cnt, box, deltas, K, x0, xs)
     for g in range(G):
         if np.isnan(xs[g]):
@@ -346,7 +354,7 @@ def solve_profile(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi,
     passes, the time law). Returns 0 (ok), 1 (empty controllable set), 2 (start not controllable),
     3 (forward failed)."""
     bufs = _alloc(ET.shape[2], Y.shape[1])
-    status = _solve_one(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs, bufs)
+    status = _solve_one(ET, Y, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs, bufs, True)
     if status == 0:
         _time_law(grid, xs, sd, t, u)
     return status
@@ -360,32 +368,13 @@ def solve_batch(ET, Ys, chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, 
     G = ET.shape[2]
     bufs = _alloc(G, Ys.shape[2])
     K = np.empty((G, 2))
-    xs = np.empty(G)
+    xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
     for c in range(Ys.shape[0]):
-        _build(ET, Ys[c], chain_args, vlim, alim, tlim, deltas, bufs)
-        Lns, cnt, box = bufs[2], bufs[3], bufs[4]
-        CL, CU, S = Lns[0], Lns[1], Lns[2]
-        backward(CL, CU, S, cnt, box, deltas, Kend_lo, Kend_hi, K)
+        st = _solve_one(ET, Ys[c], chain_args, vlim, alim, tlim, deltas, Kend_lo, Kend_hi, x0, K, xs, bufs, with_forward)
         k0[c, 0] = K[0, 0]
         k0[c, 1] = K[0, 1]
-        duration[c] = np.inf
-        st = 0
-        for g in range(G):
-            if np.isnan(K[g, 0]) or np.isnan(K[g, 1]):
-                st = 1
-                break
-        if st == 0 and not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
-            st = 2
-        if st == 0 and with_forward:
-            forward(CL, CU, S, cnt, box, deltas, K, x0, xs)
-            total = 0.0
-            for g in range(G - 1):
-                a = np.sqrt(max(xs[g], 0.0))
-                b = np.sqrt(max(xs[g + 1], 0.0))
-                if np.isnan(xs[g + 1]):
-                    st = 3
-                    break
-                total += 2.0 * (grid[g + 1] - grid[g]) / (a + b) if a + b > 0 else np.inf
-            if st == 0:
-                duration[c] = total
         status[c] = st
+        duration[c] = np.inf
+        if st == 0 and with_forward:
+            _time_law(grid, xs, sd, t, u)
+            duration[c] = t[G - 1]
