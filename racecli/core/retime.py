@@ -16,7 +16,7 @@ controllable, falls back to the chunk's nominal timing; the result always says w
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -77,6 +77,20 @@ class Timing:
         s = self.s[i] + self.sd[i] * tau + 0.5 * u * tau * tau
         sd = self.sd[i] + u * tau
         return np.minimum(s, self.s[-1]), np.maximum(sd, 0.0), u
+
+    def time_at(self, s) -> float:
+        """The time at which the law reaches path position ``s`` (clipped to [s_0, s_N]): the
+        inverse of ``evaluate`` within the segment holding ``s``."""
+        s = float(np.clip(s, self.s[0], self.s[-1]))
+        i = int(np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.u) - 1))
+        ds, v, u = s - self.s[i], self.sd[i], self.u[i]
+        if ds <= 0.0:
+            return float(self.t[i])
+        if abs(u) < 1e-12:
+            tau = ds / v if v > 0 else np.inf
+        else:  # s_i + v tau + u tau^2 / 2 = s, the root on the segment (stable form)
+            tau = 2.0 * ds / (v + np.sqrt(max(v * v + 2.0 * u * ds, 0.0)))
+        return float(min(self.t[i] + tau, self.t[i + 1]))
 
 
 @dataclass(frozen=True)
@@ -337,6 +351,27 @@ def start_x0(qd0) -> float:
     return 0.0 if float(np.max(np.abs(qd0))) <= AT_REST_VELOCITY else 1.0
 
 
+def start_tangent(qd0, start_speed: float | None) -> tuple[np.ndarray, float]:
+    """(path tangent q'(0), sdot_0^2) for a chunk whose robot velocity at the start is ``qd0``.
+
+    ``start_speed`` None: the paper's rule, tangent = qd0 and sdot_0 = 1 (0 at rest). A positive
+    ``start_speed`` sigma (the path speed a running plan has at the take-over) gives tangent
+    qd0 / sigma and sdot_0 = sigma: the same robot velocity, but a path whose start is in the
+    policy's own time scale, not stretched by the plan's speed-up."""
+    qd0 = np.asarray(qd0, dtype=float)
+    if start_speed is None:
+        return qd0, start_x0(qd0)
+    try:
+        sigma = float(start_speed)
+    except (TypeError, ValueError):
+        sigma = float("nan")
+    if not np.isfinite(sigma) or sigma <= 0:
+        from racecli.errors import InputError
+
+        raise InputError(f"start_speed must be a positive path speed (sdot_0); found {start_speed!r}")
+    return qd0 / sigma, sigma * sigma
+
+
 def default_gridpoints(n_waypoints: int) -> int:
     return max(3 * n_waypoints + 1, 41)
 
@@ -346,13 +381,29 @@ REFINE_ABOVE = 1.02  # an overshoot larger than this is a discretisation effect:
 
 
 # ---------------------------------------------------------------------------- main entry
-def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = None, backend: str = "fast") -> RetimeResult:
+def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = None, backend: str = "fast",
+                 start_speed: float | None = None) -> RetimeResult:
     """Time-optimal plan for one chunk; never returns None and never raises for an infeasible chunk
     (that is a ``fallback`` result with a reason). Bad input raises a RaceError.
 
     ``backend``: ``fast`` (compiled; the default, used when the robot is a serial revolute chain
-    whose compiled RNEA matches pinocchio) or ``toppra`` (the reference: toppra's Seidel solver)."""
+    whose compiled RNEA matches pinocchio) or ``toppra`` (the reference: toppra's Seidel solver).
+
+    ``start_speed`` (see ``start_tangent``): start at this path speed instead of sdot_0 = 1. When
+    that plan falls back, the chunk is planned again with the paper's rule, so that a fallback's
+    nominal timing always starts at the robot's velocity ``qd0``."""
     _fast_chain(robot, backend)  # validates the name
+    if start_speed is not None:
+        tangent, x0 = start_tangent(qd0, start_speed)
+        res = _retime(robot, waypoints, q0, tangent, dt, gridpoints, backend, x0)
+        if res.ok or abs(float(start_speed) - 1.0) < 1e-12:
+            return res
+        again = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None)
+        return replace(again, reason=f"from path speed {float(start_speed):.3g}: {res.reason}; " + (again.reason or "planned at sdot_0 = 1"))
+    return _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None)
+
+
+def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None) -> RetimeResult:
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
     L = path.n_waypoints
     nominal = path.s_end
@@ -384,7 +435,7 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
     if motion < HOLD_MOTION and speed0 < HOLD_VELOCITY:
         return result(STATUS_OK, f"hold: near-zero motion ({motion:.2e} rad), held for the nominal time", nominal_timing)
 
-    x0 = start_x0(path.qd0)
+    x0 = start_x0(path.qd0) if x0 is None else float(x0)
     grid = np.linspace(0.0, nominal, G)
     scale = np.ones(3)
     k0 = (np.nan, np.nan)
@@ -408,7 +459,8 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
             ratios = dense_ratios(robot, path, timing, FINAL_SAMPLES_PER_SEGMENT, backend=backend)
         over = ratios.as_array()
         if np.all(over <= 1.0 + CERTIFY_TOLERANCE):
-            if timing.duration > nominal:
+            # (the nominal timing runs at sdot = 1: only where that keeps the start velocity)
+            if timing.duration > nominal and (abs(x0 - 1.0) < 1e-12 or speed0 <= AT_REST_VELOCITY):
                 nominal_ratios = dense_ratios(robot, path, nominal_timing, FINAL_SAMPLES_PER_SEGMENT, backend=backend)
                 if nominal_ratios.max <= 1.0 + CERTIFY_TOLERANCE:
                     return result(
@@ -427,4 +479,24 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
         scale = np.where(over > 1.0 + CERTIFY_TOLERANCE, scale / over ** (1 + it / 2) * (1.0 - 2e-3), scale)
     else:
         reason = f"could not certify the limits between gridpoints after {CERTIFY_ITERATIONS} re-solves"
-    return result(STATUS_FALLBACK, reason, nominal_timing, k0, None, scale)
+    fallback = result(STATUS_FALLBACK, reason, nominal_timing, k0, None, scale)
+    return _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, backend, fallback, x0)
+
+
+def _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, backend, fallback: RetimeResult, x0: float) -> RetimeResult:
+    """A fallback whose nominal timing exceeds the limits is no safe fallback. When only the start
+    state is the problem (the path is controllable, but sdot_0^2 = x0 is above K0), the chunk is
+    entered at the top of K0 instead: a plan certified along the whole path whose one departure
+    from the boundary condition is a lower start velocity (the tracking controller decelerates).
+    It stays a ``fallback`` (the next chunk is asked for after the next waypoint)."""
+    lo, hi = fallback.k0
+    if (fallback.ratios.max <= 1.0 + CERTIFY_TOLERANCE or not (np.isfinite(hi) and np.isfinite(lo))
+            or hi <= max(lo, 0.0) or hi >= x0):
+        return fallback
+    slowed = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, hi * (1.0 - 1e-6))
+    if not slowed.ok:
+        return fallback
+    ratio = float(np.sqrt(hi / x0)) if x0 > 0 else 0.0
+    return replace(slowed, status=STATUS_FALLBACK,
+                   reason=f"{fallback.reason}; the nominal timing exceeds the limits "
+                          f"({fallback.ratios.max:.2f}x): entered at {ratio:.2f} of the start velocity instead")

@@ -79,6 +79,7 @@ def best_of_n(
     end_index: int | None = None,
     gridpoints: int | None = None,
     backend: str = "fast",
+    start_speed: float | None = None,
 ) -> SearchResult:
     """Pick the candidate chunk with the best objective (ties: the lowest index).
 
@@ -91,12 +92,19 @@ def best_of_n(
     (the TOPP-RA profile on the default grid; the chosen candidate is then retimed and certified by
     the caller as usual) and ``results`` is empty; with ``backend="toppra"`` every candidate goes
     through ``retime_chunk`` and ``results`` holds the plans. When no candidate is feasible, the
-    smoothest one is chosen."""
+    smoothest one is chosen.
+
+    ``start_speed``: the path speed at the start (``retime_chunk``'s); the candidates' paths then
+    start with tangent qd0 / start_speed, and smoothness is scored on those paths."""
     if objective not in OBJECTIVES:
         raise UnknownNameError("objective", objective, OBJECTIVES)
     c = np.asarray(candidates, dtype=float)
     if c.ndim != 3 or c.shape[0] < 1:
         raise ShapeError(f"candidates must have shape (N >= 1, L, {robot.nq}); found shape {c.shape}")
+    from racecli.core.retime import start_tangent
+
+    robot_qd0 = qd0
+    qd0, x0 = start_tangent(qd0, start_speed)
     if objective == "smoothness":
         scores = smoothness_scores(c, q0, qd0, dt, end_index, nq=robot.nq)
         return SearchResult(int(np.argmax(scores)), scores, objective)
@@ -105,9 +113,10 @@ def best_of_n(
     chain = _fast_chain(robot, backend)
     results: tuple = ()
     if chain is not None:
-        scores = _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints)
+        scores = _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints, x0)
     else:
-        results = tuple(retime_chunk(robot, w, q0, qd0, dt, gridpoints, backend=backend) for w in c)
+        results = tuple(retime_chunk(robot, w, q0, robot_qd0, dt, gridpoints, backend=backend, start_speed=start_speed)
+                        for w in c)
         if objective == "controllability":
             scores = np.array([r.k0_size if r.ok else -np.inf for r in results])
         else:
@@ -119,14 +128,13 @@ def best_of_n(
     return SearchResult(index, scores, objective, results)
 
 
-def _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints):
+def _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints, x0: float):
     from racecli.core.fast.backend import fast_batch
-    from racecli.core.retime import default_gridpoints, start_x0
+    from racecli.core.retime import default_gridpoints
 
     Y = _stacked(c, q0, qd0, dt, robot.nq)
     L = Y.shape[1] - 2
     G = default_gridpoints(L) if gridpoints is None else int(gridpoints)
-    x0 = start_x0(Y[0, -1])
     k0, status, duration = fast_batch(robot, chain, Y, L, float(dt), G, x0, with_forward=objective == "duration")
     if objective == "controllability":
         return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)

@@ -242,12 +242,66 @@ def _robosuite_model(robot: str, profile: Profile):
         full = pin.buildModelFromMJCF(str(xml))
         model = _lock_all_but(full, profile.arm_joints, str(xml))
         effort = tuple(ctrl[j] for j in profile.arm_joints)
+        _set_robosuite_armature(model, root, profile.arm_joints)
+        if profile.gripper:
+            gripper_xml = Path(spec.origin).parent / "models" / "assets" / "grippers" / f"{profile.gripper}.xml"
+            _attach_gripper(model, gripper_xml, profile.gripper_mount)
         return model, str(xml), effort
     except (FileNotFoundError, ET.ParseError, KeyError, ValueError, RuntimeError, RobotModelError):
-        # Fallback: the Panda URDF with robosuite's actuator torque limits.
+        # Fallback: the Panda URDF (with its hand) with robosuite's actuator torque limits and armature.
         urdf = _erd_urdf(PROFILES["panda"].source.partition(":")[2])
         model = _reduced_model_from_urdf(urdf, PROFILES["panda"].arm_joints)
+        _set_robosuite_armature(model, None, PROFILES["panda"].arm_joints)
         return model, str(urdf), (80.0, 80.0, 80.0, 80.0, 80.0, 12.0, 12.0)
+
+
+def _set_robosuite_armature(model, root, joints) -> None:
+    """The joints' armature (reflected rotor inertia, a diagonal term of M) as robosuite simulates
+    it: the MJCF's ``armature`` attribute, else robosuite's default ``5 / (i + 1)`` (RobotModel)."""
+    given = {j.get("name"): j.get("armature") for j in root.iter("joint")} if root is not None else {}
+    arm = np.array([float(given[j]) if given.get(j) is not None else 5.0 / (i + 1) for i, j in enumerate(joints)])
+    model.armature[:] = arm
+
+
+def _mj_placement(el):
+    """SE3 of an MJCF body or inertial element (pos, quat w x y z) in its parent's frame."""
+    pin = _pin()
+    pos = np.array([float(v) for v in (el.get("pos") or "0 0 0").split()])
+    w, x, y, z = (float(v) for v in (el.get("quat") or "1 0 0 0").split())
+    return pin.SE3(pin.Quaternion(w, x, y, z).normalized().matrix(), pos)
+
+
+def _attach_gripper(model, xml: Path, mount: str) -> None:
+    """Add a robosuite gripper's bodies (joints at 0) to the inertia of the joint carrying the frame
+    ``mount`` (robosuite attaches the gripper's root body to that body of the arm)."""
+    import xml.etree.ElementTree as ET
+
+    pin = _pin()
+    world = ET.parse(xml).getroot().find("worldbody")
+    if world is None or not model.existFrame(mount):
+        raise RobotModelError(f"gripper {xml.name}: no worldbody, or the arm has no frame {mount!r}")
+    frame = model.frames[model.getFrameId(mount)]
+    total = pin.Inertia.Zero()
+
+    def walk(body, M):
+        nonlocal total
+        M = M * _mj_placement(body)
+        inertial = body.find("inertial")
+        if inertial is not None:
+            mass = float(inertial.get("mass"))
+            if inertial.get("fullinertia"):
+                xx, yy, zz, xy, xz, yz = (float(v) for v in inertial.get("fullinertia").split())
+                I = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+            else:
+                I = np.diag([float(v) for v in inertial.get("diaginertia").split()])
+            total += (M * _mj_placement(inertial)).act(pin.Inertia(mass, np.zeros(3), I))
+        for child in body.findall("body"):
+            walk(child, M)
+
+    for body in world.findall("body"):
+        walk(body, frame.placement)
+    j = frame.parentJoint if hasattr(frame, "parentJoint") else frame.parent
+    model.inertias[j] = model.inertias[j] + total
 
 
 def _apply_limits_toml(limits: JointLimits, joint_names: tuple[str, ...], path: str | Path) -> JointLimits:

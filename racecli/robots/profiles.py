@@ -21,6 +21,8 @@ class Profile:
     velocity: tuple[float, ...] | None = None
     effort: tuple[float, ...] | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    gripper: str | None = None  # robosuite gripper MJCF (models/assets/grippers/<name>.xml) whose inertia the arm carries
+    gripper_mount: str = "right_hand"  # the arm body robosuite attaches it to
 
 
 PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
@@ -65,15 +67,18 @@ PROFILES: dict[str, Profile] = {
     ),
     "robosuite_panda": Profile(
         name="robosuite_panda",
-        description="robosuite's Panda (MJCF via pinocchio), torque limits from its actuators' ctrlrange",
+        description="robosuite's Panda (MJCF via pinocchio) with its gripper's inertia and its joints' armature, "
+                    "torque limits from its actuators' ctrlrange",
         source="robosuite:panda",
         arm_joints=tuple(f"joint{i}" for i in range(1, 8)),
         # the simulator enforces torque limits only: acceleration is bounded by torque, not a datasheet table
         acceleration=(100.0,) * 7,
         acceleration_source="robosuite enforces no acceleration limit (torque-bound); 100 rad/s^2 placeholder",
         velocity=PANDA_VEL,
+        gripper="panda_gripper",
         notes=(
-            "robosuite adds the gripper's mass at run time; this model is the arm alone",
+            "the PandaGripper's bodies (fingers at 0) are added to joint7's inertia, as robosuite attaches them",
+            "armature (reflected rotor inertia) 5/(i+1) kg m^2 as robosuite sets it: it dominates the wrist's inertia",
             "acceleration is left to the torque limits, as in the simulator; use 'panda' for the real arm's datasheet table",
             "joint damping (0.1/0.01 N m s/rad in robosuite) is not part of the planned torque",
         ),

@@ -18,6 +18,11 @@ Decisions (documented in docs/runtime.md):
 - Stale leading waypoints (their time passed during inference) are discarded by time, at the
   execution rate (App. E.2).
 - The gripper command is held per waypoint at the execution rate (sped up like the arm, §3.1).
+- Look-ahead (``Race(lookahead=M)``, off by default): the plan is retimed over the chunk *and* the
+  next M predicted states of the policy's horizon, and the chunk hands over when the plan reaches
+  its last executed waypoint. The paper's terminal set (``sdot_N <= 1``) then applies at the end of
+  the horizon, not at every hand-over, so the arm need not slow to the nominal pace between chunks.
+  The next chunk starts at the running plan's path speed (``retime_chunk(start_speed=...)``).
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ class Chunk:
     t_ready: float
     candidates: np.ndarray | None = None  # (N, L, n) for Best-of-N
     gripper_candidates: np.ndarray | None = None  # (N, L)
+    lookahead: np.ndarray | None = None  # (M, n) the policy's predicted states after the chunk (not executed)
+    lookahead_candidates: np.ndarray | None = None  # (N, M, n)
 
 
 @dataclass(frozen=True)
@@ -140,8 +147,15 @@ class Race(Executor):
     is sampled at the control rate. Optional Best-of-N over the chunk's candidates."""
 
     def __init__(self, dt: float, robot, asynchronous: bool = False, best_of: str | None = "smoothness",
-                 use_topp: bool = True, gridpoints: int | None = None):
+                 use_topp: bool = True, gridpoints: int | None = None, lookahead: int = 0):
         super().__init__(dt, 1.0)
+        if int(lookahead) != lookahead or lookahead < 0:
+            raise InputError(f"lookahead must be a whole number of waypoints >= 0; found {lookahead!r}")
+        self.lookahead = int(lookahead)
+        self.s_handover = 0.0  # path position where the chunk hands over (its last executed waypoint)
+        self.t_handover = 0.0  # seconds after t_start
+        self.deferred = 0  # take-overs declined: the new chunk was not controllable, the running plan went on
+        self.last_deferred = False
         self.robot = robot
         self.asynchronous = asynchronous
         self.best_of = best_of
@@ -153,26 +167,52 @@ class Race(Executor):
         self.selected: int | None = None
 
     def _reference(self, t, q, qd):
+        """(q, qd, path speed or None) of the reference at time t."""
         if self.plan is not None:
-            qr, qdr, _ = self.plan.sample(np.array([t - self.t_start]))
-            if t - self.t_start < self.plan.duration:
-                return qr[0], qdr[0]
-            return qr[0], np.zeros_like(qr[0])
-        return np.asarray(q, float), np.asarray(qd, float)
+            tau = np.array([t - self.t_start])
+            qr, qdr, _ = self.plan.sample(tau)
+            if t - self.t_start <= self.plan.duration + 1e-9:
+                return qr[0], qdr[0], float(self.plan.timing.evaluate(tau)[1][0])
+            return qr[0], np.zeros_like(qr[0]), None
+        return np.asarray(q, float), np.asarray(qd, float), None
 
-    def _retime(self, waypoints, q_ref, qd_ref):
+    def _start_speed(self, sd_ref):
+        """With look-ahead, the next plan starts at the running plan's path speed."""
+        return sd_ref if (self.lookahead and sd_ref is not None and sd_ref > 1e-6) else None
+
+    def _retime(self, waypoints, q_ref, qd_ref, start_speed=None):
         from racecli.core import retime_chunk
         from racecli.core.retime import nominal_plan
 
         if not self.use_topp:
             return nominal_plan(self.robot, waypoints, q_ref, qd_ref, self.dt, "w/o TOPP: nominal rate")
-        return retime_chunk(self.robot, waypoints, q_ref, qd_ref, self.dt, self.gridpoints)
+        return retime_chunk(self.robot, waypoints, q_ref, qd_ref, self.dt, self.gridpoints, start_speed=start_speed)
+
+    def _with_lookahead(self, chunk: Chunk, offset: int):
+        """(waypoints to retime, candidates to rank): the chunk from ``offset`` on, followed by up
+        to ``lookahead`` predicted states."""
+        M = self.lookahead
+        wps, cands = np.asarray(chunk.waypoints[offset:], float), chunk.candidates
+        if cands is not None:
+            cands = np.asarray(cands, float)[:, offset:]
+        if M and chunk.lookahead is not None and len(chunk.lookahead):
+            wps = np.vstack([wps, np.asarray(chunk.lookahead, float)[:M]])
+            if cands is not None and chunk.lookahead_candidates is not None:
+                cands = np.concatenate([cands, np.asarray(chunk.lookahead_candidates, float)[:, :M]], axis=1)
+        return wps, cands
 
     def on_chunk(self, chunk: Chunk, q, qd) -> None:
         from racecli.core import best_of_n
 
         t = chunk.t_ready
-        q_ref, qd_ref = self._reference(t, q, qd)
+        if self.plan is not None and not self.asynchronous:
+            # synchronous hand-over: the next plan starts where this one hands over, not at the
+            # control tick after it; the reference keeps its velocity instead of restarting from rest
+            t_end = self.t_start + self.t_handover
+            if t_end <= t + 1e-9 and t - t_end < self.dt:
+                t = t_end
+        q_ref, qd_ref, sd_ref = self._reference(t, q, qd)
+        sigma = self._start_speed(sd_ref)
         self.selected = None
         L = len(chunk.waypoints)
         # stale waypoints: those the reference passed during inference (time-based at the plan's pace)
@@ -180,26 +220,58 @@ class Race(Executor):
         n = int(np.floor((chunk.t_ready - chunk.t_obs) * pace / self.dt + 1e-9)) if self.asynchronous else 0
         offset = min(n, L - 1)
         if self.best_of and chunk.candidates is not None and len(chunk.candidates) > 1:
-            cands = np.asarray(chunk.candidates)
-            if self.best_of != "smoothness":  # the retiming objectives judge what will be retimed
-                cands = cands[:, offset:]
-            sr = best_of_n(self.robot, cands, q_ref, qd_ref, self.dt, objective=self.best_of, gridpoints=self.gridpoints)
+            if self.best_of != "smoothness" or self.lookahead:  # judge what will be retimed
+                cands = self._with_lookahead(chunk, offset)[1]
+            else:
+                cands = np.asarray(chunk.candidates)
+            sr = best_of_n(self.robot, cands, q_ref, qd_ref, self.dt, objective=self.best_of, gridpoints=self.gridpoints,
+                           start_speed=sigma)
             self.selected = sr.index
-            wps = chunk.candidates[sr.index]
-            grip = chunk.gripper_candidates[sr.index] if chunk.gripper_candidates is not None else chunk.gripper
-            chunk = Chunk(wps, grip, chunk.t_obs, chunk.t_ready, chunk.candidates, chunk.gripper_candidates)
+            i = sr.index
+            wps = chunk.candidates[i]
+            grip = chunk.gripper_candidates[i] if chunk.gripper_candidates is not None else chunk.gripper
+            la = chunk.lookahead_candidates[i] if chunk.lookahead_candidates is not None else chunk.lookahead
+            chunk = Chunk(wps, grip, chunk.t_obs, chunk.t_ready, chunk.candidates, chunk.gripper_candidates, la,
+                          chunk.lookahead_candidates)
+        plan = self._retime(self._with_lookahead(chunk, offset)[0], q_ref, qd_ref, sigma)
+        self.last_deferred = False
+        if not plan.ok and self._defer(t):
+            return
         self.chunk_id += 1
         self.chunk = chunk
         self.plan_offset = offset
-        self.plan = self._retime(chunk.waypoints[self.plan_offset :], q_ref, qd_ref)
+        self.plan = plan
         self.t_start = t
+        self.s_handover = (L - offset) * self.dt
+        self.t_handover = self.plan.timing.time_at(self.s_handover)
         self.plans.append((self.chunk_id, t, self.plan))
         self.replan_at = t + self.dt if not self.plan.ok else None
 
+    def _defer(self, t: float) -> bool:
+        """With look-ahead, a new chunk that is not controllable from the running plan's state is
+        declined while the running (certified) plan still has its look-ahead to go: it goes on, and
+        the next chunk is asked for at its next waypoint. Its tail ends at sdot <= 1, so a take-over
+        is tried again at a lower speed each time. Returns whether the chunk was declined."""
+        old = self.plan
+        if not (self.lookahead and old is not None and old.ok):
+            return False
+        tau = t - self.t_start
+        if tau >= old.duration - 1e-9:
+            return False
+        s_now = float(old.timing.evaluate(np.array([tau]))[0][0])
+        s_next = (np.floor(s_now / self.dt + 1e-9) + 1.0) * self.dt
+        if s_next >= old.path.s_end - 1e-9:
+            return False
+        self.t_handover = old.timing.time_at(s_next)
+        self.deferred += 1
+        self.last_deferred = True
+        return True
+
     def remaining(self, t: float) -> float:
+        """Time until the chunk hands over (its last executed waypoint; the plan's end without look-ahead)."""
         if self.plan is None:
             return 0.0
-        return max(0.0, self.t_start + self.plan.duration - t)
+        return max(0.0, self.t_start + self.t_handover - t)
 
     def wants_inference(self, t: float, pending: bool) -> bool:
         if pending:
@@ -219,7 +291,8 @@ class Race(Executor):
         moving = tau < self.plan.duration
         # index of the waypoint being approached, at the plan's progress
         s, _, _ = self.plan.timing.evaluate(np.array([tau]))
-        k = self.plan_offset + min(int(np.floor(float(s[0]) / self.dt + 1e-9)), len(self.plan.path.waypoints) - 1)
+        # (in the look-ahead part: the chunk's last waypoint)
+        k = min(self.plan_offset + int(np.floor(float(s[0]) / self.dt + 1e-9)), len(self.chunk.waypoints) - 1)
         g = float(self.chunk.gripper[min(k, len(self.chunk.waypoints) - 1)]) if self.chunk.gripper is not None else 0.0
         zero = np.zeros_like(qs[0])
         sp = Setpoint(qs[0], qds[0] if moving else zero, qdds[0] if moving else zero, g, k, self.chunk_id)
@@ -245,7 +318,9 @@ def parse_method(spec: str) -> tuple[str, float]:
     return name, k
 
 
-def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoothness", use_topp: bool = True) -> Executor:
+def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoothness", use_topp: bool = True,
+                  lookahead: int = 0) -> Executor:
+    """``lookahead``: predicted states after the chunk that RACE retimes with it (see ``Race``)."""
     name, k = parse_method(spec)
     if name == "action-ff":
         return ActionFF(dt, k)
@@ -257,4 +332,4 @@ def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoot
         return StateFF(dt, k)
     if robot is None:
         raise InputError(f"{name} needs a robot profile for retiming")
-    return Race(dt, robot, asynchronous=name == "race-async", best_of=best_of, use_topp=use_topp)
+    return Race(dt, robot, asynchronous=name == "race-async", best_of=best_of, use_topp=use_topp, lookahead=lookahead)

@@ -54,14 +54,14 @@ def _run_one(job):
     from racecli.io.race_log import RaceLogWriter
     from racecli.sim.rollout import run_episode
 
-    spec, episode, seed, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log_path = job
+    spec, episode, seed, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log_path, lookahead = job
     sampler = _WORKER["command"] if spec.startswith("action-ff") else _WORKER["state"]
     log = RaceLogWriter(log_path, _WORKER["robot"].name, _WORKER["robot"].joint_names, overwrite=True,
                         handle_sigint=False) if log_path else None
     try:
         r = run_episode(_WORKER["task"], _WORKER["kw"], spec, sampler, _WORKER["robot"], episode, seed, delay,
                         n_candidates, horizon_s, use_tts=use_tts, use_topp=use_topp, log=log, env_cache=_WORKER["envs"],
-                        tts_objective=tts_objective)
+                        tts_objective=tts_objective, lookahead=lookahead)
     finally:
         if log is not None:
             log.close()
@@ -90,12 +90,14 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
         "joint_error": sum(r["joint_error_sum"] for r in rows) / je_n if je_n else None,
         "chunk_error": ce, "smoothness": mean("smoothness"), "controllability": mean("controllability"),
         "consistency": mean("consistency"), "fallback_rate": sum(r["fallbacks"] for r in rows) / plans if plans else None,
+        "deferred_rate": (sum(r.get("deferred", 0) for r in rows) / (plans + sum(r.get("deferred", 0) for r in rows))
+                          if plans else None),
         "inference_calls": float(np.mean([r["inference_calls"] for r in rows])),
     }
 
 
 RESULT_AFFECTING = ("task", "methods", "episodes", "delay", "seed", "n_candidates", "horizon_s", "use_tts", "use_topp",
-                    "tts_objective", "robot", "margin", "limits", "policy", "command_policy", "dataset", "logs")
+                    "tts_objective", "lookahead", "robot", "margin", "limits", "policy", "command_policy", "dataset", "logs")
 
 
 def _episode_stem(method: str, episode: int) -> str:
@@ -145,14 +147,15 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
              use_tts: bool = True, use_topp: bool = True, robot_name: str = "robosuite_panda", logs: bool = True,
              overwrite: bool = False, progress=None, tts_objective: str = "smoothness", backend: str = "local",
              address: str | None = None, resume: bool = False, margin: float | None = None,
-             limits: str | None = None) -> dict:
+             limits: str | None = None, lookahead: int = 0) -> dict:
     """Run every (method, episode) and write results.json / episodes.csv into ``out_dir``.
 
     Each finished episode is saved at once (episodes/*.json; its MCAP log under logs/), so an
     interrupted run keeps them and ``resume=True`` runs only the missing ones. Results do not depend
     on ``workers``, ``backend`` or resuming: episodes are seeded by index and merged in job order.
     ``backend="ray"`` runs episodes as Ray tasks (``address``: "auto", HOST:PORT or None for a local
-    Ray); logs are then written by the workers, so RUN_DIR must be on a filesystem they share."""
+    Ray); logs are then written by the workers, so RUN_DIR must be on a filesystem they share.
+    ``lookahead``: predicted states after each chunk that the race methods retime with it."""
     from racecli import SCHEMA_VERSION, __version__
     from racecli.core.search import OBJECTIVES
     from racecli.errors import InterruptedRunError, UnknownNameError
@@ -172,6 +175,8 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
         raise InputError("state-ff and race methods need --policy (a policy trained with --target state)")
     if episodes < 1:
         raise InputError(f"--episodes must be >= 1; found {episodes}")
+    if lookahead < 0:
+        raise InputError(f"--lookahead must be >= 0 waypoints; found {lookahead}")
     if dataset is None:
         cfg = Path(policy or command_policy) / "race_config.json"
         if cfg.is_file():
@@ -184,7 +189,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     demo_duration = demo_duration_of(dataset)
     config = {"methods": methods, "episodes": episodes, "delay": delay, "seed": seed, "n_candidates": n_candidates,
               "horizon_s": horizon_s, "use_tts": use_tts, "use_topp": use_topp, "tts_objective": tts_objective,
-              "robot": robot_name, "margin": margin, "limits": str(limits) if limits else None}
+              "lookahead": int(lookahead), "robot": robot_name, "margin": margin, "limits": str(limits) if limits else None}
     inputs = {"policy": str(policy) if policy else None, "command_policy": str(command_policy) if command_policy else None,
               "dataset": str(dataset)}
     _prepare_run_dir(out_dir, {"task": task, **config, **inputs, "logs": bool(logs)}, resume, overwrite)
@@ -200,7 +205,8 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
                 except json.JSONDecodeError:
                     pass  # a damaged row: run the episode again
             log = str(out_dir / "logs" / f"{_episode_stem(m, e)}.mcap") if logs else None
-            jobs.append(((m, e), (m, e, seed * 100_003 + e, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log)))
+            jobs.append(((m, e), (m, e, seed * 100_003 + e, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log,
+                                       int(lookahead))))
     total = len(methods) * episodes
     resumed = len(rows)
     t0 = time.perf_counter()

@@ -32,6 +32,7 @@ class EpisodeResult:
     consistency: list = field(default_factory=list)
     plans: int = 0
     fallbacks: int = 0
+    deferred: int = 0  # look-ahead take-overs declined (the running plan went on)
     inference_calls: int = 0
 
 
@@ -64,8 +65,8 @@ def policy_obs(o) -> dict:
 def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, episode: int, seed: int,
                 delay: float = 0.0, n_candidates: int = 8, horizon_s: float = 10.0, dt: float = 0.05,
                 use_tts: bool = True, use_topp: bool = True, log=None, env_cache: dict | None = None,
-                tts_objective: str = "smoothness", timers: dict | None = None) -> EpisodeResult:
-    """One episode. ``timers`` (optional): seconds spent in policy inference, in the executor
+                tts_objective: str = "smoothness", timers: dict | None = None, lookahead: int = 0) -> EpisodeResult:
+    """One episode. ``lookahead``: predicted states after each chunk that race retimes with it. ``timers`` (optional): seconds spent in policy inference, in the executor
     (planning: on_chunk and setpoint) and in simulation (env.step) are added to it, and the
     control steps to ``steps``."""
     import time
@@ -87,7 +88,8 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
         kw = joint_position_kwargs(env_kwargs_base, hz) if states else osc_kwargs(env_kwargs_base, hz)
         env_cache[key] = make_env(task, kw)
     env = env_cache[key]
-    ex = make_executor(spec, dt, robot=robot, best_of=tts_objective if use_tts else None, use_topp=use_topp)
+    ex = make_executor(spec, dt, robot=robot, best_of=tts_objective if use_tts else None, use_topp=use_topp,
+                       lookahead=lookahead if name.startswith("race") else 0)
     obs = reset_env(env, seed)
     sampler.reset()
     if getattr(sampler, "reseed", None):
@@ -125,7 +127,9 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
             wps = acts[0, :, :nq] if states else acts[0]
             grip = acts[0, :, -1]
             cands = acts[:, :, :nq] if n > 1 else None
-            pending = Chunk(wps, grip, t, t + delay, cands, acts[:, :, -1] if n > 1 else None)
+            ahead = raw[:, start + T_a : start + T_a + lookahead, :nq] if (states and lookahead) else None
+            pending = Chunk(wps, grip, t, t + delay, cands, acts[:, :, -1] if n > 1 else None,
+                            ahead[0] if ahead is not None else None, ahead if (ahead is not None and n > 1) else None)
             if log is not None:
                 log.chunk(res.inference_calls - 1, t, t + delay, dt / (1 if name.startswith("race") else rate), q, qd,
                           wps if states else np.zeros((T_a, nq)), gripper=grip, n_candidates=n)
@@ -133,27 +137,31 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
             c0 = clock()
             ex.on_chunk(pending, q, qd)
             tm["planning"] += clock() - c0
-            chunk = ex.chunk
-            if states:
-                q_ref = ex.plans[-1][2].path.q0 if ex.plans else q
-                qd_ref = ex.plans[-1][2].path.qd0 if ex.plans else qd
-                res.smoothness.append(smoothness_metric(chunk.waypoints, q_ref, qd_ref, dt))
-            if name.startswith("race"):
-                plan = ex.plans[-1][2]
-                res.plans += 1
-                res.fallbacks += not plan.ok
-                res.controllability.append(plan.k0_size)
-                if log is not None:
-                    log.plan(ex.chunk_id, t, plan, hz=50)
-            if prev_chunk is not None and name.endswith("async") and states:
-                s_idx = int(np.floor((pending.t_obs - prev_chunk.t_ready) / dt + 1e-9))
-                s_idx = min(max(s_idx, 0), len(prev_chunk.waypoints))
-                overlap = min(len(chunk.waypoints), len(prev_chunk.waypoints) - s_idx)
-                N = max(1, min(overlap, int(round(delay / dt)) or 1))
-                if overlap > 0:
-                    res.consistency.append(consistency_metric(chunk.waypoints, prev_chunk.waypoints, s_idx, N))
-            prev_chunk = chunk
-            pending = None
+            if getattr(ex, "last_deferred", False):  # look-ahead: the running plan goes on
+                res.deferred += 1
+                pending = None
+            else:
+                chunk = ex.chunk
+                if states:
+                    q_ref = ex.plans[-1][2].path.q0 if ex.plans else q
+                    qd_ref = ex.plans[-1][2].path.qd0 if ex.plans else qd
+                    res.smoothness.append(smoothness_metric(chunk.waypoints, q_ref, qd_ref, dt))
+                if name.startswith("race"):
+                    plan = ex.plans[-1][2]
+                    res.plans += 1
+                    res.fallbacks += not plan.ok
+                    res.controllability.append(plan.k0_size)
+                    if log is not None:
+                        log.plan(ex.chunk_id, t, plan, hz=50)
+                if prev_chunk is not None and name.endswith("async") and states:
+                    s_idx = int(np.floor((pending.t_obs - prev_chunk.t_ready) / dt + 1e-9))
+                    s_idx = min(max(s_idx, 0), len(prev_chunk.waypoints))
+                    overlap = min(len(chunk.waypoints), len(prev_chunk.waypoints) - s_idx)
+                    N = max(1, min(overlap, int(round(delay / dt)) or 1))
+                    if overlap > 0:
+                        res.consistency.append(consistency_metric(chunk.waypoints, prev_chunk.waypoints, s_idx, N))
+                prev_chunk = chunk
+                pending = None
         if ex.chunk is None:
             action = np.concatenate([q, [-1.0]]) if states else np.zeros(env.action_dim)
             sp = None

@@ -16,8 +16,8 @@ from numba import njit
 class CompiledChain:
     """The model's arrays for the compiled RNEA."""
 
-    def __init__(self, Rp, pp, axes, mass, com, inertia, gravity):
-        self.args = (Rp, pp, axes, mass, com, inertia, gravity)
+    def __init__(self, Rp, pp, axes, mass, com, inertia, gravity, armature):
+        self.args = (Rp, pp, axes, mass, com, inertia, gravity, armature)
 
     def _sweep(self, qs, dqs, ddqs):
         G, n = qs.shape
@@ -46,7 +46,7 @@ def compile_rnea(model, n_checks: int = 20, tol: float = 1e-10) -> CompiledChain
     """Build the compiled chain; None (use pinocchio) when unsupported or not equal to pin.rnea."""
     import pinocchio as pin
 
-    if model.nv != model.nq or np.any(np.asarray(model.armature) != 0):
+    if model.nv != model.nq:
         return None
     n = model.nq
     Rp, pp, axes = np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3))
@@ -69,7 +69,8 @@ def compile_rnea(model, n_checks: int = 20, tol: float = 1e-10) -> CompiledChain
         mass[i - 1] = Y.mass
         com[i - 1] = Y.lever
         inertia[i - 1] = Y.inertia  # about the centre of mass
-    chain = CompiledChain(Rp, pp, axes, mass, com, inertia, np.asarray(model.gravity.linear, dtype=float).copy())
+    chain = CompiledChain(Rp, pp, axes, mass, com, inertia, np.asarray(model.gravity.linear, dtype=float).copy(),
+                          np.asarray(model.armature, dtype=float).copy())
     data = model.createData()
     rng = np.random.default_rng(12345)
     for _ in range(n_checks):
@@ -91,9 +92,10 @@ def compile_rnea(model, n_checks: int = 20, tol: float = 1e-10) -> CompiledChain
 
 
 @njit(cache=True, fastmath=True)
-def coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT, dqT, ddqT, AT, BT, CT, ST, WT):
+def coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, armature, qT, dqT, ddqT, AT, BT, CT, ST, WT):
     """Three RNEA channels sharing the joint transforms, for all G states at once, gridpoints
     innermost: a = M(q) q' (v = 0), b = M(q) q'' + C(q, q') q' (no gravity), c = g(q).
+    M includes the joints' armature (reflected rotor inertia), as pinocchio's does.
 
     qT, dqT, ddqT, AT, BT, CT: (n, G); ST: (23, G) the parent body's motion per channel plus sin/cos;
     WT: (n, 27, G) rotations and the three force channels per body."""
@@ -257,3 +259,9 @@ def coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT, dqT, ddqT, AT, BT,
                 WT[i - 1, base + 3, g] += r00 * fnx + r01 * fny + r02 * fnz + (py * fpz - pz * fpy)
                 WT[i - 1, base + 4, g] += r10 * fnx + r11 * fny + r12 * fnz + (pz * fpx - px * fpz)
                 WT[i - 1, base + 5, g] += r20 * fnx + r21 * fny + r22 * fnz + (px * fpy - py * fpx)
+    for i in range(n):  # armature: a diagonal term of M
+        ai = armature[i]
+        if ai != 0.0:
+            for g in range(G):
+                AT[i, g] += ai * dqT[i, g]
+                BT[i, g] += ai * ddqT[i, g]

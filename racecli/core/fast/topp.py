@@ -209,8 +209,8 @@ DENSE_BLOCK = 64  # samples per RNEA sweep in dense_ratios (keeps the work array
 @njit(cache=True)
 def _torque_ratio(chain_args, qT, qdT, qddT, AT, BT, CT, ST, WT, tlim, rt):
     """max(rt, max |tau| / tau_lim) over one block of states (tau = channels b + c of the sweep)."""
-    Rp, pp, axes, mass, com, inertia, gravity = chain_args
-    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, qT, qdT, qddT, AT, BT, CT, ST, WT)
+    Rp, pp, axes, mass, com, inertia, gravity, armature = chain_args
+    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, armature, qT, qdT, qddT, AT, BT, CT, ST, WT)
     for jj in range(qT.shape[0]):
         for g in range(qT.shape[1]):
             rt = max(rt, abs(BT[jj, g] + CT[jj, g]) / tlim[jj])
@@ -307,8 +307,8 @@ def _build(ET, Y, chain_args, vlim, alim, tlim, deltas, bufs):
                 e = ET[c, k]
                 for g in range(G):
                     out[g] += y * e[g]
-    Rp, pp, axes, mass, com, inertia, gravity = chain_args
-    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, P[0], P[1], P[2], T[0], T[1], T[2], ST, WT)
+    Rp, pp, axes, mass, com, inertia, gravity, armature = chain_args
+    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, armature, P[0], P[1], P[2], T[0], T[1], T[2], ST, WT)
     _lines(P[1], P[2], T[0], T[1], T[2], vlim, alim, tlim, deltas, Lns[0], Lns[1], Lns[2], cnt, box)
 
 
