@@ -69,16 +69,33 @@ def test_between_gridpoint_overshoot_is_removed_by_resolving(robots):
 
 
 def test_uncontrollable_start_falls_back_with_reason(robots):
+    """Faster than the robot may move: the start is not controllable and the nominal timing is not
+    within the limits either, so the fallback enters the path at the top of K0 (a certified plan,
+    slower than the arm at the start) and says so."""
     robot = robots("panda")
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda")
     qd_bad = robot.velocity_limit * 1.5  # faster than the robot may move
     res = retime_chunk(robot, w, q0, qd_bad, dt)
     assert res.status == "fallback"
-    assert "not controllable" in res.reason
+    assert "not controllable" in res.reason and "entered at" in res.reason
+    assert res.ratios.max <= 1 + 1e-4
+    assert verify_trajectory(robot, res).max_ratio <= 1 + 1e-3
+    _, qd, _ = res.sample(np.array([0.0]))
+    factor = qd[0] / qd_bad
+    np.testing.assert_allclose(factor, factor[0])  # the same path direction, slower
+    assert 0.0 <= factor[0] < 1.0 / 1.5
+    qk = res.path(dt * np.arange(1, 17))  # the path still passes through the waypoints
+    np.testing.assert_allclose(qk, w, atol=1e-9)
+
+
+def test_fallback_at_nominal_rate_when_the_path_itself_is_not_controllable(robots):
+    """A path that no timing can follow within the limits (here: a limit below gravity's torque)
+    falls back to the chunk's nominal timing, with the reason."""
+    robot = robots("panda", 0.05)  # 5 % of the torque limits cannot hold the arm up
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda")
+    res = retime_chunk(robot, w, q0, qd0, dt)
+    assert res.status == "fallback" and "not controllable" in res.reason
     assert res.duration == pytest.approx(16 * dt)
-    q, qd, _ = res.sample(np.array([0.0]))
-    np.testing.assert_allclose(qd[0], qd_bad)
-    # the fallback follows the waypoints at the nominal rate
     qk, _, _ = res.sample(dt * np.arange(1, 17))
     np.testing.assert_allclose(qk, w, atol=1e-9)
 
@@ -143,3 +160,42 @@ def test_verifier_catches_a_plan_that_is_too_fast(robots):
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", speed=3.0, accel=8.0)
     nominal = R.nominal_plan(robot, w, q0, qd0, dt)
     assert verify_trajectory(robot, nominal).max_ratio > 1.0
+
+
+def test_start_speed_keeps_the_robot_velocity(robots):
+    """A plan started at path speed sigma: tangent qd0 / sigma, sdot_0 = sigma, so the reference
+    starts at the robot's velocity qd0; bad values are refused."""
+    from racecli.errors import InputError
+
+    robot = robots("panda")
+    w, q0, tangent, dt = smooth_chunk(np.random.default_rng(5), "panda", L=8, speed=0.2)
+    qd0 = 1.5 * tangent  # the robot already runs the chunk's path at 1.5x
+    res = retime_chunk(robot, w, q0, qd0, dt, start_speed=1.5)
+    assert res.ok and res.reason == "", res.reason
+    np.testing.assert_allclose(res.path.qd0, tangent)
+    assert res.timing.sd[0] == pytest.approx(1.5)
+    _, qd, _ = res.sample(np.array([0.0]))
+    np.testing.assert_allclose(qd[0], qd0, atol=1e-9)
+    assert verify_trajectory(robot, res).max_ratio <= 1 + 1e-3
+    for bad in (0.0, -1.0, float("nan"), "fast"):
+        with pytest.raises(InputError, match="start_speed"):
+            retime_chunk(robot, w, q0, qd0, dt, start_speed=bad)
+
+
+def test_infeasible_nominal_timing_falls_back_to_a_certified_slowed_entry(robots):
+    """Moving fast into a chunk that reverses at once: the start is not controllable and the nominal
+    timing exceeds the limits, so the fallback enters the path slower; it is certified along the
+    whole path and its one departure is the lower start velocity."""
+    robot = robots("panda")
+    q0 = HOME["panda"].copy()
+    qd0 = np.zeros(7)
+    qd0[0] = 1.2  # rad/s, within the velocity limit
+    w = q0 - np.outer(np.linspace(0.004, 0.06, 8), np.eye(7)[0])  # straight back
+    res = retime_chunk(robot, w, q0, qd0, 0.05)
+    assert res.status == "fallback" and "entered at" in res.reason, res.reason
+    nominal = R.nominal_plan(robot, w, q0, qd0, 0.05)
+    assert nominal.ratios.max > 1.0
+    assert res.ratios.max <= 1 + 1e-4
+    _, qd, _ = res.sample(np.array([0.0]))
+    assert 0.0 <= qd[0, 0] < qd0[0] - 1e-6
+    assert verify_trajectory(robot, res).max_ratio <= 1 + 1e-3

@@ -32,20 +32,29 @@ def _check(robots, name, p):
     res = retime_chunk(robot, w, q0, qd0, dt)
     assert res.status in ("ok", "fallback")
     assert res.nominal_duration == np.float64(p["L"] * dt) or abs(res.nominal_duration - p["L"] * dt) < 1e-12
-    # the plan starts at the current state with the current velocity (boundary condition)
+    slowed = res.status == "fallback" and "entered at" in res.reason
+    # the plan starts at the current state with the current velocity (boundary condition); a slowed
+    # entry (the fallback when the nominal timing exceeds the limits) along qd0 at a lower speed
     q, qd, _ = res.sample(np.array([0.0]))
     assert np.max(np.abs(q[0] - q0)) <= 1e-6
-    assert np.max(np.abs(qd[0] - qd0)) <= 1e-6
+    if slowed:
+        k = float(qd[0] @ qd0 / max(qd0 @ qd0, 1e-300))
+        assert 0.0 <= k < 1.0 and np.max(np.abs(qd[0] - k * qd0)) <= 1e-6
+    else:
+        assert np.max(np.abs(qd[0] - qd0)) <= 1e-6
     # ... and ends at the chunk's last waypoint
     qe, _, _ = res.sample(np.array([res.duration]))
     assert np.max(np.abs(qe[0] - w[-1])) <= 1e-6
     assert np.all(np.diff(res.times) > 0)
-    if res.ok:
+    if res.ok or slowed:  # certified: within the limits times the margin, by the independent verifier
         rep = verify_trajectory(robot, res, hz=1000)
         assert rep.max_ratio <= 1.0 + 1e-3, (rep, res.reason, res.solver_scale)
+    if res.ok:
         nominal = nominal_plan(robot, w, q0, qd0, dt)
         if verify_trajectory(robot, nominal, hz=1000).max_ratio <= 1.0:
             assert res.duration <= res.nominal_duration * 1.01
+    elif slowed:
+        assert verify_trajectory(robot, nominal_plan(robot, w, q0, qd0, dt), hz=1000).max_ratio > 1.0
     else:
         assert res.reason
         assert res.duration == res.nominal_duration
@@ -62,3 +71,24 @@ def test_panda_random_chunks(robots, p):
 @given(p=chunks)
 def test_ur5_random_chunks(robots, p):
     _check(robots, "ur5", p)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.0, 3.0), min_size=3, max_size=12), st.floats(0.0, 1.0))
+def test_time_at_inverts_the_time_law(sds, frac):
+    """Timing.time_at is the inverse of the law: s(time_at(s)) == s, and time_at(s(t)) == t where
+    the path moves (zero speed only at the ends)."""
+    from racecli.core.retime import Timing
+
+    sd = np.array(sds)
+    sd[1:-1] = np.maximum(sd[1:-1], 0.05)
+    sd[0] = max(sd[0], 0.05) if sd[1] == 0 else sd[0]
+    law = Timing(s=np.linspace(0.0, 0.4, len(sd)), sd=sd)
+    s_goal = frac * 0.4
+    t = law.time_at(s_goal)
+    assert 0.0 <= t <= law.duration + 1e-12
+    assert abs(float(law.evaluate(np.array([t]))[0][0]) - s_goal) <= 1e-9
+    t_mid = frac * law.duration
+    s_mid, sd_mid, _ = law.evaluate(np.array([t_mid]))
+    if sd_mid[0] > 1e-3:
+        assert abs(law.time_at(float(s_mid[0])) - t_mid) <= 1e-9

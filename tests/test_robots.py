@@ -82,3 +82,33 @@ def test_user_urdf_with_limits_toml(tmp_path, robots):
     # fingers are not given: they are locked; the model has the arm joints only
     limits.write_text("acceleration = [1, 2, 3, 4, 5, 6, 7]\n")
     assert Robot.from_urdf(urdf, joints, limits).nq == 7
+
+
+def test_robosuite_panda_dynamics_match_the_simulator(robots):
+    """The planner's model is the simulated arm: joint armature and the gripper's inertia included,
+    so M(q) and the bias forces agree with MuJoCo's on the arm's joints."""
+    mujoco = pytest.importorskip("mujoco")
+    pytest.importorskip("robosuite")
+    from racecli.sim.robosuite_env import env_kwargs, make_env
+    from racecli.sim.rollout import joint_position_kwargs
+
+    r = robots("robosuite_panda", 1.0)
+    np.testing.assert_allclose(r.model.armature, [5.0 / (i + 1) for i in range(7)])
+    env = make_env("Lift", joint_position_kwargs(env_kwargs("Lift"), 20))
+    env.reset()
+    m, d = env.sim.model._model, env.sim.data._data
+    arm = env.robots[0]
+    vi, pi = arm._ref_joint_vel_indexes, arm._ref_joint_pos_indexes
+    rng = np.random.default_rng(1)
+    data = r.model.createData()
+    for _ in range(4):
+        q = rng.uniform(r.limits.lower, r.limits.upper) * 0.6
+        qd = rng.normal(0, 1, 7)
+        d.qpos[pi], d.qvel[:], d.qvel[vi] = q, 0.0, qd
+        mujoco.mj_forward(m, d)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, full, d.qM)
+        M = pin.crba(r.model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        np.testing.assert_allclose(M, full[np.ix_(vi, vi)], atol=2e-3)  # the fingers' opening is ignored
+        np.testing.assert_allclose(r.inverse_dynamics(q, qd, np.zeros(7)), d.qfrc_bias[vi], atol=5e-3)

@@ -73,3 +73,68 @@ def test_race_async_best_of_n_picks_the_smooth_candidate(robots):
     ex.on_chunk(Chunk(jag, np.zeros(8), 0.0, 0.0, candidates=np.stack([jag, w]), gripper_candidates=np.zeros((2, 8))), q0, qd0)
     assert ex.selected == 1
     np.testing.assert_allclose(ex.chunk.waypoints, w)
+
+
+def test_synchronous_race_hands_over_at_the_plan_end_with_its_velocity(robots):
+    """The next chunk starts where the running plan ends, at its end velocity, even when the
+    control tick that asks for it comes a little later (no restart from rest)."""
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(3), "panda", L=8)
+    ex = make_executor("race", dt=dt, robot=robot)
+    ex.on_chunk(Chunk(w, np.zeros(8), 0.0, 0.0), q0, qd0)
+    first = ex.plan
+    assert first.ok
+    t_end = first.duration
+    q_end, qd_end, _ = first.sample(np.array([t_end]))
+    assert np.linalg.norm(qd_end[0]) > 1e-3  # still moving at its end
+    tick = t_end + 0.004  # the control loop's next tick
+    assert ex.wants_inference(tick, False)
+    w2 = q_end[0] + (w - q0)
+    ex.on_chunk(Chunk(w2, np.zeros(8), tick, tick), q_end[0], np.zeros(7))
+    assert ex.t_start == pytest.approx(t_end)
+    np.testing.assert_allclose(ex.plan.path.q0, q_end[0], atol=1e-9)
+    np.testing.assert_allclose(ex.plan.path.qd0, qd_end[0], atol=1e-9)
+    sp = ex.setpoint(tick, None, None)  # the reference is continuous across the hand-over
+    q_tick, _, _ = first.sample(np.array([t_end]))
+    assert np.linalg.norm(sp.q - q_tick[0]) < 0.004 * 2 * np.linalg.norm(qd_end[0]) + 1e-6
+
+
+def test_race_look_ahead_hands_over_at_the_chunks_last_waypoint(robots):
+    """With look-ahead the plan covers the chunk and the next predicted states; the chunk hands
+    over when the plan passes its last executed waypoint, at speed, and the next chunk starts at
+    that path speed."""
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(4), "panda", L=15, speed=0.2, wiggle=0.02)
+    ex = make_executor("race", dt=dt, robot=robot, lookahead=7)
+    ex.on_chunk(Chunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, qd0)
+    plan = ex.plan
+    assert plan.ok and plan.path.n_waypoints == 15
+    t_h = ex.remaining(0.0)
+    assert 0 < t_h < plan.duration
+    s_h, sd_h, _ = plan.timing.evaluate(np.array([t_h]))
+    assert s_h[0] == pytest.approx(8 * dt, abs=1e-9)
+    assert sd_h[0] > 1.0  # not slowed to the nominal pace at the hand-over
+    q_h, qd_h, _ = plan.sample(np.array([t_h]))
+    # the next chunk continues the path (the policy's prediction was right)
+    ex.on_chunk(Chunk(w[8:15], np.zeros(7), t_h, t_h), q_h[0], qd_h[0])
+    assert ex.plan.ok, ex.plan.reason
+    assert ex.plan.timing.sd[0] == pytest.approx(sd_h[0])
+    _, qd_new, _ = ex.plan.sample(np.array([0.0]))
+    np.testing.assert_allclose(qd_new[0], qd_h[0], atol=1e-9)
+
+
+def test_race_look_ahead_declines_an_uncontrollable_chunk_and_goes_on(robots):
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(4), "panda", L=15, speed=0.2, wiggle=0.02)
+    ex = make_executor("race", dt=dt, robot=robot, lookahead=7)
+    ex.on_chunk(Chunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, qd0)
+    plan, t_h = ex.plan, ex.remaining(0.0)
+    q_h, _, _ = plan.sample(np.array([t_h]))
+    back = q_h[0] - np.outer(np.linspace(0.01, 0.3, 8), np.ones(7))  # reverses at once, at speed
+    ex.on_chunk(Chunk(back, np.zeros(8), t_h, t_h), q_h[0], np.zeros(7))
+    assert ex.last_deferred and ex.deferred == 1
+    assert ex.plan is plan and ex.chunk_id == 0
+    s_next = float(plan.timing.evaluate(np.array([t_h + ex.remaining(t_h)]))[0][0])
+    assert s_next == pytest.approx(9 * dt, abs=1e-9)  # asks again at the next waypoint
+    with pytest.raises(InputError, match="lookahead"):
+        make_executor("race", dt=dt, robot=robot, lookahead=-1)

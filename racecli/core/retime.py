@@ -403,7 +403,7 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
     return _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None)
 
 
-def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None) -> RetimeResult:
+def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None, slow_entry: bool = True) -> RetimeResult:
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
     L = path.n_waypoints
     nominal = path.s_end
@@ -480,6 +480,8 @@ def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None
     else:
         reason = f"could not certify the limits between gridpoints after {CERTIFY_ITERATIONS} re-solves"
     fallback = result(STATUS_FALLBACK, reason, nominal_timing, k0, None, scale)
+    if not slow_entry:
+        return fallback
     return _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, backend, fallback, x0)
 
 
@@ -493,10 +495,18 @@ def _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, backend, fallback: 
     if (fallback.ratios.max <= 1.0 + CERTIFY_TOLERANCE or not (np.isfinite(hi) and np.isfinite(lo))
             or hi <= max(lo, 0.0) or hi >= x0):
         return fallback
-    slowed = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, hi * (1.0 - 1e-6))
-    if not slowed.ok:
+    entry = hi * (1.0 - 1e-6)
+    for _ in range(4):  # certifying between gridpoints may tighten the limits, and so shrink K0: follow it
+        slowed = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, entry, slow_entry=False)
+        if slowed.ok:
+            break
+        top = slowed.k0[1]
+        if not (np.isfinite(top) and 0.0 < top < entry):
+            return fallback
+        entry = top * 0.98
+    else:
         return fallback
-    ratio = float(np.sqrt(hi / x0)) if x0 > 0 else 0.0
+    ratio = float(np.sqrt(entry / x0)) if x0 > 0 else 0.0
     return replace(slowed, status=STATUS_FALLBACK,
                    reason=f"{fallback.reason}; the nominal timing exceeds the limits "
                           f"({fallback.ratios.max:.2f}x): entered at {ratio:.2f} of the start velocity instead")
