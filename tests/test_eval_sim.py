@@ -64,6 +64,7 @@ def test_eval_sim_bad_inputs(tiny_policy, tmp_path):
     err(["--policy", str(pol), "--task", "Juggle", "--dataset", str(raw)], "unknown task", "Lift")
     err(["--policy", str(pol), "--dataset", str(raw), "--backend", "slurm"], "unknown backend", "local, ray")
     err(["--policy", str(pol), "--dataset", str(raw), "--address", "auto"], "--backend ray")
+    err(["--policy", str(pol), "--dataset", str(raw), "--lookahead", "-1"], "--lookahead", "-1")
 
 
 def test_eval_sim_resume_and_settings_check(tiny_policy, tmp_path):
@@ -103,6 +104,17 @@ def test_eval_sim_tts_objectives_are_recorded(tiny_policy, tmp_path):
     r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--tts-objective", "fastest",
                             "--out", str(tmp_path / "bad")])
     assert r.exit_code == 2 and "smoothness" in r.stderr
+
+
+def test_eval_sim_look_ahead_is_recorded_and_changes_the_plans(tiny_policy, tmp_path):
+    raw, pol = tiny_policy
+    base = _run(pol, raw, tmp_path / "la0")
+    d = _run(pol, raw, tmp_path / "la7", "--lookahead", "7")
+    assert base["config"]["lookahead"] == 0 and d["config"]["lookahead"] == 7
+    race0, race7 = base["points"][1], d["points"][1]
+    assert race7["deferred_rate"] is not None and race0["deferred_rate"] == 0.0
+    assert base["points"][0] == d["points"][0]  # state-ff ignores it
+    assert race0 != race7
 
 
 def test_eval_sim_local_pool_survives_a_killed_worker(tiny_policy, tmp_path, monkeypatch):

@@ -136,5 +136,6 @@ def test_race_look_ahead_declines_an_uncontrollable_chunk_and_goes_on(robots):
     assert ex.plan is plan and ex.chunk_id == 0
     s_next = float(plan.timing.evaluate(np.array([t_h + ex.remaining(t_h)]))[0][0])
     assert s_next == pytest.approx(9 * dt, abs=1e-9)  # asks again at the next waypoint
-    with pytest.raises(InputError, match="lookahead"):
-        make_executor("race", dt=dt, robot=robot, lookahead=-1)
+    for bad in (-1, 2.5, "7"):
+        with pytest.raises(InputError, match="lookahead"):
+            make_executor("race", dt=dt, robot=robot, lookahead=bad)

@@ -149,7 +149,7 @@ class Race(Executor):
     def __init__(self, dt: float, robot, asynchronous: bool = False, best_of: str | None = "smoothness",
                  use_topp: bool = True, gridpoints: int | None = None, lookahead: int = 0):
         super().__init__(dt, 1.0)
-        if int(lookahead) != lookahead or lookahead < 0:
+        if isinstance(lookahead, bool) or not isinstance(lookahead, (int, np.integer)) or lookahead < 0:
             raise InputError(f"lookahead must be a whole number of waypoints >= 0; found {lookahead!r}")
         self.lookahead = int(lookahead)
         self.s_handover = 0.0  # path position where the chunk hands over (its last executed waypoint)
