@@ -10,7 +10,9 @@ plan is therefore checked densely (exact constant-``sddot`` evaluation, several 
 segment, torques by RNEA); where a limit is exceeded by a factor ``r``, the limit the *solver* sees
 is tightened by ``1/r`` and the problem re-solved. This keeps the start boundary condition (unlike
 slowing the finished plan uniformly). A plan that cannot be certified, or whose start state is not
-controllable, falls back to the chunk's nominal timing; the result always says why.
+controllable, falls back to the chunk's nominal timing when that is within the limits, and else
+(only the start is infeasible) to the certified plan entered at the top of K0, a lower start
+velocity; the result always says why.
 """
 
 from __future__ import annotations
@@ -390,8 +392,8 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
     whose compiled RNEA matches pinocchio) or ``toppra`` (the reference: toppra's Seidel solver).
 
     ``start_speed`` (see ``start_tangent``): start at this path speed instead of sdot_0 = 1. When
-    that plan falls back, the chunk is planned again with the paper's rule, so that a fallback's
-    nominal timing always starts at the robot's velocity ``qd0``."""
+    that plan falls back, the chunk is planned again with the paper's rule (a fallback then never
+    starts faster than the robot's velocity ``qd0``)."""
     _fast_chain(robot, backend)  # validates the name
     if start_speed is not None:
         tangent, x0 = start_tangent(qd0, start_speed)
