@@ -397,8 +397,10 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
     _fast_chain(robot, backend)  # validates the name
     if start_speed is not None:
         tangent, x0 = start_tangent(qd0, start_speed)
-        res = _retime(robot, waypoints, q0, tangent, dt, gridpoints, backend, x0)
-        if res.ok or abs(float(start_speed) - 1.0) < 1e-12:
+        paper_rule = abs(x0 - 1.0) < 1e-12  # sigma = 1 is the paper's start
+        # (otherwise no slowed entry here: a fallback from the path speed is replaced by the paper's rule below)
+        res = _retime(robot, waypoints, q0, tangent, dt, gridpoints, backend, x0, slow_entry=paper_rule)
+        if res.ok or paper_rule:
             return res
         again = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None)
         return replace(again, reason=f"from path speed {float(start_speed):.3g}: {res.reason}; " + (again.reason or "planned at sdot_0 = 1"))

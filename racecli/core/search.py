@@ -103,26 +103,25 @@ def best_of_n(
         raise ShapeError(f"candidates must have shape (N >= 1, L, {robot.nq}); found shape {c.shape}")
     from racecli.core.retime import start_tangent
 
-    robot_qd0 = qd0
-    qd0, x0 = start_tangent(qd0, start_speed)
+    tangent, x0 = start_tangent(qd0, start_speed)  # the candidates' paths start with this q'(0)
     if objective == "smoothness":
-        scores = smoothness_scores(c, q0, qd0, dt, end_index, nq=robot.nq)
+        scores = smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)
         return SearchResult(int(np.argmax(scores)), scores, objective)
     from racecli.core.retime import _fast_chain, retime_chunk
 
     chain = _fast_chain(robot, backend)
     results: tuple = ()
     if chain is not None:
-        scores = _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints, x0)
+        scores = _batched_scores(robot, chain, c, q0, tangent, dt, objective, gridpoints, x0)
     else:
-        results = tuple(retime_chunk(robot, w, q0, robot_qd0, dt, gridpoints, backend=backend, start_speed=start_speed)
+        results = tuple(retime_chunk(robot, w, q0, qd0, dt, gridpoints, backend=backend, start_speed=start_speed)
                         for w in c)
         if objective == "controllability":
             scores = np.array([r.k0_size if r.ok else -np.inf for r in results])
         else:
             scores = np.array([-r.duration if r.ok else -np.inf for r in results])
     if np.all(scores == -np.inf):
-        index = int(np.argmax(smoothness_scores(c, q0, qd0, dt, end_index, nq=robot.nq)))
+        index = int(np.argmax(smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)))
     else:
         index = int(np.argmax(scores))
     return SearchResult(index, scores, objective, results)

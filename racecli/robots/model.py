@@ -300,8 +300,7 @@ def _attach_gripper(model, xml: Path, mount: str) -> None:
 
     for body in world.findall("body"):
         walk(body, frame.placement)
-    j = frame.parentJoint if hasattr(frame, "parentJoint") else frame.parent
-    model.inertias[j] = model.inertias[j] + total
+    model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + total
 
 
 def _apply_limits_toml(limits: JointLimits, joint_names: tuple[str, ...], path: str | Path) -> JointLimits:

@@ -61,6 +61,7 @@ class Executor:
 
     uses_states = True
     asynchronous = False
+    last_deferred = False  # whether the last on_chunk declined its chunk (only RACE with look-ahead does)
 
     def __init__(self, dt: float, rate: float = 1.0):
         if rate <= 0:
@@ -152,10 +153,8 @@ class Race(Executor):
         if isinstance(lookahead, bool) or not isinstance(lookahead, (int, np.integer)) or lookahead < 0:
             raise InputError(f"lookahead must be a whole number of waypoints >= 0; found {lookahead!r}")
         self.lookahead = int(lookahead)
-        self.s_handover = 0.0  # path position where the chunk hands over (its last executed waypoint)
-        self.t_handover = 0.0  # seconds after t_start
+        self.t_handover = 0.0  # seconds after t_start at which the chunk hands over (its last executed waypoint)
         self.deferred = 0  # take-overs declined: the new chunk was not controllable, the running plan went on
-        self.last_deferred = False
         self.robot = robot
         self.asynchronous = asynchronous
         self.best_of = best_of
@@ -242,8 +241,7 @@ class Race(Executor):
         self.plan_offset = offset
         self.plan = plan
         self.t_start = t
-        self.s_handover = (L - offset) * self.dt
-        self.t_handover = self.plan.timing.time_at(self.s_handover)
+        self.t_handover = self.plan.timing.time_at((L - offset) * self.dt)
         self.plans.append((self.chunk_id, t, self.plan))
         self.replan_at = t + self.dt if not self.plan.ok else None
 

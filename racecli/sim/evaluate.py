@@ -83,6 +83,7 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
         ce.append(s / n if n else None)
     mean = lambda key: float(np.mean([v for r in rows for v in r[key]])) if any(r[key] for r in rows) else None  # noqa: E731
     plans = sum(r["plans"] for r in rows)
+    deferred = sum(r.get("deferred", 0) for r in rows)
     return {
         "episodes": len(rows), "sr": sr.value, "sr_se": sr.stderr,
         "sod": speedup_over_demo([demo_duration], durs, succ) if any(succ) else None,
@@ -90,8 +91,7 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
         "joint_error": sum(r["joint_error_sum"] for r in rows) / je_n if je_n else None,
         "chunk_error": ce, "smoothness": mean("smoothness"), "controllability": mean("controllability"),
         "consistency": mean("consistency"), "fallback_rate": sum(r["fallbacks"] for r in rows) / plans if plans else None,
-        "deferred_rate": (sum(r.get("deferred", 0) for r in rows) / (plans + sum(r.get("deferred", 0) for r in rows))
-                          if plans else None),
+        "deferred_rate": deferred / (plans + deferred) if plans else None,
         "inference_calls": float(np.mean([r["inference_calls"] for r in rows])),
     }
 

@@ -137,9 +137,8 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
             c0 = clock()
             ex.on_chunk(pending, q, qd)
             tm["planning"] += clock() - c0
-            if getattr(ex, "last_deferred", False):  # look-ahead: the running plan goes on
+            if ex.last_deferred:  # look-ahead: the running plan goes on
                 res.deferred += 1
-                pending = None
             else:
                 chunk = ex.chunk
                 if states:
@@ -161,7 +160,7 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
                     if overlap > 0:
                         res.consistency.append(consistency_metric(chunk.waypoints, prev_chunk.waypoints, s_idx, N))
                 prev_chunk = chunk
-                pending = None
+            pending = None
         if ex.chunk is None:
             action = np.concatenate([q, [-1.0]]) if states else np.zeros(env.action_dim)
             sp = None
