@@ -26,7 +26,10 @@ def _run(pol, raw, out, *extra):
                             "--methods", "state-ff@2,race-async", "--episodes", "2", "--horizon", "1.0",
                             "--delay", "0.1", "--n-candidates", "3", "--out", str(out), "--json", *extra])
     assert r.exit_code == 0, r.output
-    return json.loads((out / "results.json").read_text())
+    doc = json.loads((out / "results.json").read_text())
+    printed = json.loads(r.stdout)  # --json: stdout is the document alone (no library chatter)
+    assert printed["points"] == doc["points"] and printed["config"] == doc["config"]
+    return doc
 
 
 def test_eval_sim_outputs_and_determinism(tiny_policy, tmp_path):
@@ -65,6 +68,8 @@ def test_eval_sim_bad_inputs(tiny_policy, tmp_path):
     err(["--policy", str(pol), "--dataset", str(raw), "--backend", "slurm"], "unknown backend", "local, ray")
     err(["--policy", str(pol), "--dataset", str(raw), "--address", "auto"], "--backend ray")
     err(["--policy", str(pol), "--dataset", str(raw), "--lookahead", "-1"], "--lookahead", "-1")
+    err(["--policy", str(pol), "--dataset", str(raw), "--smoothing", "-1"], "--smoothing", "-1")
+    assert not (tmp_path / "x").exists()  # checked before the run directory is made
 
 
 def test_eval_sim_resume_and_settings_check(tiny_policy, tmp_path):
@@ -115,6 +120,17 @@ def test_eval_sim_look_ahead_is_recorded_and_changes_the_plans(tiny_policy, tmp_
     assert race7["deferred_rate"] is not None and race0["deferred_rate"] == 0.0
     assert base["points"][0] == d["points"][0]  # state-ff ignores it
     assert race0 != race7
+
+
+def test_eval_sim_smoothing_is_recorded_and_moves_race_chunks_only(tiny_policy, tmp_path):
+    raw, pol = tiny_policy
+    base = _run(pol, raw, tmp_path / "s0")
+    d = _run(pol, raw, tmp_path / "s1", "--smoothing", "2")
+    assert base["config"]["smoothing"] == 0.0 and d["config"]["smoothing"] == 2.0
+    assert base["points"][0] == d["points"][0]  # state-ff ignores it
+    assert base["points"][1]["smoothing_shift"] is None
+    assert d["points"][1]["smoothing_shift"] > 0  # rad: the executed chunks moved (the tiny policy's are wild)
+    assert d["points"][1]["fallback_rate"] != base["points"][1]["fallback_rate"] or d["points"][1]["joint_error"] != base["points"][1]["joint_error"]
 
 
 def test_eval_sim_local_pool_survives_a_killed_worker(tiny_policy, tmp_path, monkeypatch):

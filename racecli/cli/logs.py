@@ -196,6 +196,8 @@ def eval_sim_cmd(
                                       help="Best-of-N ranking: smoothness (eq. 2)|controllability (K0 size)|duration (retimed)."),
     lookahead: int = typer.Option(0, "--lookahead", help="race: also retime the next M predicted states of the policy's "
                                   "horizon and hand over at the chunk's last waypoint (0: the paper's per-chunk plan)."),
+    smoothing: float = typer.Option(0.0, "--smoothing", help="race: denoise each sampled chunk with this strength "
+                                    "before ranking and retiming (0: off, the paper; 1-3 typical)."),
     out: Path = typer.Option(None, "--out", help="RUN_DIR: results.json, episodes.csv, episodes/*.json, logs/*.mcap."),
     resume: Path = typer.Option(None, "--resume", help="RUN_DIR of an interrupted run: run only its missing episodes."),
     backend: str = typer.Option("local", "--backend", help="local (process pool) | ray."),
@@ -240,7 +242,7 @@ def eval_sim_cmd(
         doc = evaluate(task, method_list, episodes, out, policy, command_policy, d, seed, workers, n_candidates, horizon,
                        dataset, not no_tts, not no_topp, logs=not no_logs, overwrite=overwrite, progress=tick,
                        tts_objective=tts_objective, backend=backend, address=address, resume=resume is not None,
-                       margin=margin, limits=limits, lookahead=lookahead)
+                       margin=margin, limits=limits, lookahead=lookahead, smoothing=smoothing)
     if json_out:
         print_json(doc)
         return

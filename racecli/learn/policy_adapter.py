@@ -3,7 +3,9 @@ the full prediction horizon in robot units, n samples for one observation in one
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from collections import deque
 from pathlib import Path
 
@@ -24,7 +26,8 @@ class PolicySampler:
         self.type = check_checkpoint(Path(checkpoint))
         cfg = PreTrainedConfig.from_pretrained(checkpoint)
         cfg.device = "cpu"
-        self.policy = get_policy_class(self.type).from_pretrained(checkpoint, config=cfg)
+        with contextlib.redirect_stdout(sys.stderr):  # lerobot prints "Loading weights ..." (would corrupt --json)
+            self.policy = get_policy_class(self.type).from_pretrained(checkpoint, config=cfg)
         self.policy.eval()
         self.pre, self.post = make_pre_post_processors(cfg, pretrained_path=str(checkpoint))
         self.cfg = cfg

@@ -94,7 +94,8 @@ def _eval_sim(inp, out, o):
     doc = evaluate(o["task"], list(o["methods"]), int(o["episodes"]), out, inp.get("policy"), inp.get("command_policy"),
                    float(o["delay"]), int(o["seed"]), int(o["workers"]), int(o["n_candidates"]), float(o["horizon"]),
                    inp.get("dataset"), use_tts=bool(o["tts"]), use_topp=bool(o["topp"]), overwrite=True, logs=bool(o["logs"]),
-                   tts_objective=str(o["tts_objective"]), backend=str(o["backend"]), address=str(o["address"]) or None)
+                   tts_objective=str(o["tts_objective"]), backend=str(o["backend"]), address=str(o["address"]) or None,
+                   lookahead=int(o["lookahead"]), smoothing=float(o["smoothing"]))
     return {p["method"] + "@" + str(p["rate"]): p["sr"] for p in doc["points"]}
 
 
@@ -112,7 +113,8 @@ STAGE_TYPES: dict[str, StageType] = {
     "eval_sim": StageType("eval_sim", ("dataset",), {"task": "Lift", "methods": ["state-ff@1", "race"], "episodes": 50,
                                                      "delay": 0.0, "seed": 0, "workers": 1, "n_candidates": 8,
                                                      "horizon": 10.0, "logs": True, "tts": True, "topp": True,
-                                                     "tts_objective": "smoothness", "backend": "local", "address": ""},
+                                                     "tts_objective": "smoothness", "backend": "local", "address": "",
+                                                     "lookahead": 0, "smoothing": 0.0},
                           _eval_sim,
                           optional=("policy", "command_policy")),
 }

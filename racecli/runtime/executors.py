@@ -23,6 +23,10 @@ Decisions (documented in docs/runtime.md):
   its last executed waypoint. The paper's terminal set (``sdot_N <= 1``) then applies at the end of
   the horizon, not at every hand-over, so the arm need not slow to the nominal pace between chunks.
   The next chunk starts at the running plan's path speed (``retime_chunk(start_speed=...)``).
+- Smoothing (``Race(smoothing=strength)``, off by default): each chunk (its unexecuted waypoints
+  and look-ahead, every candidate) is denoised by ``core.smoothing`` from the reference state and
+  start tangent before it is ranked and retimed; the plan follows the smoothed states, and
+  ``smoothing_shift`` records how far each executed chunk moved from the sampled one.
 """
 
 from __future__ import annotations
@@ -148,11 +152,15 @@ class Race(Executor):
     is sampled at the control rate. Optional Best-of-N over the chunk's candidates."""
 
     def __init__(self, dt: float, robot, asynchronous: bool = False, best_of: str | None = "smoothness",
-                 use_topp: bool = True, gridpoints: int | None = None, lookahead: int = 0):
+                 use_topp: bool = True, gridpoints: int | None = None, lookahead: int = 0, smoothing: float = 0.0):
+        from racecli.core.smoothing import check_strength
+
         super().__init__(dt, 1.0)
         if isinstance(lookahead, bool) or not isinstance(lookahead, (int, np.integer)) or lookahead < 0:
             raise InputError(f"lookahead must be a whole number of waypoints >= 0; found {lookahead!r}")
         self.lookahead = int(lookahead)
+        self.smoothing = check_strength(smoothing)
+        self.smoothing_shift: list[float] = []  # per chunk: the largest |smoothed - sampled| of its executed waypoints (rad)
         self.t_handover = 0.0  # seconds after t_start at which the chunk hands over (its last executed waypoint)
         self.deferred = 0  # take-overs declined: the new chunk was not controllable, the running plan went on
         self.robot = robot
@@ -200,8 +208,31 @@ class Race(Executor):
                 cands = np.concatenate([cands, np.asarray(chunk.lookahead_candidates, float)[:, :M]], axis=1)
         return wps, cands
 
+    def _smoothed(self, chunk: Chunk, offset: int, q_ref, tangent) -> Chunk:
+        """The chunk with its waypoints from ``offset`` on and its look-ahead smoothed as one
+        sequence (``core.smoothing``), the candidates alike; the stale waypoints are kept."""
+        from racecli.core.smoothing import smooth_waypoints
+
+        def smooth(wps, ahead):
+            wps = np.asarray(wps, float)
+            seq, m = wps[..., offset:, :], 0
+            if self.lookahead and ahead is not None:
+                ahead = np.asarray(ahead, float)[..., : self.lookahead, :]
+                m = ahead.shape[-2]
+                seq = np.concatenate([seq, ahead], axis=-2)
+            out = smooth_waypoints(seq, q_ref, tangent, self.dt, self.smoothing)
+            n = out.shape[-2] - m
+            return np.concatenate([wps[..., :offset, :], out[..., :n, :]], axis=-2), (out[..., n:, :] if m else ahead)
+
+        wps, ahead = smooth(chunk.waypoints, chunk.lookahead)
+        cands, cands_ahead = chunk.candidates, chunk.lookahead_candidates
+        if cands is not None:
+            cands, cands_ahead = smooth(cands, cands_ahead)
+        return Chunk(wps, chunk.gripper, chunk.t_obs, chunk.t_ready, cands, chunk.gripper_candidates, ahead, cands_ahead)
+
     def on_chunk(self, chunk: Chunk, q, qd) -> None:
         from racecli.core import best_of_n
+        from racecli.core.retime import start_tangent
 
         t = chunk.t_ready
         if self.plan is not None and not self.asynchronous:
@@ -218,6 +249,9 @@ class Race(Executor):
         pace = self.plan.speedup if (self.plan is not None and self.plan.ok) else 1.0
         n = int(np.floor((chunk.t_ready - chunk.t_obs) * pace / self.dt + 1e-9)) if self.asynchronous else 0
         offset = min(n, L - 1)
+        sampled = chunk  # as the policy sampled it
+        if self.smoothing:
+            chunk = self._smoothed(chunk, offset, q_ref, start_tangent(qd_ref, sigma)[0])
         if self.best_of and chunk.candidates is not None and len(chunk.candidates) > 1:
             if self.best_of != "smoothness" or self.lookahead:  # judge what will be retimed
                 cands = self._with_lookahead(chunk, offset)[1]
@@ -237,6 +271,9 @@ class Race(Executor):
         if not plan.ok and self._defer(t):
             return
         self.chunk_id += 1
+        if self.smoothing:
+            w = sampled.candidates[self.selected] if self.selected is not None else sampled.waypoints
+            self.smoothing_shift.append(float(np.max(np.abs(np.asarray(chunk.waypoints)[offset:] - np.asarray(w)[offset:]))))
         self.chunk = chunk
         self.plan_offset = offset
         self.plan = plan
@@ -317,8 +354,9 @@ def parse_method(spec: str) -> tuple[str, float]:
 
 
 def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoothness", use_topp: bool = True,
-                  lookahead: int = 0) -> Executor:
-    """``lookahead``: predicted states after the chunk that RACE retimes with it (see ``Race``)."""
+                  lookahead: int = 0, smoothing: float = 0.0) -> Executor:
+    """``lookahead``: predicted states after the chunk that RACE retimes with it; ``smoothing``:
+    strength of the denoising applied to each chunk before it is ranked and retimed (see ``Race``)."""
     name, k = parse_method(spec)
     if name == "action-ff":
         return ActionFF(dt, k)
@@ -330,4 +368,5 @@ def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoot
         return StateFF(dt, k)
     if robot is None:
         raise InputError(f"{name} needs a robot profile for retiming")
-    return Race(dt, robot, asynchronous=name == "race-async", best_of=best_of, use_topp=use_topp, lookahead=lookahead)
+    return Race(dt, robot, asynchronous=name == "race-async", best_of=best_of, use_topp=use_topp, lookahead=lookahead,
+                smoothing=smoothing)

@@ -54,14 +54,14 @@ def _run_one(job):
     from racecli.io.race_log import RaceLogWriter
     from racecli.sim.rollout import run_episode
 
-    spec, episode, seed, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log_path, lookahead = job
+    spec, episode, seed, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log_path, lookahead, smoothing = job
     sampler = _WORKER["command"] if spec.startswith("action-ff") else _WORKER["state"]
     log = RaceLogWriter(log_path, _WORKER["robot"].name, _WORKER["robot"].joint_names, overwrite=True,
                         handle_sigint=False) if log_path else None
     try:
         r = run_episode(_WORKER["task"], _WORKER["kw"], spec, sampler, _WORKER["robot"], episode, seed, delay,
                         n_candidates, horizon_s, use_tts=use_tts, use_topp=use_topp, log=log, env_cache=_WORKER["envs"],
-                        tts_objective=tts_objective, lookahead=lookahead)
+                        tts_objective=tts_objective, lookahead=lookahead, smoothing=smoothing)
     finally:
         if log is not None:
             log.close()
@@ -92,12 +92,16 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
         "chunk_error": ce, "smoothness": mean("smoothness"), "controllability": mean("controllability"),
         "consistency": mean("consistency"), "fallback_rate": sum(r["fallbacks"] for r in rows) / plans if plans else None,
         "deferred_rate": deferred / (plans + deferred) if plans else None,
+        "smoothing_shift": mean("smoothing_shift") if any("smoothing_shift" in r for r in rows) else None,
         "inference_calls": float(np.mean([r["inference_calls"] for r in rows])),
     }
 
 
 RESULT_AFFECTING = ("task", "methods", "episodes", "delay", "seed", "n_candidates", "horizon_s", "use_tts", "use_topp",
-                    "tts_objective", "lookahead", "robot", "margin", "limits", "policy", "command_policy", "dataset", "logs")
+                    "tts_objective", "lookahead", "smoothing", "robot", "margin", "limits", "policy", "command_policy", "dataset", "logs")
+
+
+_ADDED_LATER = {"smoothing": 0.0}  # settings newer than some run directories: their value before they existed
 
 
 def _episode_stem(method: str, episode: int) -> str:
@@ -121,7 +125,7 @@ def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: b
             prev = json.loads(run_file.read_text()).get("config", {})
         except json.JSONDecodeError as exc:
             raise FileFormatError(f"{run_file}: not valid JSON ({exc.msg})") from None
-        diff = [k for k in RESULT_AFFECTING if prev.get(k) != run_config.get(k)]
+        diff = [k for k in RESULT_AFFECTING if prev.get(k, _ADDED_LATER.get(k)) != run_config.get(k)]
         if diff:
             k = diff[0]
             raise InputError(f"--resume: {out_dir} was run with {k}={prev.get(k)!r}, this run has {k}={run_config.get(k)!r} "
@@ -147,7 +151,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
              use_tts: bool = True, use_topp: bool = True, robot_name: str = "robosuite_panda", logs: bool = True,
              overwrite: bool = False, progress=None, tts_objective: str = "smoothness", backend: str = "local",
              address: str | None = None, resume: bool = False, margin: float | None = None,
-             limits: str | None = None, lookahead: int = 0) -> dict:
+             limits: str | None = None, lookahead: int = 0, smoothing: float = 0.0) -> dict:
     """Run every (method, episode) and write results.json / episodes.csv into ``out_dir``.
 
     Each finished episode is saved at once (episodes/*.json; its MCAP log under logs/), so an
@@ -155,7 +159,8 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     on ``workers``, ``backend`` or resuming: episodes are seeded by index and merged in job order.
     ``backend="ray"`` runs episodes as Ray tasks (``address``: "auto", HOST:PORT or None for a local
     Ray); logs are then written by the workers, so RUN_DIR must be on a filesystem they share.
-    ``lookahead``: predicted states after each chunk that the race methods retime with it."""
+    ``lookahead``: predicted states after each chunk that the race methods retime with it;
+    ``smoothing``: the race methods' chunk denoising strength (``core.smoothing``, 0 = off)."""
     from racecli import SCHEMA_VERSION, __version__
     from racecli.core.search import OBJECTIVES
     from racecli.errors import InterruptedRunError, UnknownNameError
@@ -163,7 +168,11 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     from racecli.parallel import BACKENDS, run_jobs
     from racecli.runtime.executors import parse_method
 
+    from racecli.sim.robosuite_env import TASKS
+
     out_dir = Path(out_dir)
+    if task not in TASKS:  # before anything is written
+        raise UnknownNameError("task", task, TASKS)
     parsed = [parse_method(m) for m in methods]
     if tts_objective not in OBJECTIVES:
         raise UnknownNameError("objective", tts_objective, OBJECTIVES)
@@ -177,6 +186,12 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
         raise InputError(f"--episodes must be >= 1; found {episodes}")
     if lookahead < 0:
         raise InputError(f"--lookahead must be >= 0 waypoints; found {lookahead}")
+    from racecli.core.smoothing import check_strength
+
+    try:
+        smoothing = check_strength(smoothing)
+    except InputError as exc:
+        raise InputError(f"--smoothing: {exc}") from None
     if dataset is None:
         cfg = Path(policy or command_policy) / "race_config.json"
         if cfg.is_file():
@@ -189,7 +204,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     demo_duration = demo_duration_of(dataset)
     config = {"methods": methods, "episodes": episodes, "delay": delay, "seed": seed, "n_candidates": n_candidates,
               "horizon_s": horizon_s, "use_tts": use_tts, "use_topp": use_topp, "tts_objective": tts_objective,
-              "lookahead": int(lookahead), "robot": robot_name, "margin": margin, "limits": str(limits) if limits else None}
+              "lookahead": int(lookahead), "smoothing": smoothing, "robot": robot_name, "margin": margin, "limits": str(limits) if limits else None}
     inputs = {"policy": str(policy) if policy else None, "command_policy": str(command_policy) if command_policy else None,
               "dataset": str(dataset)}
     _prepare_run_dir(out_dir, {"task": task, **config, **inputs, "logs": bool(logs)}, resume, overwrite)
@@ -206,7 +221,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
                     pass  # a damaged row: run the episode again
             log = str(out_dir / "logs" / f"{_episode_stem(m, e)}.mcap") if logs else None
             jobs.append(((m, e), (m, e, seed * 100_003 + e, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log,
-                                       int(lookahead))))
+                                       int(lookahead), smoothing)))
     total = len(methods) * episodes
     resumed = len(rows)
     t0 = time.perf_counter()

@@ -33,6 +33,7 @@ class EpisodeResult:
     plans: int = 0
     fallbacks: int = 0
     deferred: int = 0  # look-ahead take-overs declined (the running plan went on)
+    smoothing_shift: list = field(default_factory=list)  # per race chunk: max |smoothed - sampled| (rad)
     inference_calls: int = 0
 
 
@@ -65,8 +66,9 @@ def policy_obs(o) -> dict:
 def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, episode: int, seed: int,
                 delay: float = 0.0, n_candidates: int = 8, horizon_s: float = 10.0, dt: float = 0.05,
                 use_tts: bool = True, use_topp: bool = True, log=None, env_cache: dict | None = None,
-                tts_objective: str = "smoothness", timers: dict | None = None, lookahead: int = 0) -> EpisodeResult:
-    """One episode. ``lookahead``: predicted states after each chunk that race retimes with it. ``timers`` (optional): seconds spent in policy inference, in the executor
+                tts_objective: str = "smoothness", timers: dict | None = None, lookahead: int = 0, smoothing: float = 0.0) -> EpisodeResult:
+    """One episode. ``lookahead``: predicted states after each chunk that race retimes with it;
+    ``smoothing``: race's chunk denoising strength (``core.smoothing``). ``timers`` (optional): seconds spent in policy inference, in the executor
     (planning: on_chunk and setpoint) and in simulation (env.step) are added to it, and the
     control steps to ``steps``."""
     import time
@@ -89,7 +91,8 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
         env_cache[key] = make_env(task, kw)
     env = env_cache[key]
     ex = make_executor(spec, dt, robot=robot, best_of=tts_objective if use_tts else None, use_topp=use_topp,
-                       lookahead=lookahead if name.startswith("race") else 0)
+                       lookahead=lookahead if name.startswith("race") else 0,
+                       smoothing=smoothing if name.startswith("race") else 0.0)
     obs = reset_env(env, seed)
     sampler.reset()
     if getattr(sampler, "reseed", None):
@@ -150,6 +153,8 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
                     res.plans += 1
                     res.fallbacks += not plan.ok
                     res.controllability.append(plan.k0_size)
+                    if ex.smoothing_shift:
+                        res.smoothing_shift.append(ex.smoothing_shift[-1])
                     if log is not None:
                         log.plan(ex.chunk_id, t, plan, hz=50)
                 if prev_chunk is not None and name.endswith("async") and states:
