@@ -22,6 +22,8 @@ def main():
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--methods", default="state-ff@1,race,race-async")
     ap.add_argument("--delay", type=float, default=0.1)
+    ap.add_argument("--smoothing", type=float, default=0.0, help="race's chunk smoothing strength")
+    ap.add_argument("--lookahead", type=int, default=0)
     a = ap.parse_args()
     import torch
 
@@ -40,13 +42,14 @@ def main():
         # warm-up (not timed): the first chunk validates the compiled RNEA against pinocchio and loads
         # the compiled functions from numba's cache (~1 s once per process)
         run_episode("Lift", kw, "race", sampler, robot, 0, 999, env_cache=cache, horizon_s=1.0)
-        print(f"Lift, {a.episodes} episodes per method, delay {a.delay:g} s for the async method; seconds of wall time")
+        print(f"Lift, {a.episodes} episodes per method, delay {a.delay:g} s for the async method, smoothing {a.smoothing:g}, "
+              f"look-ahead {a.lookahead}; seconds of wall time")
         print(f"{'method':>11} | {'steps':>6} {'sim s':>7} {'planning s':>10} {'inference s':>11} | {'planning/sim':>12} {'per step us':>11}")
         for m in a.methods.split(","):
             tm: dict = {}
             for e in range(a.episodes):
                 run_episode("Lift", kw, m, sampler, robot, e, 1000 + e, a.delay if m.endswith("async") else 0.0,
-                            env_cache=cache, timers=tm)
+                            env_cache=cache, timers=tm, smoothing=a.smoothing, lookahead=a.lookahead)
             steps = tm["steps"]
             print(f"{m:>11} | {steps:>6} {tm['simulation']:>7.2f} {tm['planning']:>10.2f} {tm['inference']:>11.2f} | "
                   f"{tm['planning'] / tm['simulation']:>11.1%} {1e6 * tm['planning'] / max(steps, 1):>11.0f}")

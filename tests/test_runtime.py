@@ -55,6 +55,26 @@ def test_race_plan_starts_at_reference_and_continues_smoothly(robots):
     np.testing.assert_allclose(ex.plan.path.qd0, ref.qd, atol=1e-9)
 
 
+def test_race_async_counts_stale_waypoints_by_the_running_plans_progress(robots):
+    """With asynchronous inference the waypoints the reference passed while the chunk was being
+    inferred are dropped: by the running plans' progress along their paths (a plan at 2x passes
+    twice as many as the nominal pace would), none before the first plan (the arm holds)."""
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(7), "panda", L=8)
+    ex = make_executor("race-async", dt=dt, robot=robot)
+    ex.on_chunk(Chunk(w, np.zeros(8), 0.0, 0.1), q0, qd0)
+    assert ex.plan_offset == 0
+    plan = ex.plan
+    assert plan.ok and plan.speedup > 1.5
+    t_obs, t_ready = 0.12, 0.22  # 0.1 s of inference, inside the first plan
+    s = plan.timing.evaluate(np.array([t_obs - 0.1, t_ready - 0.1]))[0]
+    progress = float(s[1] - s[0])
+    assert ex._progress(t_obs, t_ready) == pytest.approx(progress)
+    q_ref = ex.setpoint(t_ready, None, None).q
+    ex.on_chunk(Chunk(q_ref + (w - w[0]) * 0.3, np.zeros(8), t_obs, t_ready), None, None)
+    assert ex.plan_offset == int(np.floor(progress / dt + 1e-9)) > int(np.floor(0.1 / dt))
+
+
 def test_race_fallback_replans_after_next_waypoint(robots):
     robot = robots("panda")
     q0 = HOME["panda"]

@@ -5,9 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import smooth_chunk
+from conftest import HOME, smooth_chunk
 from racecli.core import retime_chunk, verify_trajectory
-from racecli.core.path import chunk_path, curvature_integral
+from racecli.core.path import chunk_path, curvature_integral, shift_waypoints
 from racecli.core.smoothing import smooth_waypoints
 from racecli.errors import InputError, ShapeError
 from racecli.runtime.executors import Chunk, make_executor
@@ -92,16 +92,46 @@ def test_race_with_smoothing_plans_a_faster_certified_path_near_the_sampled_chun
 def test_race_smoothing_spans_the_look_ahead_and_keeps_stale_waypoints(robots):
     robot = robots("panda")
     rng = np.random.default_rng(6)
-    w, q0, qd0, dt = smooth_chunk(rng, "panda", L=15, speed=0.2, wiggle=0.01)
-    noisy = w + rng.normal(0, 0.004, w.shape)
-    cands = np.stack([noisy, noisy + rng.normal(0, 0.004, w.shape)])
+    q0, v, acc, dt = HOME["panda"], rng.normal(0, 0.2, 7), rng.normal(0, 0.5, 7), 0.05
+    motion = lambda tt: q0 + v * tt[:, None] + 0.5 * acc * tt[:, None] ** 2  # noqa: E731  (the demonstrated motion)
     ex = make_executor("race-async", dt=dt, robot=robot, lookahead=7, smoothing=1.0)
-    chunk = Chunk(cands[0, :8], np.zeros(8), 0.0, 0.1, candidates=cands[:, :8], gripper_candidates=np.zeros((2, 8)),
+    w = motion(dt * np.arange(1, 16))
+    ex.on_chunk(Chunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, v)
+    first = ex.plan
+    # the next chunk was inferred from the observation at 0.05 s and arrives at 0.15 s
+    t_obs, t_ready = 0.05, 0.15
+    s_obs = float(first.timing.evaluate(np.array([t_obs]))[0][0])
+    cands = motion(s_obs + dt * np.arange(1, 16)) + rng.normal(0, 0.001, (2, 15, 7))
+    q_ref, qd_ref, sd_ref = ex._reference(t_ready, None, None)
+    chunk = Chunk(cands[0, :8], np.zeros(8), t_obs, t_ready, candidates=cands[:, :8], gripper_candidates=np.zeros((2, 8)),
                   lookahead=cands[0, 8:], lookahead_candidates=cands[:, 8:])
-    ex.on_chunk(chunk, q0, qd0)
-    k = ex.selected
-    assert ex.plan_offset == 2  # 0.1 s of delay at the nominal pace: two stale waypoints
-    np.testing.assert_array_equal(ex.chunk.waypoints[:2], cands[k, :2])  # stale: untouched
-    expect = smooth_waypoints(cands[k, 2:], q0, qd0, dt, 1.0)  # the unexecuted part and the look-ahead, as one
-    np.testing.assert_allclose(ex.chunk.waypoints[2:], expect[:6], atol=1e-12)
+    ex.on_chunk(chunk, None, None)
+    assert not ex.last_deferred and ex.plan.ok, ex.plan.reason
+    k, off = ex.selected, ex.plan_offset
+    steps = ex._progress(t_obs, t_ready) / dt
+    assert off == int(np.floor(steps + 1e-9)) >= 1
+    shifted = shift_waypoints(cands[k], steps - off)  # the reference is a fraction of a step past waypoint off-1
+    np.testing.assert_array_equal(ex.chunk.waypoints[:off], shifted[:off])  # stale: not smoothed
+    # the unexecuted part and the look-ahead smoothed as one, from the reference along its path tangent
+    expect = smooth_waypoints(shifted[off:], q_ref, qd_ref / sd_ref, dt, 1.0)
+    np.testing.assert_allclose(ex.chunk.waypoints[off:], expect[: 8 - off], atol=1e-12)
     np.testing.assert_allclose(ex.plan.path.waypoints, expect, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(a=st.lists(finite, min_size=2, max_size=2), b=st.lists(finite, min_size=2, max_size=2),
+       L=st.integers(2, 20), f=st.floats(0.0, 0.999))
+def test_shifting_a_chunk_by_a_fraction_of_a_step_is_exact_on_evenly_paced_motion(a, b, L, f):
+    a, b = np.array(a), np.array(b)
+    w = a + np.arange(L)[:, None] * b
+    r = shift_waypoints(w, f)
+    assert r.shape == (L - 1, 2)
+    np.testing.assert_allclose(r, a + (np.arange(L - 1)[:, None] + f) * b, atol=1e-9)
+
+
+def test_shift_waypoints_checks_its_input():
+    with pytest.raises(InputError, match=r"\[0, 1\)"):
+        shift_waypoints(np.zeros((4, 2)), 1.0)
+    with pytest.raises(ShapeError, match="L >= 2"):
+        shift_waypoints(np.zeros((1, 2)), 0.5)
+    np.testing.assert_array_equal(shift_waypoints(np.arange(6.0).reshape(3, 2), 0.0), [[0, 1], [2, 3]])

@@ -84,3 +84,27 @@ def curvature_integral(path: ChunkPath, s_end: float | None = None) -> float:
     b = path(edges[1:], 2)
     h = np.diff(edges)[:, None]
     return float(np.sum(h * (a * a + a * b + b * b) / 3.0))
+
+
+def shift_waypoints(waypoints, fraction: float) -> np.ndarray:
+    """The sequence advanced by ``fraction`` (in [0, 1)) of a step: ``r_k = w(k + fraction)`` for
+    ``k = 0 .. L-2``, ``w(.)`` the natural cubic spline through ``w_0 .. w_{L-1}`` at integer
+    positions; one waypoint shorter (``w_0 .. w_{L-2}`` for ``fraction = 0``). Works on (L, n) and
+    on (N, L, n) candidates.
+
+    With asynchronous inference the reference is rarely on a waypoint when a chunk arrives: it is
+    a fraction of a step past the last stale one. Dropping whole waypoints leaves a first segment
+    shorter than the others; a spline on evenly spaced knots then changes pace at the start, which
+    is curvature the time-optimal plan must slow down for. Shifting the chunk by the fraction keeps
+    every segment one nominal step long."""
+    w = np.asarray(waypoints, dtype=float)
+    f = float(fraction)
+    if not (0.0 <= f < 1.0):
+        raise InputError(f"fraction must be in [0, 1); found {fraction!r}")
+    if w.ndim not in (2, 3) or w.shape[-2] < 2:
+        raise ShapeError(f"waypoints must have shape (L >= 2, n) or (N, L >= 2, n); found shape {w.shape}")
+    if f == 0.0:
+        return w[..., :-1, :].copy()
+    L = w.shape[-2]
+    sp = CubicSpline(np.arange(L, dtype=float), w, axis=-2, bc_type="natural")
+    return sp(np.arange(L - 1, dtype=float) + f)

@@ -183,6 +183,20 @@ class Race(Executor):
             return qr[0], np.zeros_like(qr[0]), None
         return np.asarray(q, float), np.asarray(qd, float), None
 
+    def _progress(self, t0: float, t1: float) -> float:
+        """Path progress (in the policy's nominal seconds) of the reference between times t0 and
+        t1, summed over the plans that ran then (the reference holds still before the first)."""
+        total, stop = 0.0, np.inf
+        for _, start, plan in reversed(self.plans):
+            a, b = max(t0, start), min(t1, stop)
+            if b > a:
+                s = plan.timing.evaluate(np.array([a - start, b - start]))[0]
+                total += float(s[1] - s[0])
+            if start <= t0:
+                break
+            stop = start
+        return total
+
     def _start_speed(self, sd_ref):
         """With look-ahead, the next plan starts at the running plan's path speed."""
         return sd_ref if (self.lookahead and sd_ref is not None and sd_ref > 1e-6) else None
@@ -207,6 +221,33 @@ class Race(Executor):
             if cands is not None and chunk.lookahead_candidates is not None:
                 cands = np.concatenate([cands, np.asarray(chunk.lookahead_candidates, float)[:, :M]], axis=1)
         return wps, cands
+
+    @staticmethod
+    def _shifted(chunk: Chunk, fraction: float) -> Chunk:
+        """The chunk (and its look-ahead, candidates alike) advanced by ``fraction`` of a step
+        (``core.path.shift_waypoints``); it keeps its length when a look-ahead follows it, else
+        loses its last waypoint. The gripper command is the nearest waypoint's."""
+        from racecli.core.path import shift_waypoints
+
+        L = len(chunk.waypoints)
+
+        def shift(wps, ahead):
+            seq = np.asarray(wps, float) if ahead is None else np.concatenate([wps, ahead], axis=-2)
+            r = shift_waypoints(seq, fraction)
+            n = min(L, r.shape[-2])
+            return r[..., :n, :], (r[..., n:, :] if ahead is not None else None)
+
+        cands, cands_ahead, grips = chunk.candidates, chunk.lookahead_candidates, chunk.gripper_candidates
+        use_ahead = chunk.lookahead is not None and (cands is None or cands_ahead is not None)  # same length for all
+        wps, ahead = shift(chunk.waypoints, chunk.lookahead if use_ahead else None)
+        near = np.minimum(np.round(np.arange(len(wps)) + fraction).astype(int), L - 1)
+        grip = np.asarray(chunk.gripper)[near] if chunk.gripper is not None else None
+        if cands is not None:
+            cands, cands_ahead = shift(np.asarray(cands, float), np.asarray(cands_ahead, float) if use_ahead else None)
+            grips = np.asarray(grips)[:, near] if grips is not None else None
+        if not use_ahead:  # (candidates without their look-ahead: a look-ahead a fraction out of step is dropped)
+            ahead, cands_ahead = None, None
+        return Chunk(wps, grip, chunk.t_obs, chunk.t_ready, cands, grips, ahead, cands_ahead)
 
     def _smoothed(self, chunk: Chunk, offset: int, q_ref, tangent) -> Chunk:
         """The chunk with its waypoints from ``offset`` on and its look-ahead smoothed as one
@@ -245,9 +286,14 @@ class Race(Executor):
         sigma = self._start_speed(sd_ref)
         self.selected = None
         L = len(chunk.waypoints)
-        # stale waypoints: those the reference passed during inference (time-based at the plan's pace)
-        pace = self.plan.speedup if (self.plan is not None and self.plan.ok) else 1.0
-        n = int(np.floor((chunk.t_ready - chunk.t_obs) * pace / self.dt + 1e-9)) if self.asynchronous else 0
+        # stale waypoints: those the reference passed during inference, counted by the running plans'
+        # progress along their paths (nominal seconds) between t_obs and t_ready; the chunk is
+        # shifted by the fraction of a step the reference is past the last of them
+        steps = self._progress(chunk.t_obs, chunk.t_ready) / self.dt if self.asynchronous else 0.0
+        n = int(np.floor(steps + 1e-9))
+        if steps - n > 1e-6 and n <= L - 2:
+            chunk = self._shifted(chunk, steps - n)
+            L = len(chunk.waypoints)
         offset = min(n, L - 1)
         sampled = chunk  # as the policy sampled it
         if self.smoothing:
