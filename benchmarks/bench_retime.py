@@ -6,7 +6,8 @@ acceleration + torque constraints.
 - "retime_chunk": the full call, including the dense certification between gridpoints.
 - "best-of-N": ranking N candidates by the size of K0 (controllability) or by the time-optimal
   duration (K0 + forward pass): looping toppra vs `best_of_n` on the fast backend (one compiled call
-  for all candidates); and the smoothness proxy (eq. 2) for comparison.
+  for all candidates); and the smoothness proxy (eq. 2) and the chunk denoising (core.smoothing,
+  all N candidates at once) for comparison.
 
     .venv/bin/python benchmarks/bench_retime.py [--reps 200]
 """
@@ -27,6 +28,7 @@ from conftest import smooth_chunk  # noqa: E402
 from racecli.core import best_of_n, retime_chunk  # noqa: E402
 from racecli.core import retime as R  # noqa: E402
 from racecli.core.path import chunk_path  # noqa: E402
+from racecli.core.smoothing import smooth_waypoints  # noqa: E402
 from racecli.robots import Robot  # noqa: E402
 
 
@@ -65,7 +67,8 @@ def main():
         rows.append((L, G, t_tp, t_fp, t_tr, t_fr))
     print()
     print("Best-of-N (L=16, G=50): looping toppra (K0; K0 + forward pass) vs best_of_n on the fast backend")
-    print(f"{'N':>3} | {'toppra K0':>10} {'fast K0':>8} {'x':>5} | {'toppra dur':>10} {'fast dur':>8} {'x':>5} | {'smooth':>6}")
+    print(f"{'N':>3} | {'toppra K0':>10} {'fast K0':>8} {'x':>5} | {'toppra dur':>10} {'fast dur':>8} {'x':>5} | {'smooth':>6} | "
+          f"{'denoise':>7}")
     w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
     table = []
     for N in (4, 8, 16, 32):
@@ -91,7 +94,9 @@ def main():
         t_td = median_us(toppra_duration, reps_t)
         t_fd = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", gridpoints=50), a.reps)
         t_s = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt), a.reps)
-        print(f"{N:>3} | {t_tk:>10.0f} {t_fk:>8.0f} {t_tk / t_fk:>4.0f}x | {t_td:>10.0f} {t_fd:>8.0f} {t_td / t_fd:>4.0f}x | {t_s:>6.0f}")
+        t_dn = median_us(lambda: smooth_waypoints(cands, q0, qd0, dt, 1.0), a.reps)  # core.smoothing, all N at once
+        print(f"{N:>3} | {t_tk:>10.0f} {t_fk:>8.0f} {t_tk / t_fk:>4.0f}x | {t_td:>10.0f} {t_fd:>8.0f} {t_td / t_fd:>4.0f}x | {t_s:>6.0f} | "
+              f"{t_dn:>7.0f}")
         table.append((N, t_tk, t_fk, t_td, t_fd, t_s))
 
 

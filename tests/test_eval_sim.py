@@ -27,7 +27,10 @@ def _run(pol, raw, out, *extra):
                             "--delay", "0.1", "--n-candidates", "3", "--out", str(out), "--json", *extra])
     assert r.exit_code == 0, r.output
     doc = json.loads((out / "results.json").read_text())
-    printed = json.loads(r.stdout)  # --json: stdout is the document alone (no library chatter)
+    try:  # --json: stdout is the document alone (no library chatter)
+        printed = json.loads(r.stdout)
+    except json.JSONDecodeError:
+        pytest.fail(f"--json stdout is not one JSON document: {r.stdout[:300]!r}")
     assert printed["points"] == doc["points"] and printed["config"] == doc["config"]
     return doc
 

@@ -42,6 +42,15 @@ def connect(address: str | None, workers: int):
 
 
 def run_on_ray(fn, jobs, init, init_args, workers, address, max_retries, on_result, stats) -> None:
+    import contextlib
+    import sys
+
+    # Ray's driver prints worker deaths ("(raylet) A worker died ...") to stdout: keep stdout for results
+    with contextlib.redirect_stdout(sys.stderr):
+        _run_on_ray(fn, jobs, init, init_args, workers, address, max_retries, on_result, stats)
+
+
+def _run_on_ray(fn, jobs, init, init_args, workers, address, max_retries, on_result, stats) -> None:
     from racecli.errors import JobsFailedError, RaceError
 
     ray, started = connect(address, workers)
