@@ -348,3 +348,25 @@ def test_retime_several_logs_on_ray(fleet, tmp_path, monkeypatch):
     assert on_ray["settings"] == local["settings"]
     assert on_ray["retries"] == {"worker_failures": 1, "retried_logs": 1}
     assert sorted(p.name for p in (tmp_path / "ray").iterdir()) == [p.name for p in fleet]
+
+
+def test_retime_log_what_if_smoothing(tmp_path, robots):
+    """--smoothing denoises each logged chunk before retiming: on a log of jagged chunks the plans
+    get faster; the setting is recorded; the multi-log path gives the same figures."""
+    p = synthesize_run(tmp_path / "jagged.mcap", robots("panda"), HOME["panda"], episodes=1, demo_duration=1.5,
+                       noise=0.006, seed=3)
+
+    def one(*extra):
+        r = runner.invoke(app, ["retime-log", str(p), "--robot", "panda", "--json", *extra])
+        assert r.exit_code == 0, r.output
+        return json.loads(r.stdout)
+
+    raw, smooth = one(), one("--smoothing", "3")
+    assert smooth["config"]["smoothing"] == 3.0 and raw["config"]["smoothing"] == 0.0
+    a, b = raw["settings"][0], smooth["settings"][0]
+    assert a["chunks"] == b["chunks"] > 3
+    assert b["total_speedup"] > 1.2 * a["total_speedup"]
+    many = _many([p], tmp_path / "out", "--workers", "2", "--smoothing", "3")
+    assert many["settings"][0]["total_speedup"] == pytest.approx(b["total_speedup"])
+    assert_one_line_error(runner.invoke(app, ["retime-log", str(p), "--robot", "panda", "--smoothing", "-2"]),
+                          "--smoothing", "-2")

@@ -38,6 +38,8 @@ def retime_log_cmd(
     joint_state_topic: str = typer.Option("/joint_states", "--joint-state-topic", help="ROS 2: JointState topic."),
     plan_hz: float = typer.Option(100.0, "--plan-hz", help="Sampling rate of the plans written to --out."),
     discard: str = typer.Option("elapsed", "--discard", help="Stale leading waypoints when the log does not say: elapsed|nearest|none."),
+    smoothing: float = typer.Option(0.0, "--smoothing", help="Denoise each chunk with this strength before retiming "
+                                    "(what-if; 0: off, as logged)."),
     detail: bool = typer.Option(False, "--detail", help="Per-chunk rows."),
     backend: str = typer.Option("local", "--backend", help="Several logs: local (process pool) | ray."),
     workers: int = typer.Option(1, "--workers", help="Several logs: files retimed at once."),
@@ -52,6 +54,12 @@ def retime_log_cmd(
 
     if best_of is not None and best_of not in OBJECTIVES:
         raise UnknownNameError("objective", best_of, OBJECTIVES)
+    from racecli.core.smoothing import check_strength
+
+    try:
+        check_strength(smoothing)
+    except InputError as exc:
+        raise InputError(f"--smoothing: {exc}") from None
     if address is not None and backend != "ray":
         raise InputError("--address is for --backend ray")
     if len(logs) > 1 or backend != "local" or workers > 1:
@@ -59,7 +67,8 @@ def retime_log_cmd(
             raise InputError("--detail is for one log")
         return _retime_many(logs, (robot, urdf, joints, limits), out, parse_sweep(sweep, margin), best_of, recover,
                             overwrite, plan_hz, joint_state_topic, chunk_topic, discard, backend, workers, address,
-                            json_out, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of})
+                            json_out, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of,
+                                       "smoothing": smoothing}, smoothing)
     log = logs[0]
     if out is not None:
         check_output(out, overwrite, (log,))
@@ -79,8 +88,9 @@ def retime_log_cmd(
             prog.update(task, completed=(log_time_ns - t0[0]) / 1e9)
 
         rep = retime_log(log, loader, out, settings, best_of, recover, overwrite, plan_hz, joint_state_topic,
-                         chunk_topic, keep_rows=detail, progress=tick, discard=discard)
-    doc = {**provenance({"log": str(log)}, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of}),
+                         chunk_topic, keep_rows=detail, progress=tick, discard=discard, smoothing=smoothing)
+    doc = {**provenance({"log": str(log)}, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of,
+                                            "smoothing": smoothing}),
            **rep.as_dict(detail)}
     if json_out:
         print_json(doc)
@@ -109,7 +119,7 @@ def retime_log_cmd(
 
 
 def _retime_many(logs, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard, backend,
-                 workers, address, json_out, config):
+                 workers, address, json_out, config, smoothing=0.0):
     from racecli.logs.retime_many import retime_logs
 
     load_robot(*spec, settings[0][1])  # fail fast on a bad robot
@@ -118,7 +128,7 @@ def _retime_many(logs, spec, out, settings, best_of, recover, overwrite, plan_hz
     with prog:
         task = prog.add_task("logs", total=len(logs))
         rep = retime_logs(logs, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard,
-                          backend, workers, address, progress=lambda k, n: prog.update(task, completed=k))
+                          backend, workers, address, progress=lambda k, n: prog.update(task, completed=k), smoothing=smoothing)
     doc = {**provenance({"logs": [str(x) for x in logs]}, {**config, "backend": backend, "workers": workers}), **rep}
     if json_out:
         print_json(doc)

@@ -165,11 +165,17 @@ def retime_log(
     keep_rows: bool = True,
     progress=None,
     discard: str = "elapsed",
+    smoothing: float = 0.0,
 ) -> RetimeLogReport:
     """``robot_loader(margin) -> Robot``. Writes OUT (if given) atomically: the input's channels
     copied, plus ``/race/plan`` (``/race/plan/<setting>`` when sweeping; the input's own plans move
     to ``/race/plan_logged``). Leading waypoints the arm passed during inference are dropped as the
-    log says (chunk field ``discarded``), else by ``discard`` (see ``core.handoff.discard_count``)."""
+    log says (chunk field ``discarded``), else by ``discard`` (see ``core.handoff.discard_count``).
+    ``smoothing`` > 0: each chunk's remaining waypoints are denoised (``core.smoothing``, from the
+    logged state along its velocity) before they are retimed, as ``Race(smoothing=...)`` does."""
+    from racecli.core.smoothing import check_strength, smooth_waypoints
+
+    smoothing = check_strength(smoothing)
     in_path = Path(in_path)
     if discard not in DISCARD_MODES:
         from racecli.errors import UnknownNameError
@@ -191,7 +197,7 @@ def retime_log(
             out_path, robots[0][2].name, joint_names, overwrite=overwrite, handle_sigint=False, keep_on_error=False,
             extra_metadata={"source": str(in_path), "source_sha256": sha256_file(in_path),
                             "settings": [n for n, _, _ in robots], "best_of": best_of or "",
-                            "config": {"plan_hz": plan_hz, "discard": discard, "recover": recover,
+                            "config": {"plan_hz": plan_hz, "discard": discard, "recover": recover, "smoothing": smoothing,
                                        "margins": [m for _, m, _ in robots]}},
         )
         for t in plan_topics:
@@ -218,6 +224,8 @@ def retime_log(
                 waypoints = ch.candidates[sr.index]
             k0 = ch.discarded if ch.discarded is not None else discard_count(waypoints, js.q, ch.t_obs, T, ch.dt, discard)
             waypoints = waypoints[min(k0, len(waypoints) - 1):]
+            if smoothing:
+                waypoints = smooth_waypoints(waypoints, js.q, js.qd, ch.dt, smoothing)
             res = retime_chunk(robot, waypoints, js.q, js.qd, ch.dt)
             row = ChunkRow(name, ch.id, T, res.status, res.reason, res.nominal_duration, res.duration, res.speedup,
                            res.k0_size, smoothness(waypoints, js.q, js.qd, ch.dt), selected)

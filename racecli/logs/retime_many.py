@@ -10,9 +10,9 @@ def _retime_one(args) -> dict:
     from racecli.logs.retime_log import retime_log
     from racecli.robots import resolve_robot
 
-    (log, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard) = args
+    (log, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard, smoothing) = args
     rep = retime_log(log, lambda m: resolve_robot(*spec, m), out, settings, best_of, recover, overwrite, plan_hz,
-                     js_topic, chunk_topic, keep_rows=False, discard=discard)
+                     js_topic, chunk_topic, keep_rows=False, discard=discard, smoothing=smoothing)
     samples = {s.name: {"speedups": list(map(float, s.speedups)), "k0_sizes": list(map(float, s.k0_sizes)),
                         "smoothness": list(map(float, s.smoothness)), "reasons": dict(s.reasons)} for s in rep.settings}
     return {"report": rep.as_dict(), "samples": samples}
@@ -37,7 +37,7 @@ def output_paths(logs: list[Path], out_dir: Path | None) -> list[Path | None]:
 
 def retime_logs(logs: list[Path], robot_spec: tuple, out_dir: Path | None, settings, best_of=None, recover=False,
                 overwrite=False, plan_hz=100.0, joint_state_topic="/joint_states", chunk_topic=None, discard="elapsed",
-                backend="local", workers=1, address=None, progress=None) -> dict:
+                backend="local", workers=1, address=None, progress=None, smoothing=0.0) -> dict:
     """Retime every log (``robot_spec`` = (robot, urdf, joints, limits)); returns the per-log
     reports and a summary per setting over all of them. ``progress(done, total)`` after each file."""
     from racecli.io.atomic import check_output
@@ -55,7 +55,7 @@ def retime_logs(logs: list[Path], robot_spec: tuple, out_dir: Path | None, setti
         for out in outs:
             check_output(out, overwrite, tuple(logs))
     jobs = [(k, (str(log), tuple(robot_spec), str(out) if out else None, list(settings), best_of, recover, overwrite,
-                 plan_hz, joint_state_topic, chunk_topic, discard)) for k, (log, out) in enumerate(zip(logs, outs))]
+                 plan_hz, joint_state_topic, chunk_topic, discard, smoothing)) for k, (log, out) in enumerate(zip(logs, outs))]
     results: dict = {}
 
     def on_result(k, value):

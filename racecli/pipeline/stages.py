@@ -52,7 +52,8 @@ def _retime_log(inp, out, o):
     from racecli.logs.retime_log import parse_sweep, retime_log
 
     settings = parse_sweep(o["sweep"] or None, float(o["margin"]))
-    rep = retime_log(inp["log"], _robot_loader(o), None, settings, o["best_of"] or None, discard=o["discard"])
+    rep = retime_log(inp["log"], _robot_loader(o), None, settings, o["best_of"] or None, discard=o["discard"],
+                     smoothing=float(o["smoothing"]))
     doc = {**provenance({"log": str(inp["log"])}, dict(o)), **rep.as_dict(detail=True)}
     write_text_atomic(out, json.dumps(doc, indent=1, default=float), overwrite=True)
     return {s["setting"]: s["total_speedup"] for s in doc["settings"]}
@@ -104,7 +105,7 @@ STAGE_TYPES: dict[str, StageType] = {
     "relabel": StageType("relabel", ("dataset",), {"gripper": "command", "space": "joint", "state_keys": []}, _relabel),
     "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert),
     "retime_log": StageType("retime_log", ("log",), {"robot": "panda", "margin": 0.9, "sweep": "", "best_of": "",
-                                                     "discard": "elapsed"}, _retime_log),
+                                                     "discard": "elapsed", "smoothing": 0.0}, _retime_log),
     "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log),
     "report": StageType("report", ("results",), {"title": "race report"}, _report),
     "finetune": StageType("finetune", ("dataset",), {"policy": "diffusion", "target": "state", "steps": 1000,
