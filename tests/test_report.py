@@ -75,6 +75,24 @@ def test_report_sections_and_images(runs, tmp_path):
     assert strip(out2.read_text()) == strip(page)
 
 
+def test_report_names_race_variants_and_prints_json(runs, tmp_path):
+    """Runs of race with different settings are told apart (labels carry the non-default
+    settings); --json prints the key rows with provenance."""
+    tuned = tmp_path / "tuned"
+    tuned.mkdir()
+    doc = _results("Lift")
+    doc["config"] = {"episodes": 50, "smoothing": 3.0, "lookahead": 7, "n_candidates": 32, "use_tts": False}
+    (tuned / "results.json").write_text(json.dumps(doc))
+    r = runner.invoke(app, ["report", str(runs[0]), str(tuned), "--out", str(tmp_path / "v.html"), "--json"])
+    assert r.exit_code == 0, r.output
+    got = json.loads(r.stdout)
+    assert got["schema_version"] == 1 and got["inputs"]["runs"] == [str(runs[0]), str(tuned)]
+    names = [row["method"] for row in got["rows"]]
+    assert names.count("race") == 1 and "race [w/o TTS, smoothing 3, look-ahead 7, N=32]" in names
+    assert names.count("state-ff@2x") == 2  # baselines keep their names
+    assert "race [w/o TTS, smoothing 3, look-ahead 7, N=32]" in (tmp_path / "v.html").read_text()
+
+
 def test_report_bad_inputs(tmp_path, runs):
     def err(args, *needles):
         r = runner.invoke(app, args)

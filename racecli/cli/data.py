@@ -134,6 +134,7 @@ def report(
     title: str = typer.Option("race report", "--title"),
     markdown: Path = typer.Option(None, "--markdown", help="Also write a Markdown summary (for a PR)."),
     overwrite: bool = typer.Option(False, "--overwrite"),
+    json_out: bool = typer.Option(False, "--json", help="Print the key rows as JSON (with schema_version and provenance)."),
 ):
     """A self-contained HTML report with the paper's figures."""
     from racecli.io.atomic import check_output, write_text_atomic
@@ -148,6 +149,10 @@ def report(
     write_text_atomic(out, build_html(inputs, title), overwrite)
     if markdown is not None:
         write_text_atomic(markdown, to_markdown(inputs, title), overwrite)
+    if json_out:
+        print_json({**provenance({"runs": [str(r) for r in runs]}, {"title": title}), "report": str(out),
+                    "rows": key_rows(inputs)})
+        return
     table = Table(title=title)
     for h in KEY_HEADERS:
         table.add_column(h)

@@ -37,10 +37,34 @@ def _table(headers, rows) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def race_variant(config: dict) -> str:
+    """The race settings of an eval run that differ from the paper's defaults, e.g. 'smoothing 3, look-ahead 7'."""
+    parts = []
+    if config.get("use_tts") is False:
+        parts.append("w/o TTS")
+    if config.get("use_topp") is False:
+        parts.append("w/o TOPP")
+    if config.get("smoothing"):
+        parts.append(f"smoothing {config['smoothing']:g}")
+    if config.get("lookahead"):
+        parts.append(f"look-ahead {config['lookahead']}")
+    if config.get("n_candidates", 8) != 8:
+        parts.append(f"N={config['n_candidates']}")
+    if config.get("tts_objective", "smoothness") != "smoothness":
+        parts.append(str(config["tts_objective"]))
+    return ", ".join(parts)
+
+
+def points(doc: dict) -> list[dict]:
+    """An eval run's points, race points tagged with the run's non-default race settings."""
+    variant = race_variant(doc.get("config", {}))
+    return [{**p, "variant": variant} if (variant and p["method"].startswith("race")) else p for p in doc["points"]]
+
+
 def key_rows(inputs: ReportInputs) -> list[dict]:
     rows = []
     for path, doc in inputs.eval_sim:
-        for p in doc["points"]:
+        for p in points(doc):
             rows.append({"source": doc.get("task", str(path)), "method": figures.label(p), "delay": p.get("delay"),
                          "episodes": p.get("episodes"), "sr": p.get("sr"), "sr_se": p.get("sr_se"), "sod": p.get("sod"),
                          "joint_error": p.get("joint_error"), "fallback_rate": p.get("fallback_rate")})
@@ -76,14 +100,14 @@ def markdown(inputs: ReportInputs, title: str) -> str:
 def _average_over_tasks(inputs):
     acc = defaultdict(list)
     for _, doc in inputs.eval_sim:
-        for p in doc["points"]:
-            acc[(p["method"], p.get("rate"), p.get("delay"))].append(p)
+        for p in points(doc):
+            acc[(p["method"], p.get("rate"), p.get("delay"), p.get("variant", ""))].append(p)
     out = []
-    for (m, rate, delay), ps in sorted(acc.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0, kv[0][2] or 0)):
+    for (m, rate, delay, variant), ps in sorted(acc.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0, kv[0][2] or 0, kv[0][3])):
         srs = [p["sr"] for p in ps if p.get("sr") is not None]
         sods = [p["sod"] for p in ps if p.get("sod") is not None]
         ses = [p.get("sr_se") or 0 for p in ps]
-        out.append({"method": m, "rate": rate, "delay": delay, "sr": sum(srs) / len(srs) if srs else None,
+        out.append({"method": m, "rate": rate, "delay": delay, "variant": variant, "sr": sum(srs) / len(srs) if srs else None,
                     "sod": sum(sods) / len(sods) if sods else None,
                     "sr_se": (sum(s * s for s in ses) ** 0.5) / len(ses) if ses else None})
     return out
@@ -110,7 +134,7 @@ def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None
     if inputs.eval_sim:
         groups: dict = defaultdict(list)  # runs of one task (e.g. with and without delay) share a panel
         for path, doc in inputs.eval_sim:
-            groups[doc.get("task", str(path))].extend(doc["points"])
+            groups[doc.get("task", str(path))].extend(points(doc))
         groups = dict(groups)
         if len(groups) > 1:
             groups["average over tasks"] = _average_over_tasks(inputs)
@@ -119,7 +143,7 @@ def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None
                      + _img(figures.speed_vs_success(groups), "success rate against speedup over demonstration"))
         multi = len({doc.get("task") for _, doc in inputs.eval_sim}) > 1
         allpts = [{**p, "method": f"{doc.get('task', '?')}: {p['method']}"} if multi else p
-                  for _, doc in inputs.eval_sim for p in doc["points"]]
+                  for _, doc in inputs.eval_sim for p in points(doc)]
         parts.append("<h2 id='joint-error'>Tracking: joint error and chunk-level error (Fig. 9a)</h2>"
                      + _img(figures.joint_errors(allpts), "joint error per method and by index within a chunk"))
         parts.append("<h2 id='quality'>Smoothness, controllability, consistency (Fig. 9b)</h2>"

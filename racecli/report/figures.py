@@ -38,6 +38,7 @@ def pareto_front(points):
 def label(p) -> str:
     rate = p.get("rate")
     name = p["method"] if rate is None or p["method"].startswith("race") else f"{p['method']}@{rate:g}x"
+    name += f" [{p['variant']}]" if p.get("variant") else ""
     return name + (f" ({p['delay']:g} s delay)" if p.get("delay") else "")
 
 
