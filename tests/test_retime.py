@@ -199,3 +199,9 @@ def test_infeasible_nominal_timing_falls_back_to_a_certified_slowed_entry(robots
     _, qd, _ = res.sample(np.array([0.0]))
     assert 0.0 <= qd[0, 0] < qd0[0] - 1e-6
     assert verify_trajectory(robot, res).max_ratio <= 1 + 1e-3
+    # fallback=False (a caller that will decline the chunk): answered at once, no fallback searched
+    quick = retime_chunk(robot, w, q0, qd0, 0.05, fallback=False)
+    assert quick.status == "fallback" and "not controllable" in quick.reason and "entered at" not in quick.reason
+    assert quick.duration == pytest.approx(nominal.duration)
+    quick = retime_chunk(robot, w, q0, qd0, 0.05, start_speed=1.5, fallback=False)
+    assert quick.status == "fallback" and "from path speed" in quick.reason and "entered at" not in quick.reason

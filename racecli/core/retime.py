@@ -384,7 +384,7 @@ REFINE_ABOVE = 1.02  # an overshoot larger than this is a discretisation effect:
 
 # ---------------------------------------------------------------------------- main entry
 def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = None, backend: str = "fast",
-                 start_speed: float | None = None) -> RetimeResult:
+                 start_speed: float | None = None, fallback: bool = True) -> RetimeResult:
     """Time-optimal plan for one chunk; never returns None and never raises for an infeasible chunk
     (that is a ``fallback`` result with a reason). Bad input raises a RaceError.
 
@@ -393,18 +393,23 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
 
     ``start_speed`` (see ``start_tangent``): start at this path speed instead of sdot_0 = 1. When
     that plan falls back, the chunk is planned again with the paper's rule (a fallback then never
-    starts faster than the robot's velocity ``qd0``)."""
+    starts faster than the robot's velocity ``qd0``).
+
+    ``fallback=False``: an infeasible chunk is answered without searching for a safe fallback plan
+    (no slowed entry; status ``fallback`` with the nominal timing and the reason): for a caller
+    that will not run it (a look-ahead executor declining the chunk). Never execute such a
+    result."""
     _fast_chain(robot, backend)  # validates the name
     if start_speed is not None:
         tangent, x0 = start_tangent(qd0, start_speed)
         paper_rule = abs(x0 - 1.0) < 1e-12  # sigma = 1 is the paper's start
         # (otherwise no slowed entry here: a fallback from the path speed is replaced by the paper's rule below)
-        res = _retime(robot, waypoints, q0, tangent, dt, gridpoints, backend, x0, slow_entry=paper_rule)
+        res = _retime(robot, waypoints, q0, tangent, dt, gridpoints, backend, x0, slow_entry=paper_rule and fallback)
         if res.ok or paper_rule:
             return res
-        again = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None)
+        again = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None, slow_entry=fallback)
         return replace(again, reason=f"from path speed {float(start_speed):.3g}: {res.reason}; " + (again.reason or "planned at sdot_0 = 1"))
-    return _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None)
+    return _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None, slow_entry=fallback)
 
 
 def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None, slow_entry: bool = True) -> RetimeResult:

@@ -201,13 +201,14 @@ class Race(Executor):
         """With look-ahead, the next plan starts at the running plan's path speed."""
         return sd_ref if (self.lookahead and sd_ref is not None and sd_ref > 1e-6) else None
 
-    def _retime(self, waypoints, q_ref, qd_ref, start_speed=None):
+    def _retime(self, waypoints, q_ref, qd_ref, start_speed=None, fallback: bool = True):
         from racecli.core import retime_chunk
         from racecli.core.retime import nominal_plan
 
         if not self.use_topp:
             return nominal_plan(self.robot, waypoints, q_ref, qd_ref, self.dt, "w/o TOPP: nominal rate")
-        return retime_chunk(self.robot, waypoints, q_ref, qd_ref, self.dt, self.gridpoints, start_speed=start_speed)
+        return retime_chunk(self.robot, waypoints, q_ref, qd_ref, self.dt, self.gridpoints, start_speed=start_speed,
+                            fallback=fallback)
 
     def _with_lookahead(self, chunk: Chunk, offset: int):
         """(waypoints to retime, candidates to rank): the chunk from ``offset`` on, followed by up
@@ -312,9 +313,14 @@ class Race(Executor):
             la = chunk.lookahead_candidates[i] if chunk.lookahead_candidates is not None else chunk.lookahead
             chunk = Chunk(wps, grip, chunk.t_obs, chunk.t_ready, chunk.candidates, chunk.gripper_candidates, la,
                           chunk.lookahead_candidates)
-        plan = self._retime(self._with_lookahead(chunk, offset)[0], q_ref, qd_ref, sigma)
+        wait = self._deferral(t)
+        # (a chunk that would be declined needs no fallback plan: none is searched for)
+        plan = self._retime(self._with_lookahead(chunk, offset)[0], q_ref, qd_ref, sigma, fallback=wait is None)
         self.last_deferred = False
-        if not plan.ok and self._defer(t):
+        if not plan.ok and wait is not None:
+            self.t_handover = wait
+            self.deferred += 1
+            self.last_deferred = True
             return
         self.chunk_id += 1
         if self.smoothing:
@@ -328,25 +334,23 @@ class Race(Executor):
         self.plans.append((self.chunk_id, t, self.plan))
         self.replan_at = t + self.dt if not self.plan.ok else None
 
-    def _defer(self, t: float) -> bool:
+    def _deferral(self, t: float) -> float | None:
         """With look-ahead, a new chunk that is not controllable from the running plan's state is
         declined while the running (certified) plan still has its look-ahead to go: it goes on, and
         the next chunk is asked for at its next waypoint. Its tail ends at sdot <= 1, so a take-over
-        is tried again at a lower speed each time. Returns whether the chunk was declined."""
+        is tried again at a lower speed each time. Returns the hand-over time (after t_start) of
+        that next waypoint, or None when a chunk arriving at t cannot be declined."""
         old = self.plan
         if not (self.lookahead and old is not None and old.ok):
-            return False
+            return None
         tau = t - self.t_start
         if tau >= old.duration - 1e-9:
-            return False
+            return None
         s_now = float(old.timing.evaluate(np.array([tau]))[0][0])
         s_next = (np.floor(s_now / self.dt + 1e-9) + 1.0) * self.dt
         if s_next >= old.path.s_end - 1e-9:
-            return False
-        self.t_handover = old.timing.time_at(s_next)
-        self.deferred += 1
-        self.last_deferred = True
-        return True
+            return None
+        return old.timing.time_at(s_next)
 
     def remaining(self, t: float) -> float:
         """Time until the chunk hands over (its last executed waypoint; the plan's end without look-ahead)."""
