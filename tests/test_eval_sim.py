@@ -201,8 +201,9 @@ def test_eval_sim_ctrl_c_keeps_finished_episodes_and_resumes(tiny_policy, tmp_pa
 
     raw, pol = tiny_policy
     out = tmp_path / "run"
+    n = 16  # enough that Ctrl-C after the second lands mid-run on a fast machine
     args = ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift", "--methods", "state-ff@2",
-            "--episodes", "6", "--horizon", "1.0"]
+            "--episodes", str(n), "--horizon", "1.0"]
     code = "import sys; from racecli.cli import main; sys.argv = ['race'] + sys.argv[1:]; main()"
     proc = subprocess.Popen([sys.executable, "-c", code, *args, "--out", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env={**os.environ, "HF_HUB_OFFLINE": "1"})
@@ -213,13 +214,13 @@ def test_eval_sim_ctrl_c_keeps_finished_episodes_and_resumes(tiny_policy, tmp_pa
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     kept = sorted((out / "episodes").glob("*.json"))
-    assert 2 <= len(kept) < 6 and "--resume" in err
+    assert 2 <= len(kept) < n and "--resume" in err
     assert not (out / "results.json").exists()
     assert len(list((out / "logs").glob("*.mcap"))) >= len(kept)  # every finished episode's log is there
     r = runner.invoke(app, [*args, "--resume", str(out), "--json"])
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout[r.stdout.index("{\n"):])
-    assert doc["run"]["resumed_episodes"] == len(kept) and doc["points"][0]["episodes"] == 6
+    assert doc["run"]["resumed_episodes"] == len(kept) and doc["points"][0]["episodes"] == n
     fresh = runner.invoke(app, [*args, "--out", str(tmp_path / "fresh"), "--json"])
     assert fresh.exit_code == 0
     assert json.loads((tmp_path / "fresh" / "results.json").read_text()) == json.loads((out / "results.json").read_text())
