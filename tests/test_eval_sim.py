@@ -205,14 +205,16 @@ def test_eval_sim_ctrl_c_keeps_finished_episodes_and_resumes(tiny_policy, tmp_pa
     args = ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift", "--methods", "state-ff@2",
             "--episodes", str(n), "--horizon", "1.0"]
     code = "import sys; from racecli.cli import main; sys.argv = ['race'] + sys.argv[1:]; main()"
+    inherited = signal.getsignal(signal.SIGINT)  # (a parent that ignores SIGINT would pass that on to the child)
     proc = subprocess.Popen([sys.executable, "-c", code, *args, "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "HF_HUB_OFFLINE": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 240
     while time.time() < deadline and len(list((out / "episodes").glob("*.json"))) < 2:
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 130, (inherited, err)
     kept = sorted((out / "episodes").glob("*.json"))
     assert 2 <= len(kept) < n and "--resume" in err
     assert not (out / "results.json").exists()
