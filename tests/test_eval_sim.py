@@ -213,8 +213,9 @@ def test_eval_sim_ctrl_c_keeps_finished_episodes_and_resumes(tiny_policy, tmp_pa
     while time.time() < deadline and len(list((out / "episodes").glob("*.json"))) < 2:
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, (inherited, err)
+    sent_at = len(list((out / "episodes").glob("*.json")))
+    stdout, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (inherited, sent_at, len(list((out / "episodes").glob("*.json"))), stdout[-400:], err)
     kept = sorted((out / "episodes").glob("*.json"))
     assert 2 <= len(kept) < n and "--resume" in err
     assert not (out / "results.json").exists()
