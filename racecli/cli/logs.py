@@ -56,10 +56,7 @@ def retime_log_cmd(
         raise UnknownNameError("objective", best_of, OBJECTIVES)
     from racecli.core.smoothing import check_strength
 
-    try:
-        check_strength(smoothing)
-    except InputError as exc:
-        raise InputError(f"--smoothing: {exc}") from None
+    check_strength(smoothing, "--smoothing")
     if address is not None and backend != "ray":
         raise InputError("--address is for --backend ray")
     if len(logs) > 1 or backend != "local" or workers > 1:

@@ -28,13 +28,14 @@ import numpy as np
 from racecli.errors import InputError, ShapeError, check_finite
 
 
-def check_strength(strength) -> float:
+def check_strength(strength, name: str = "smoothing strength") -> float:
+    """``strength`` as a float; InputError naming ``name`` (e.g. the CLI option) unless it is a number >= 0."""
     try:
         value = float(strength)
     except (TypeError, ValueError):
-        raise InputError(f"smoothing strength must be a number >= 0; found {strength!r}") from None
+        raise InputError(f"{name} must be a number >= 0; found {strength!r}") from None
     if not np.isfinite(value) or value < 0:
-        raise InputError(f"smoothing strength must be a number >= 0; found {strength!r}")
+        raise InputError(f"{name} must be a number >= 0; found {strength!r}")
     return value
 
 

@@ -81,7 +81,8 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
         s = sum(r["chunk_error_sum"].get(k, r["chunk_error_sum"].get(str(k), 0.0)) for r in rows)
         n = sum(r["chunk_error_n"].get(k, r["chunk_error_n"].get(str(k), 0)) for r in rows)
         ce.append(s / n if n else None)
-    mean = lambda key: float(np.mean([v for r in rows for v in r[key]])) if any(r[key] for r in rows) else None  # noqa: E731
+    # (rows resumed from a run directory older than a metric lack its key)
+    mean = lambda key: float(np.mean([v for r in rows for v in r.get(key, ())])) if any(r.get(key) for r in rows) else None  # noqa: E731
     plans = sum(r["plans"] for r in rows)
     deferred = sum(r.get("deferred", 0) for r in rows)
     return {
@@ -92,7 +93,7 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
         "chunk_error": ce, "smoothness": mean("smoothness"), "controllability": mean("controllability"),
         "consistency": mean("consistency"), "fallback_rate": sum(r["fallbacks"] for r in rows) / plans if plans else None,
         "deferred_rate": deferred / (plans + deferred) if plans else None,
-        "smoothing_shift": mean("smoothing_shift") if any("smoothing_shift" in r for r in rows) else None,
+        "smoothing_shift": mean("smoothing_shift"),
         "inference_calls": float(np.mean([r["inference_calls"] for r in rows])),
     }
 
@@ -168,11 +169,10 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     from racecli.parallel import BACKENDS, run_jobs
     from racecli.runtime.executors import parse_method
 
-    from racecli.sim.robosuite_env import TASKS
+    from racecli.sim.robosuite_env import check_task
 
     out_dir = Path(out_dir)
-    if task not in TASKS:  # before anything is written
-        raise UnknownNameError("task", task, TASKS)
+    check_task(task)  # before anything is written
     parsed = [parse_method(m) for m in methods]
     if tts_objective not in OBJECTIVES:
         raise UnknownNameError("objective", tts_objective, OBJECTIVES)
@@ -188,10 +188,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
         raise InputError(f"--lookahead must be >= 0 waypoints; found {lookahead}")
     from racecli.core.smoothing import check_strength
 
-    try:
-        smoothing = check_strength(smoothing)
-    except InputError as exc:
-        raise InputError(f"--smoothing: {exc}") from None
+    smoothing = check_strength(smoothing, "--smoothing")
     if dataset is None:
         cfg = Path(policy or command_policy) / "race_config.json"
         if cfg.is_file():

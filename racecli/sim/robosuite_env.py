@@ -31,9 +31,13 @@ def _robosuite():
         raise DependencyError("robosuite", "sim") from None
 
 
-def env_kwargs(task: str, controller: str = "OSC_POSE", horizon: int = 500) -> dict:
+def check_task(task: str) -> None:
     if task not in TASKS:
         raise UnknownNameError("task", task, TASKS)
+
+
+def env_kwargs(task: str, controller: str = "OSC_POSE", horizon: int = 500) -> dict:
+    check_task(task)
     suite = _robosuite()
     from robosuite.controllers import load_composite_controller_config
 
