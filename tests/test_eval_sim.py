@@ -227,3 +227,18 @@ def test_eval_sim_ctrl_c_keeps_finished_episodes_and_resumes(tiny_policy, tmp_pa
     fresh = runner.invoke(app, [*args, "--out", str(tmp_path / "fresh"), "--json"])
     assert fresh.exit_code == 0
     assert json.loads((tmp_path / "fresh" / "results.json").read_text()) == json.loads((out / "results.json").read_text())
+
+
+def test_aggregate_takes_rows_resumed_from_an_older_run_directory():
+    """An episode row written before a metric existed (e.g. smoothing_shift) aggregates with new ones."""
+    from dataclasses import asdict
+
+    from racecli.sim.evaluate import aggregate
+    from racecli.sim.rollout import EpisodeResult
+
+    new = asdict(EpisodeResult("race", 1, 1, True, 2.0, plans=2, smoothing_shift=[0.01, 0.03]))
+    old = asdict(EpisodeResult("race", 0, 0, True, 2.0, plans=2))
+    del old["smoothing_shift"], old["deferred"]
+    agg = aggregate([old, new], demo_duration=4.0)
+    assert agg["smoothing_shift"] == pytest.approx(0.02) and agg["deferred_rate"] == 0.0
+    assert aggregate([old], demo_duration=4.0)["smoothing_shift"] is None
