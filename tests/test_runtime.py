@@ -159,3 +159,15 @@ def test_race_look_ahead_declines_an_uncontrollable_chunk_and_goes_on(robots):
     for bad in (-1, 2.5, "7"):
         with pytest.raises(InputError, match="lookahead"):
             make_executor("race", dt=dt, robot=robot, lookahead=bad)
+
+
+def test_race_keeps_a_bounded_plan_history(robots):
+    """A real control loop runs one executor for hours: only the recent plans are kept."""
+    from racecli.runtime.executors import PLAN_HISTORY
+
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(8), "panda", L=4)
+    ex = make_executor("race", dt=dt, robot=robot)
+    for k in range(PLAN_HISTORY + 20):
+        ex.on_chunk(Chunk(w, np.zeros(4), float(k), float(k)), q0, qd0)
+    assert len(ex.plans) == PLAN_HISTORY and ex.plans[-1][2] is ex.plan and ex.chunk_id == PLAN_HISTORY + 19

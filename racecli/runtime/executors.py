@@ -31,11 +31,15 @@ Decisions (documented in docs/runtime.md):
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from racecli.errors import InputError, UnknownNameError
+
+
+PLAN_HISTORY = 256  # plans an executor keeps (about a minute of chunks at 4 per second)
 
 
 @dataclass(frozen=True)
@@ -76,7 +80,9 @@ class Executor:
         self.chunk_id = -1
         self.t_start = 0.0
         self.offset = 0  # discarded leading waypoints
-        self.plans = []  # (chunk_id, t_start, RetimeResult or None)
+        # (chunk_id, t_start, RetimeResult): the recent plans only (an executor may run for hours;
+        # what reads them looks back over one inference delay at most)
+        self.plans: deque = deque(maxlen=PLAN_HISTORY)
         self.last_setpoint: Setpoint | None = None
 
     def step_dt(self) -> float:
