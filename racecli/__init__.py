@@ -1,14 +1,9 @@
 """race: reachability-aware accelerated chunk execution for imitation-learning robot policies.
 
 The public API is imported lazily so that ``import racecli`` (and ``race --help``) stays fast.
+Importing race changes nothing in the process (environment, logging, signal handlers); the
+``race`` command sets what it needs when it starts (``racecli.cli.configure_process``).
 """
-
-import os as _os
-
-# Latency-critical numeric paths run single-threaded (2 shared cores); users may override.
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    _os.environ.setdefault(_var, "1")
-_os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 __version__ = "0.1.0"
 SCHEMA_VERSION = 1

@@ -21,39 +21,76 @@ def debug_enabled() -> bool:
     return os.environ.get("RACE_DEBUG", "") not in ("", "0", "false", "no")
 
 
+def one_line(text: str) -> str:
+    """A message as one line (newlines folded), for the one-line error contract."""
+    return " ".join(str(text).split())
+
+
+def print_error(label: str, message: str) -> None:
+    """``label: message`` on stderr as plain text: never interpreted as Rich markup."""
+    from rich.text import Text
+
+    err_console.print(Text.assemble((f"{label}:", "bold red"), " ", one_line(message)), highlight=False, soft_wrap=True)
+
+
 def handle_errors(fn):
-    """Run a command; a RaceError becomes one red line on stderr and exit code 2."""
+    """Run a command: a RaceError becomes one line on stderr and its exit code (2; 130 for an
+    interrupted run); Ctrl-C exits 130; anything else is an internal error (exit 1). No traceback
+    unless RACE_DEBUG=1."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from racecli import interrupts
+
         try:
-            return fn(*args, **kwargs)
+            result = fn(*args, **kwargs)
+            interrupts.check()  # an interrupt a library swallowed still ends the command with 130
+            return result
         except (typer.Exit, typer.Abort, SystemExit):
             raise
         except RaceError as exc:
             if debug_enabled():
                 raise
-            err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True)
+            print_error("error", str(exc))
             raise typer.Exit(exc.exit_code) from None
         except KeyboardInterrupt:
-            err_console.print("[bold red]interrupted[/]")
+            if debug_enabled():
+                raise
+            print_error("interrupted", "stopped by Ctrl-C; no output was written")
             raise typer.Exit(130) from None
         except Exception as exc:
             if debug_enabled():
                 raise
             first = str(exc).splitlines()[0] if str(exc) else ""
-            err_console.print(
-                f"[bold red]internal error:[/] {type(exc).__name__}: {first} (set RACE_DEBUG=1 for the traceback)",
-                highlight=False,
-                soft_wrap=True,
-            )
+            print_error("internal error", f"{type(exc).__name__}: {first} (set RACE_DEBUG=1 for the traceback)")
             raise typer.Exit(1) from None
 
     return wrapper
 
 
 def print_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, default=_default) + "\n")
+    """Strict JSON on stdout: NaN and infinities become null (they are not JSON)."""
+    sys.stdout.write(json.dumps(json_safe(obj), indent=2, default=_default, allow_nan=False) + "\n")
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with non-finite floats replaced by None and numpy values made plain."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if type(obj).__module__ == "numpy":
+        import numpy as np
+
+        if isinstance(obj, np.ndarray):
+            return json_safe(obj.tolist())
+        if isinstance(obj, (np.floating, np.integer, np.bool_)):
+            return json_safe(obj.item())
+    return obj
 
 
 def _default(o):

@@ -29,9 +29,14 @@ def generate(
     json_out: bool = typer.Option(False, "--json"),
 ):
     """Run scripted closed-loop demonstrations (Panda, OSC_POSE deltas at 20 Hz) and keep the successes."""
+    from racecli.errors import InputError
     from racecli.io.atomic import check_output
     from racecli.sim.demos import generate_demos
+    from racecli.sim.robosuite_env import check_task
 
+    check_task(task)
+    if n < 1 or n > 100_000:
+        raise InputError(f"--n must be a number of demonstrations in [1, 100000]; found {n}")
     check_output(out, overwrite)
     with _bar(f"demos {task}") as bar:
         t = bar.add_task("demos", total=n)
@@ -66,7 +71,19 @@ def relabel(
 
     if fmt not in ("auto", "robomimic", "lerobot"):
         raise UnknownNameError("format", fmt, ("auto", "robomimic", "lerobot"))
-    kind = detect_format(src) if fmt == "auto" else fmt
+    from racecli.datasets.relabel import GRIPPER_MODES, SPACES
+
+    if gripper not in GRIPPER_MODES:
+        raise UnknownNameError("gripper mode", gripper, GRIPPER_MODES)
+    if space not in SPACES:
+        raise UnknownNameError("space", space, SPACES)
+    from racecli.errors import InputError
+
+    kind = detect_format(src)
+    if fmt != "auto" and kind != fmt:
+        raise InputError(f"--format {fmt}, but {src} is a {kind} dataset")
+    if kind == "lerobot" and (state_keys or space != "joint"):
+        raise InputError("--state-keys and --space are for robomimic HDF5; a LeRobot dataset's targets are its observation.state")
     if kind == "robomimic":
         with _bar("relabel") as bar:
             t = bar.add_task("demos", total=None)
@@ -109,11 +126,14 @@ def convert(
     from racecli.datasets.relabel import detect_format
     from racecli.errors import InputError, UnknownNameError
 
+    from racecli.io.atomic import check_output
+
     if to not in ("lerobot", "robomimic"):
         raise UnknownNameError("target format", to, ("lerobot", "robomimic"))
     kind = detect_format(src)
     if kind == to:
         raise InputError(f"{src} is already a {to} dataset")
+    check_output(out, overwrite, (src,), kind="dir" if to == "lerobot" else "file")
     if to == "lerobot":
         with _bar("convert") as bar:
             t = bar.add_task("episodes", total=None)
@@ -142,13 +162,17 @@ def report(
     from racecli.report.build import markdown as to_markdown
     from racecli.report.inputs import collect
 
-    check_output(out, overwrite)
+    from racecli.errors import InputError
+
+    check_output(out, overwrite, runs)
     if markdown is not None:
-        check_output(markdown, overwrite)
+        check_output(markdown, overwrite, runs)
+        if Path(markdown).resolve() == Path(out).resolve():
+            raise InputError(f"--markdown {markdown} is the same file as --out; give two different outputs")
     inputs = collect(runs)
-    write_text_atomic(out, build_html(inputs, title), overwrite)
+    write_text_atomic(out, build_html(inputs, title), overwrite, inputs=runs)
     if markdown is not None:
-        write_text_atomic(markdown, to_markdown(inputs, title), overwrite)
+        write_text_atomic(markdown, to_markdown(inputs, title), overwrite, inputs=runs)
     if json_out:
         print_json({**provenance({"runs": [str(r) for r in runs]}, {"title": title}), "report": str(out),
                     "rows": key_rows(inputs)})

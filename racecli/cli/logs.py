@@ -59,6 +59,8 @@ def retime_log_cmd(
     check_strength(smoothing, "--smoothing")
     if address is not None and backend != "ray":
         raise InputError("--address is for --backend ray")
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1; found {workers}")
     if len(logs) > 1 or backend != "local" or workers > 1:
         if detail:
             raise InputError("--detail is for one log")
@@ -160,8 +162,13 @@ def eval_log_cmd(
     json_out: bool = typer.Option(False, "--json", help="Print JSON."),
 ):
     """Metrics from a run log: joint error, chunk-level error, smoothness, controllability, consistency, SR, SOD."""
+    import math
+
+    from racecli.errors import InputError
     from racecli.logs.eval_log import eval_log
 
+    if demo_duration is not None and not (math.isfinite(demo_duration) and demo_duration > 0):
+        raise InputError(f"--demo-duration must be a positive number of seconds; found {demo_duration}")
     rb = load_robot(robot, urdf, joints, limits, 0.9)
     m = eval_log(log, rb.joint_names, demo_duration, recover, joint_state_topic, chunk_topic)
     doc = {**provenance({"log": str(log)}, {"robot": rb.name, "demo_duration": demo_duration}), "metrics": m.as_dict()}
@@ -228,6 +235,8 @@ def eval_sim_cmd(
     if address is not None and backend != "ray":
         raise InputError("--address is for --backend ray")
 
+    if delay_steps is not None and delay_steps < 0:
+        raise InputError(f"--delay-steps must be >= 0 policy steps; found {delay_steps}")
     d = delay if delay_steps is None else delay_steps * 0.05
     method_list = [m.strip() for m in methods.split(",") if m.strip()]
     live_rows: dict = {}

@@ -21,6 +21,31 @@ from racecli.cli._common import (
 )
 
 
+MAX_HZ = 100_000.0
+MAX_GRIDPOINTS = 10_000
+MAX_SAMPLES = 10_000_000
+POSITION_TOLERANCE = 1e-3  # rad beyond a joint limit still accepted (rounding in logged states)
+
+
+def check_joint_vectors(path, robot, c) -> None:
+    """The chunk fits the robot: one value per joint, positions within the joint limits."""
+    import numpy as np
+
+    from racecli.errors import InputError, ShapeError
+
+    for key, arr in (("q0", c.q0), ("qd0", c.qd0), ("waypoints", c.waypoints)):
+        if arr.shape[-1] != robot.nq:
+            raise ShapeError(f"{path}: {key} must have {robot.nq} values per row for {robot.name} "
+                             f"({', '.join(robot.joint_names)}); found {arr.shape[-1]}")
+    lo, hi = robot.limits.lower - POSITION_TOLERANCE, robot.limits.upper + POSITION_TOLERANCE
+    for key, arr in (("q0", c.q0[None]), ("waypoints", c.waypoints)):
+        bad = np.argwhere((arr < lo) | (arr > hi))
+        if len(bad):
+            k, j = bad[0]
+            raise InputError(f"{path}: {key} row {k} puts {robot.joint_names[j]} at {arr[k, j]:.6g} rad, outside its "
+                             f"limits [{robot.limits.lower[j]:.4g}, {robot.limits.upper[j]:.4g}]")
+
+
 @handle_errors
 def retime(
     chunk: Path = typer.Argument(..., help="CHUNK.json: {q0, qd0, dt, waypoints}."),
@@ -47,16 +72,22 @@ def retime(
 
     if out is not None:
         check_output(out, overwrite, (chunk,))
-        if not (hz > 0):
-            raise InputError(f"--hz must be positive; found {hz}")
+        if not (0 < hz <= MAX_HZ):
+            raise InputError(f"--hz must be a sampling rate in (0, {MAX_HZ:g}] Hz; found {hz}")
+    if gridpoints is not None and not (2 <= gridpoints <= MAX_GRIDPOINTS):
+        raise InputError(f"--gridpoints must be in [2, {MAX_GRIDPOINTS}]; found {gridpoints}")
     c = read_chunk_json(chunk)
     rb = load_robot(robot, urdf, joints, limits, margin)
+    check_joint_vectors(chunk, rb, c)
     res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, gridpoints, backend=solver)
     rep = verify_trajectory(rb, res)
     summary = {**res.summary(), "max_limit_ratio": rep.max_ratio}
     prov = provenance({"chunk": str(chunk)}, {"robot": rb.name, "margin": margin, "gridpoints": res.gridpoints})
     if out is not None:
         n = max(2, int(np.floor(res.duration * hz)) + 1)
+        if n > MAX_SAMPLES:
+            raise InputError(f"--out at --hz {hz:g} would hold {n} samples of a {res.duration:.3g} s plan; "
+                             f"at most {MAX_SAMPLES} (lower --hz)")
         t = np.linspace(0.0, res.duration, n)
         q, qd, qdd = res.sample(t)
         write_trajectory_npz(out, t, q, qd, qdd, {**prov, "result": summary}, overwrite)

@@ -17,7 +17,6 @@ velocity; the result always says why.
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -37,7 +36,6 @@ FINAL_SAMPLES_PER_SEGMENT = 16  # the check a plan must pass before it is return
 _TINY = 1e-8  # toppra.constants.TINY
 _MAX_TRIES = 10  # toppra.constants.MAX_TRIES
 
-logging.getLogger("toppra").setLevel(logging.ERROR)
 
 
 @dataclass(frozen=True)

@@ -6,17 +6,23 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from racecli.errors import DependencyError, FileFormatError, InputError
-from racecli.io.atomic import check_output
+from racecli.io.atomic import atomic_dir, check_output
 
 PANDA_ARM = [f"panda_joint{i}" for i in range(1, 8)]
 TASK_TEXT = {"Lift": "lift the cube", "Stack": "stack the red cube on the green cube",
              "NutAssemblySquare": "put the square nut on the square peg"}
+
+
+def _version() -> str:
+    from racecli import __version__
+
+    return __version__
 
 
 def _lerobot():
@@ -34,37 +40,87 @@ def _lerobot():
 
 
 def open_lerobot(root: str | Path, repo_id: str | None = None):
-    LeRobotDataset = _lerobot()
     root = Path(root)
+    check_info(root)
+    LeRobotDataset = _lerobot()
+    try:
+        ds = LeRobotDataset(repo_id or f"local/{root.name}", root=root)
+    except Exception as exc:
+        raise FileFormatError(f"{root}: lerobot could not open it ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    n = len(ds.hf_dataset)
+    if int(ds.meta.total_frames) != n:
+        raise FileFormatError(f"{root}: meta/info.json says total_frames {ds.meta.total_frames}; the data hold {n} frames")
+    return ds
+
+
+def check_info(root: Path) -> dict:
+    """meta/info.json of a LeRobot dataset, with the fields race relies on checked."""
     info = root / "meta" / "info.json"
     if not info.is_file():
         raise FileFormatError(f"{root} is not a LeRobot dataset (no meta/info.json)")
     try:
-        return LeRobotDataset(repo_id or f"local/{root.name}", root=root)
-    except Exception as exc:
-        raise FileFormatError(f"{root}: lerobot could not open it ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        doc = json.loads(info.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"{info} is not valid JSON ({type(exc).__name__})") from None
+    if not isinstance(doc, dict):
+        raise FileFormatError(f"{info}: expected a JSON object; found {type(doc).__name__}")
+    fps = doc.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not np.isfinite(fps) or not 0 < fps <= 10_000:
+        raise FileFormatError(f"{info}: fps must be a number in (0, 10000]; found {fps!r}")
+    for key in ("total_frames", "total_episodes"):
+        v = doc.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise FileFormatError(f"{info}: {key} must be a non-negative integer; found {v!r}")
+    if not isinstance(doc.get("features"), dict):
+        raise FileFormatError(f"{info}: features must be an object of feature specs; found {type(doc.get('features')).__name__}")
+    return doc
 
 
-def _staging_dir(out: Path) -> Path:
-    """A fresh path beside OUT for lerobot to create (it refuses existing folders)."""
-    parent = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    return parent / "ds"
+def _env_args(src, in_path) -> dict:
+    raw = src["data"].attrs.get("env_args", "{}")
+    if isinstance(raw, bytes):
+        raw = raw.decode("utf-8", "replace")
+    try:
+        doc = json.loads(raw) if isinstance(raw, str) else None
+    except json.JSONDecodeError:
+        doc = None
+    if not isinstance(doc, dict) or not isinstance(doc.get("env_kwargs", {}), dict):
+        raise FileFormatError(f"{in_path}: data attribute env_args must be a JSON object (robomimic's env metadata); "
+                              f"found {str(raw)[:60]!r}")
+    return doc
 
 
-def _publish(staged: Path, out: Path, overwrite: bool) -> None:
-    if out.exists():
-        if not overwrite:
-            from racecli.errors import OutputExistsError
+def _fps(env_args: dict, in_path) -> int:
+    v = env_args.get("env_kwargs", {}).get("control_freq", 20)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not 1 <= v <= 10_000 or v != int(v):
+        raise FileFormatError(f"{in_path}: env_args control_freq must be a whole number of Hz in [1, 10000]; found {v!r}")
+    return int(v)
 
-            raise OutputExistsError(out)
-        old = out.with_name(f".{out.name}.old")
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(out, old)
-        os.replace(staged, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(staged, out)
-    shutil.rmtree(staged.parent, ignore_errors=True)
+
+def _read_demo(g, name: str, keys: tuple, action_source: str, in_path) -> dict:
+    """One demo's arrays, checked: 2-D float arrays, one row per step, finite."""
+    out = {}
+    for k in keys:
+        if k not in g:
+            raise FileFormatError(f"{in_path}: {name} lacks {k}; keys: {', '.join(sorted(g.keys()))}")
+        ds = g[k]
+        if not hasattr(ds, "shape") or not hasattr(ds, "dtype"):
+            raise FileFormatError(f"{in_path}: {name}/{k} must be a dataset (array); found a group")
+        if ds.dtype.kind not in "fiu":
+            raise FileFormatError(f"{in_path}: {name}/{k} must hold numbers; found dtype {ds.dtype}")
+        v = ds[()]
+        if v.ndim != 2 or v.shape[0] == 0:
+            raise FileFormatError(f"{in_path}: {name}/{k} must be a 2-D array (steps x dims); found shape {v.shape}")
+        if not np.all(np.isfinite(v)):
+            t, j = np.argwhere(~np.isfinite(v))[0]
+            raise FileFormatError(f"{in_path}: {name}/{k} holds {v[t, j]} at step {t}, dim {j}; every value must be finite")
+        out[k] = v
+    n = out[action_source].shape[0]
+    bad = {k: v.shape[0] for k, v in out.items() if v.shape[0] != n}
+    if bad:
+        raise FileFormatError(f"{in_path}: {name} has {n} steps of {action_source} but " +
+                              ", ".join(f"{k} has {m}" for k, m in bad.items()))
+    return out
 
 
 def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str | None = None,
@@ -76,68 +132,84 @@ def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str
 
     LeRobotDataset = _lerobot()
     out_dir = Path(out_dir)
-    check_output(out_dir, overwrite, (in_path,))
+    check_output(out_dir, overwrite, (in_path,), kind="dir")
     src = open_robomimic(in_path)
-    staged = _staging_dir(out_dir)
     try:
         names = demo_names(src)
         if not names:
             raise FileFormatError(f"{in_path}: no demo_K groups under data")
-        env_args = json.loads(src["data"].attrs.get("env_args", "{}"))
+        env_args = _env_args(src, in_path)
+        fps = _fps(env_args, in_path)
         task = task or TASK_TEXT.get(env_args.get("env_name", ""), env_args.get("env_name", "task"))
         g0 = src["data"][names[0]]
+        if "obs" not in g0 or action_source not in g0:
+            raise FileFormatError(f"{in_path}: {names[0]} needs obs and {action_source}; keys: {', '.join(sorted(g0.keys()))}")
+        relabeled = "actions_command" in g0 and action_source == "actions"
+        keys = ("obs/robot0_joint_pos", "obs/robot0_gripper_qpos", "obs/object", action_source) + (("actions_command",) if relabeled else ())
         for k in ("robot0_joint_pos", "robot0_gripper_qpos", "object"):
             if k not in g0["obs"]:
                 raise FileFormatError(f"{in_path}: obs lacks {k!r}; available keys: {', '.join(sorted(g0['obs'].keys()))}")
-        relabeled = "actions_command" in g0 and action_source == "actions"
-        a_dim = g0[action_source].shape[1]
-        nj = g0["obs/robot0_joint_pos"].shape[1]
+        first = _read_demo(g0, names[0], keys, action_source, in_path)
+        a_dim = first[action_source].shape[1]
+        nj = first["obs/robot0_joint_pos"].shape[1]
         arm = PANDA_ARM if nj == 7 else [f"joint{i}" for i in range(nj)]
         state_names = arm + ["gripper_left", "gripper_right"]
         if relabeled:
             act_names = arm + ["gripper"] if a_dim == nj + 1 else [f"a{i}" for i in range(a_dim)]
-            cmd_dim = g0["actions_command"].shape[1]
+            cmd_dim = first["actions_command"].shape[1]
         else:
             act_names = ["dx", "dy", "dz", "dax", "day", "daz", "gripper"] if a_dim == 7 else [f"a{i}" for i in range(a_dim)]
         features = {
             "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": state_names},
-            "observation.environment_state": {"dtype": "float32", "shape": (g0["obs/object"].shape[1],), "names": None},
+            "observation.environment_state": {"dtype": "float32", "shape": (first["obs/object"].shape[1],), "names": None},
             "action": {"dtype": "float32", "shape": (a_dim,), "names": act_names},
         }
         if relabeled:
             cmd_names = ["dx", "dy", "dz", "dax", "day", "daz", "gripper"] if cmd_dim == 7 else [f"c{i}" for i in range(cmd_dim)]
             features["action_command"] = {"dtype": "float32", "shape": (cmd_dim,), "names": cmd_names}
-        fps = int(env_args.get("env_kwargs", {}).get("control_freq", 20))
-        ds = LeRobotDataset.create(repo_id or f"local/{out_dir.name}", fps=fps, features=features, root=staged,
-                                   robot_type="panda", use_videos=False)
-        frames = 0
-        for i, name in enumerate(names):
-            g = src["data"][name]
-            state = np.concatenate([g["obs/robot0_joint_pos"][()], g["obs/robot0_gripper_qpos"][()]], axis=1).astype(np.float32)
-            env = g["obs/object"][()].astype(np.float32)
-            act = g[action_source][()].astype(np.float32)
-            cmd = g["actions_command"][()].astype(np.float32) if relabeled else None
-            for t in range(act.shape[0]):
-                fr = {"observation.state": state[t], "observation.environment_state": env[t], "action": act[t], "task": task}
-                if relabeled:
-                    fr["action_command"] = cmd[t]
-                ds.add_frame(fr)
-            ds.save_episode()
-            frames += act.shape[0]
-            if progress:
-                progress(i + 1, len(names))
-        ds.finalize()
-        info_path = staged / "meta" / "info.json"
-        info = json.loads(info_path.read_text())
-        info["race"] = {"source": str(Path(in_path).resolve()), "converted_from": "robomimic", "relabeled": relabeled}
-        info_path.write_text(json.dumps(info, indent=4))
-        _publish(staged, out_dir, overwrite)
-    except BaseException:
-        shutil.rmtree(staged.parent, ignore_errors=True)
-        raise
+        dims = {k: v.shape[1] for k, v in first.items()}
+        # every demo is read and checked before anything is written
+        for name in names[1:]:
+            d = _read_demo(src["data"][name], name, keys, action_source, in_path)
+            for k, v in d.items():
+                if v.shape[1] != dims[k]:
+                    raise FileFormatError(f"{in_path}: {name}/{k} has {v.shape[1]} dims; {names[0]} has {dims[k]}")
+        with atomic_dir(out_dir, overwrite, (in_path,), create=False) as staged:
+            frames = _write_lerobot(LeRobotDataset, src, names, keys, action_source, relabeled, features, fps, task,
+                                    repo_id or f"local/{out_dir.name}", staged, progress, in_path)
     finally:
         src.close()
     return {"episodes": len(names), "frames": frames, "features": list(features), "output": str(out_dir)}
+
+
+def _write_lerobot(LeRobotDataset, src, names, keys, action_source, relabeled, features, fps, task, repo_id, staged,
+                   progress, in_path) -> int:
+    """Write the checked demos into a new LeRobot dataset at ``staged``; returns the frame count."""
+    ds = LeRobotDataset.create(repo_id, fps=fps, features=features, root=staged,
+                               robot_type="panda", use_videos=False)
+    frames = 0
+    for i, name in enumerate(names):
+        d = _read_demo(src["data"][name], name, keys, action_source, in_path)
+        state = np.concatenate([d["obs/robot0_joint_pos"], d["obs/robot0_gripper_qpos"]], axis=1).astype(np.float32)
+        env = d["obs/object"].astype(np.float32)
+        act = d[action_source].astype(np.float32)
+        cmd = d["actions_command"].astype(np.float32) if relabeled else None
+        for t in range(act.shape[0]):
+            fr = {"observation.state": state[t], "observation.environment_state": env[t], "action": act[t], "task": task}
+            if relabeled:
+                fr["action_command"] = cmd[t]
+            ds.add_frame(fr)
+        ds.save_episode()
+        frames += act.shape[0]
+        if progress:
+            progress(i + 1, len(names))
+    ds.finalize()
+    info_path = staged / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["race"] = {"schema_version": 1, "race_version": _version(), "source": str(Path(in_path).resolve()),
+                    "converted_from": "robomimic", "relabeled": relabeled}
+    info_path.write_text(json.dumps(info, indent=4))
+    return frames
 
 
 def _is_gripper(name: str) -> bool:
@@ -153,7 +225,14 @@ def relabel_lerobot(in_dir, out_dir, gripper: str = "command", overwrite: bool =
     from lerobot.datasets.dataset_tools import modify_features
     from lerobot.datasets.utils import load_stats, write_stats
 
+    from racecli.datasets.relabel import GRIPPER_MODES
+    from racecli.errors import UnknownNameError
+
+    if gripper not in GRIPPER_MODES:
+        raise UnknownNameError("gripper mode", gripper, GRIPPER_MODES)
     in_dir, out_dir = Path(in_dir), Path(out_dir)
+    if not dry_run:
+        check_output(out_dir, overwrite, (in_dir,), kind="dir")
     ds = open_lerobot(in_dir)
     feats = ds.meta.features
     for k in ("observation.state", "action"):
@@ -172,8 +251,12 @@ def relabel_lerobot(in_dir, out_dir, gripper: str = "command", overwrite: bool =
     action = np.asarray(hf["action"], dtype=np.float32)
     ep = np.asarray(hf["episode_index"])
     gidx = np.asarray(hf["index"])
-    if not np.all(np.isfinite(state)):
-        raise FileFormatError(f"{in_dir}: observation.state holds NaN/inf")
+    for key, arr in (("observation.state", state), ("action", action)):
+        if arr.ndim != 2 or arr.shape[0] == 0:
+            raise FileFormatError(f"{in_dir}: {key} must be a non-empty (frames x dims) array; found shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            t, j = np.argwhere(~np.isfinite(arr))[0]
+            raise FileFormatError(f"{in_dir}: {key} holds {arr[t, j]} at frame {t}, dim {j}; every value must be finite")
     # next frame's state within the episode; the last frame repeats its own state
     nxt = state.copy()
     same = ep[1:] == ep[:-1]
@@ -195,10 +278,8 @@ def relabel_lerobot(in_dir, out_dir, gripper: str = "command", overwrite: bool =
               "command_names": a_names, "output": None if dry_run else str(out_dir)}
     if dry_run:
         return report
-    check_output(out_dir, overwrite, (in_dir,))
-    staged = _staging_dir(out_dir)
-    mid = staged.with_name("mid")
-    try:
+    with atomic_dir(out_dir, overwrite, (in_dir,), create=False) as staged:
+        mid = staged.with_name("mid")
         # lerobot's tool takes per-frame callables for vector features (2-D arrays trip pandas)
         pos = {int(g): i for i, g in enumerate(gidx)}
         new32 = new.astype(np.float32)
@@ -216,10 +297,6 @@ def relabel_lerobot(in_dir, out_dir, gripper: str = "command", overwrite: bool =
         stats["action"] = get_feature_stats(new, axis=(0,), keepdims=False)
         stats["action_command"] = get_feature_stats(action, axis=(0,), keepdims=False)
         write_stats(stats, staged)
-        _publish(staged, out_dir, overwrite)
-    except BaseException:
-        shutil.rmtree(staged.parent, ignore_errors=True)
-        raise
     return report
 
 
@@ -231,6 +308,7 @@ def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
     from racecli.datasets.robomimic import RobomimicWriter
     from racecli.io.atomic import atomic_path
 
+    check_output(out_path, overwrite, (in_dir,))
     ds = open_lerobot(in_dir)
     hf = ds.hf_dataset.with_format("numpy")
     feats = ds.meta.features
@@ -245,7 +323,11 @@ def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
     ep = np.asarray(hf["episode_index"])
     grip = [i for i, n in enumerate(s_names) if _is_gripper(n)]
     arm = [i for i in range(state.shape[1]) if i not in grip]
-    with atomic_path(out_path, overwrite, suffix=".tmp.hdf5") as tmp:
+    for key, arr in (("observation.state", state), ("action", action), ("action_command", cmd),
+                     ("observation.environment_state", env)):
+        if arr is not None and not np.all(np.isfinite(arr)):
+            raise FileFormatError(f"{in_dir}: {key} holds NaN/inf; every value must be finite")
+    with atomic_path(out_path, overwrite, suffix=".tmp.hdf5", inputs=(in_dir,)) as tmp:
         with h5py.File(tmp, "w") as f:
             w = RobomimicWriter(f, {"env_name": "unknown", "type": 1, "env_kwargs": {"control_freq": ds.meta.fps}})
             for e in np.unique(ep):

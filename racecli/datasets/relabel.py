@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from racecli.errors import FileFormatError, InputError, NonFiniteError, UnknownNameError
-from racecli.io.atomic import atomic_path, check_output, sha256_file
+from racecli import interrupts
+from racecli.io.atomic import atomic_path, check_not_input, check_output, sha256_file
 
 GRIPPER_MODES = ("command", "state")
 SPACES = ("joint", "eef")
@@ -56,14 +57,32 @@ def detect_format(path: Path) -> str:
     raise FileFormatError(f"{path}: not an HDF5 file or a LeRobot dataset folder (format auto-detection failed)")
 
 
-def _read(group, key: str) -> np.ndarray:
-    """Read a whole dataset through h5py's low-level API (half the per-call overhead of ds[()])."""
+def _read(group, key: str, where: str = "") -> np.ndarray:
+    """Read a whole numeric dataset through h5py's low-level API (half the per-call overhead of
+    ds[()]); anything else (a group, strings, a damaged object) is a FileFormatError."""
     import h5py
 
-    ds = h5py.h5d.open(group.id, key.encode())
-    out = np.empty(ds.shape, dtype=ds.dtype)
+    name = f"{where}{group.name}/{key}"
+    try:
+        kind = group.get(key, getclass=True)
+    except (OSError, KeyError, RuntimeError, ValueError) as exc:
+        raise FileFormatError(f"{name} cannot be read (damaged file?): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    if kind is not h5py.Dataset:
+        found = "a group" if kind is h5py.Group else ("nothing" if kind is None else "a link or other object")
+        raise FileFormatError(f"{name} must be a numeric array (an HDF5 dataset); found {found}")
+    try:
+        ds = h5py.h5d.open(group.id, key.encode())
+    except (OSError, KeyError, RuntimeError) as exc:
+        raise FileFormatError(f"{name} cannot be read (damaged file?): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    dtype = ds.dtype
+    if dtype.kind not in "fiub":
+        raise FileFormatError(f"{name} must hold numbers; found dtype {dtype}")
+    out = np.empty(ds.shape, dtype=dtype)
     if out.size:
-        ds.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+        try:
+            ds.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+        except (OSError, RuntimeError) as exc:
+            raise FileFormatError(f"{name} cannot be read (damaged file?): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
     return out
 
 
@@ -82,22 +101,31 @@ def _targets(demo, name: str, state_keys, gripper: str, where: str):
     """(new actions (T, d), command actions (T, c))."""
     if "actions" not in demo:
         raise FileFormatError(f"{where}: {name} has no 'actions'; keys: {', '.join(sorted(demo.keys()))}")
-    cmd = _read(demo, "actions")
-    if cmd.ndim != 2 or cmd.shape[0] == 0:
-        raise FileFormatError(f"{where}: {name} is empty (actions shape {cmd.shape}); every episode needs at least one step")
+    cmd = _read(demo, "actions", where + ":")
+    if cmd.ndim != 2 or cmd.shape[0] == 0 or cmd.shape[1] == 0:
+        raise FileFormatError(f"{where}: {name}/actions must be a non-empty 2-D array (steps x dims); found shape {cmd.shape}")
+    if not np.all(np.isfinite(cmd)):
+        t, j = np.argwhere(~np.isfinite(cmd))[0]
+        raise NonFiniteError(f"{where}: {name}/actions holds {cmd[t, j]} at step {t}, dim {j}; every value must be finite")
     T = cmd.shape[0]
     src = "next_obs" if "next_obs" in demo else "obs"
     if src not in demo:
         raise FileFormatError(f"{where}: {name} has neither next_obs nor obs")
     g_src = demo[src]
+    import h5py
+
+    if not isinstance(g_src, h5py.Group):
+        raise FileFormatError(f"{where}: {name}/{src} must be a group of observation arrays; found a dataset")
     keys = list(state_keys) + ([GRIPPER_STATE_KEY] if gripper == "state" else [])
     missing = [k for k in keys if k not in g_src]
     if missing:
         raise FileFormatError(f"{where}: {name}/{src} lacks {missing}; available keys: {', '.join(sorted(g_src.keys()))}")
 
     def reached(k):
-        v = _read(g_src, k)
-        if v.ndim == 0 or v.shape[0] != T:
+        v = _read(g_src, k, where + ":")
+        if v.ndim == 0:
+            raise FileFormatError(f"{where}: {name}/{src}/{k} must be an array with one row per step; found a scalar")
+        if v.shape[0] != T:
             raise FileFormatError(f"{where}: {name}/{src}/{k} has {v.shape[0]} steps; actions have {T}")
         v = v.reshape(T, -1)
         # without next_obs, obs[t+1] is the state reached after step t; the last step repeats the final state
@@ -134,6 +162,8 @@ def relabel_robomimic(in_path, out_path, state_keys=None, gripper: str = "comman
     rep = RelabelReport(str(in_path), None if dry_run else str(out_path), "robomimic", dry_run=dry_run, options=options)
     if not dry_run:
         check_output(out_path, overwrite, (in_path,))
+    elif out_path is not None:
+        check_not_input(out_path, (in_path,))
     src = open_robomimic(in_path)
     try:
         names = demo_names(src)
@@ -163,7 +193,7 @@ def relabel_robomimic(in_path, out_path, state_keys=None, gripper: str = "comman
         # hash the input for provenance on a second thread while HDF5 copies (both release the GIL)
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=1) as hasher, atomic_path(out_path, overwrite, suffix=".tmp.hdf5") as tmp:
+        with ThreadPoolExecutor(max_workers=1) as hasher, atomic_path(out_path, overwrite, suffix=".tmp.hdf5", inputs=(in_path,)) as tmp:
             digest_future = hasher.submit(sha256_file, in_path)
             with h5py.File(tmp, "w") as dst:
                 for k, v in src.attrs.items():
@@ -176,6 +206,7 @@ def relabel_robomimic(in_path, out_path, state_keys=None, gripper: str = "comman
                     new, cmd = _targets(g, name, keys, gripper, where)
                     _replace_actions(g, new)
                     account(new, cmd)
+                    interrupts.check()
                     if progress:
                         progress(i + 1, len(names))
                 for k in src.keys():

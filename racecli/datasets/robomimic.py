@@ -34,8 +34,15 @@ def open_robomimic(path: str | Path):
         f = h5py.File(path, "r")
     except OSError as exc:
         raise FileFormatError(f"{path} is not a readable HDF5 file (truncated or damaged?): {str(exc).splitlines()[0]}") from None
-    if "data" not in f:
+    try:
+        kind = f.get("data", getclass=True)
         keys = ", ".join(f.keys()) or "none"
+        if kind is h5py.Group:
+            list(f["data"].keys())
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:
+        f.close()
+        raise FileFormatError(f"{path} is a damaged HDF5 file: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    if kind is not h5py.Group:
         f.close()
         raise FileFormatError(f"{path} has no 'data' group (not a robomimic dataset); top-level keys: {keys}")
     return f

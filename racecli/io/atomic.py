@@ -1,53 +1,188 @@
-"""Atomic outputs: write to a temporary file beside the target, then rename over it."""
+"""Outputs that cannot destroy inputs, and are always complete.
+
+The rules every command's output follows:
+
+* ``check_output`` refuses, before anything is written, an output that is an input, lies inside
+  an input or contains one (after resolving symlinks); an existing output without ``overwrite``;
+  a file where a folder is expected and the reverse; a missing parent folder.
+* ``atomic_path`` (files) writes to a temporary that is unique to the process in the output's
+  folder, fsyncs it and renames it over the output: a reader (or a concurrent writer, or a crash
+  at any moment) sees the previous complete file or the new complete one, never a partial one.
+* ``atomic_dir`` (folders) builds the whole folder under a unique hidden name beside the output
+  and moves it into place; a previous output is moved aside under a unique name, then removed.
+
+A Ctrl-C that a library swallowed (an interrupt raised inside a weakref callback is ignored by
+Python) is still honoured: the entry point's handler records it, and no output is published once
+it was seen (``racecli.interrupts``).
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
+from racecli import interrupts
 from racecli.errors import InputError, OutputExistsError
 
+KINDS = ("file", "dir")
 
-def check_output(path: str | Path, overwrite: bool, inputs: tuple[str | Path, ...] = ()) -> Path:
-    """Refuse an existing output without ``overwrite``, and an output that is one of the inputs."""
+
+def _resolved(p: str | Path) -> Path:
+    return Path(os.path.abspath(Path(p).expanduser())).resolve(strict=False)
+
+
+def _flatten(inputs) -> list[Path]:
+    out = []
+    for i in inputs or ():
+        if i is None:
+            continue
+        if isinstance(i, (list, tuple)):
+            out += _flatten(i)
+        else:
+            out.append(Path(i))
+    return out
+
+
+def check_not_input(path: str | Path, inputs: Iterable, what: str = "output") -> Path:
+    """Refuse an output that equals, contains or lies inside any input (symlinks resolved)."""
+    out = _resolved(path)
+    for i in _flatten(inputs):
+        src = _resolved(i)
+        if src == out:
+            raise InputError(f"{what} {path} is the input {i}; inputs are never modified or replaced")
+        if src in out.parents:
+            raise InputError(f"{what} {path} lies inside the input {i}; write it outside every input")
+        if out in src.parents:
+            raise InputError(f"{what} {path} contains the input {i}; choose an output that holds no input")
+    return out
+
+
+def check_output(path: str | Path, overwrite: bool, inputs: Iterable = (), kind: str = "file") -> Path:
+    """Check an output before anything is written (see the module docstring); returns ``Path(path)``."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}")
+    if not str(path).strip():
+        raise InputError("output path is empty")
     path = Path(path)
-    for i in inputs:
-        if Path(i).exists() and path.exists() and Path(i).resolve() == path.resolve():
-            raise InputError(f"output {path} is also an input; inputs are never modified")
-    if path.exists() and not overwrite:
-        raise OutputExistsError(path)
-    if not path.parent.exists():
-        raise InputError(f"output folder {path.parent} does not exist")
+    check_not_input(path, inputs)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise InputError(f"output folder {parent} does not exist")
+    if not parent.is_dir():
+        raise InputError(f"output folder {parent} is not a folder")
+    if path.exists() or path.is_symlink():
+        if kind == "file" and path.is_dir():
+            raise InputError(f"output {path} is an existing folder; expected a file path")
+        if kind == "dir" and not path.is_dir():
+            raise InputError(f"output {path} is an existing file; expected a folder path")
+        if not overwrite:
+            raise OutputExistsError(path)
+        if path.is_symlink():
+            raise InputError(f"output {path} is a symbolic link; race replaces only plain files and folders")
     return path
 
 
-@contextlib.contextmanager
-def atomic_path(path: str | Path, overwrite: bool = False, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success rename it to ``path``, on any error
-    (or KeyboardInterrupt) delete it so no partial output is ever left at ``path``."""
-    path = check_output(path, overwrite)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or (path.suffix + ".tmp"), dir=path.parent)
-    os.close(fd)
+def _fsync_file(path: Path) -> None:
+    with open(path, "rb+") as fh:
+        os.fsync(fh.fileno())
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _ordinary_permissions(path: Path, mode: int) -> None:
     umask = os.umask(0)
     os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; outputs get ordinary permissions
-    tmp_path = Path(tmp)
+    os.chmod(path, mode & ~umask)  # mkstemp/mkdtemp make 0600/0700; outputs get ordinary permissions
+
+
+def temp_file_beside(path: Path, suffix: str | None = None) -> Path:
+    """A new empty file, unique to this call, in ``path``'s folder (hidden name)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or (path.suffix + ".tmp"), dir=path.parent or ".")
+    os.close(fd)
+    _ordinary_permissions(Path(tmp), 0o666)
+    return Path(tmp)
+
+
+def commit_file(tmp: Path, path: Path, overwrite: bool) -> None:
+    """fsync ``tmp`` and rename it over ``path`` (after a last interrupt and existence check)."""
+    interrupts.check()
+    _fsync_file(tmp)
+    if (path.exists() or path.is_symlink()) and not overwrite:  # appeared meanwhile
+        raise OutputExistsError(path)
+    if path.is_dir() and not path.is_symlink():
+        raise InputError(f"output {path} is an existing folder; expected a file path")
+    os.replace(tmp, path)
+    _fsync_dir(path.parent if str(path.parent) else Path("."))
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, overwrite: bool = False, suffix: str | None = None,
+                inputs: Iterable = ()) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success it replaces ``path`` atomically, on any
+    error (or KeyboardInterrupt) it is deleted, so no partial output is ever left at ``path``."""
+    path = check_output(path, overwrite, inputs)
+    tmp = temp_file_beside(path, suffix)
     try:
-        yield tmp_path
-        if path.exists() and not overwrite:  # appeared meanwhile
-            raise OutputExistsError(path)
-        os.replace(tmp_path, path)
+        yield tmp
+        commit_file(tmp, path, overwrite)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
-            tmp_path.unlink()
+            tmp.unlink()
         raise
 
 
-def write_text_atomic(path: str | Path, text: str, overwrite: bool = False) -> Path:
-    with atomic_path(path, overwrite) as tmp:
+@contextlib.contextmanager
+def atomic_dir(path: str | Path, overwrite: bool = False, inputs: Iterable = (), create: bool = True) -> Iterator[Path]:
+    """Yield a staging folder beside ``path`` (``create=False``: a path inside a fresh hidden folder,
+    not yet created, for tools that refuse existing folders); on success it becomes ``path``, on any
+    error it is removed. An existing output (only with ``overwrite``) is replaced whole."""
+    path = check_output(path, overwrite, inputs, kind="dir")
+    holder = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or "."))
+    staged = holder if create else holder / path.name
+    try:
+        yield staged
+        interrupts.check()
+        if not staged.is_dir():
+            raise RuntimeError(f"nothing was written to the staging folder {staged}")
+        _ordinary_permissions(staged, 0o777)
+        publish_dir(staged, path, overwrite)
+    finally:
+        shutil.rmtree(holder, ignore_errors=True)
+
+
+def publish_dir(staged: Path, path: Path, overwrite: bool) -> None:
+    """Move the finished folder ``staged`` to ``path``; a previous ``path`` is moved aside under a
+    unique hidden name first and removed after."""
+    if path.exists() or path.is_symlink():
+        if not overwrite:
+            raise OutputExistsError(path)
+        aside = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent or "."))
+        os.replace(path, aside / "old")
+        try:
+            os.replace(staged, path)
+        except BaseException:
+            os.replace(aside / "old", path)  # put the previous output back
+            raise
+        finally:
+            shutil.rmtree(aside, ignore_errors=True)
+    else:
+        os.replace(staged, path)
+    _fsync_dir(path.parent if str(path.parent) else Path("."))
+
+
+def write_text_atomic(path: str | Path, text: str, overwrite: bool = False, inputs: Iterable = ()) -> Path:
+    with atomic_path(path, overwrite, inputs=inputs) as tmp:
         tmp.write_text(text)
     return Path(path)
 

@@ -8,9 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from racecli.errors import FileFormatError, InputError, ShapeError
+from racecli.errors import FileFormatError, InputError, ShapeError, check_finite
 
 KEYS = ("q0", "qd0", "dt", "waypoints")
+DT_RANGE = (1e-4, 10.0)  # seconds between waypoints: 10 kHz to 0.1 Hz
 
 
 @dataclass(frozen=True)
@@ -23,24 +24,37 @@ class Chunk:
 
 def read_chunk_json(path: str | Path) -> Chunk:
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"chunk {path} is a folder; expected a CHUNK.json file")
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(f"chunk file not found: {path}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{path} is not valid JSON (not UTF-8 text)") from None
+    except json.JSONDecodeError as exc:
         raise FileFormatError(f"{path} is not valid JSON: {exc}") from None
+    except OSError as exc:
+        raise InputError(f"chunk {path} cannot be read: {exc.strerror}") from None
     if not isinstance(doc, dict):
         raise FileFormatError(f"{path}: expected a JSON object with keys {', '.join(KEYS)}; found {type(doc).__name__}")
     missing = [k for k in KEYS if k not in doc]
     if missing:
         raise FileFormatError(f"{path}: missing keys {missing}; expected {', '.join(KEYS)}; found {', '.join(doc) or 'none'}")
-    try:
-        q0 = np.asarray(doc["q0"], dtype=float)
-        qd0 = np.asarray(doc["qd0"], dtype=float)
-        w = np.asarray(doc["waypoints"], dtype=float)
-        dt = float(doc["dt"])
-    except (TypeError, ValueError) as exc:
-        raise FileFormatError(f"{path}: q0, qd0, waypoints must be numbers (waypoints a list of equal-length lists), dt a number: {exc}") from None
+    dt = doc["dt"]
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (DT_RANGE[0] <= dt <= DT_RANGE[1]):
+        raise FileFormatError(f"{path}: dt must be a number of seconds in [{DT_RANGE[0]:g}, {DT_RANGE[1]:g}]; found {dt!r}")
+    arrays = {}
+    for key in ("q0", "qd0", "waypoints"):
+        try:
+            arrays[key] = np.asarray(doc[key], dtype=float)
+        except (TypeError, ValueError):
+            what = "a list of equal-length lists of numbers" if key == "waypoints" else "a list of numbers"
+            raise FileFormatError(f"{path}: {key} must be {what}; found {str(doc[key])[:60]}") from None
+        check_finite(f"{path}: {key}", arrays[key])
+    q0, qd0, w = arrays["q0"], arrays["qd0"], arrays["waypoints"]
     if q0.ndim != 1 or qd0.ndim != 1:
         raise ShapeError(f"{path}: q0 and qd0 must be flat lists; found shapes {q0.shape} and {qd0.shape}")
-    return Chunk(q0=q0, qd0=qd0, dt=dt, waypoints=w)
+    if w.ndim != 2 or w.shape[0] == 0:
+        raise ShapeError(f"{path}: waypoints must be a non-empty list of joint vectors; found shape {w.shape}")
+    return Chunk(q0=q0, qd0=qd0, dt=float(dt), waypoints=w)

@@ -117,6 +117,8 @@ class LogReader:
     def __init__(self, path: str | Path, joint_names, recover: bool = False,
                  joint_state_topic: str = "/joint_states", chunk_topic: str | None = None):
         self.path = Path(path)
+        if self.path.is_dir():
+            raise InputError(f"log {self.path} is a folder; expected an MCAP file")
         if not self.path.is_file():
             raise InputError(f"log file not found: {self.path}")
         self.joint_names = tuple(joint_names)
@@ -285,8 +287,12 @@ def _race_event(topic, m, where, nq):
         if c is not None and (c.ndim != 3 or c.shape[2] != nq):
             raise ShapeError(f"{where}: chunk {m['id']} candidates have shape {c.shape}; the robot needs (N, L, {nq})")
         dt = float(m["dt"])
-        if not dt > 0:
-            raise FileFormatError(f"{where}: chunk {m['id']} dt must be positive; found {dt}")
+        if not 0 < dt <= 10.0:
+            raise FileFormatError(f"{where}: chunk {m['id']} dt must be in (0, 10] s; found {dt}")
+        disc = m.get("discarded")
+        if disc is not None and (isinstance(disc, bool) or not isinstance(disc, int) or not 0 <= disc < w.shape[0]):
+            raise FileFormatError(f"{where}: chunk {m['id']} discarded must be a count of leading waypoints in "
+                                  f"[0, {w.shape[0] - 1}]; found {disc!r}")
         return ChunkEvent(int(m["id"]), float(m["t_obs"]), float(m["t_ready"]), dt,
                           _arr(m["q_obs"], "q_obs", where), _arr(m["qd_obs"], "qd_obs", where), w, c,
                           None if m.get("gripper") is None else np.asarray(m["gripper"], dtype=float), m.get("selected"),

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from racecli.io.atomic import check_output
+from racecli.io.atomic import check_output, commit_file, temp_file_beside
 
 LOG_SCHEMA_VERSION = 1
 TOPIC_JOINT_STATE = "/race/joint_state"
@@ -138,14 +138,15 @@ class RaceLogWriter:
         handle_sigint: bool = True,
         extra_topics: dict | None = None,
         keep_on_error: bool = True,
+        inputs=(),
     ):
         from mcap.writer import Writer
 
         from racecli import __version__
 
-        self.path = check_output(path, overwrite)
+        self.path = check_output(path, overwrite, inputs)
         self._overwrite = overwrite
-        self._tmp = self.path.with_name(f".{self.path.name}.partial")
+        self._tmp = temp_file_beside(self.path, ".partial")  # unique per writer: concurrent writers never share it
         self._fh = open(self._tmp, "wb")
         self._w = Writer(self._fh, chunk_size=CHUNK_BYTES)
         self._w.start(profile="", library=f"race {__version__}")
@@ -228,15 +229,15 @@ class RaceLogWriter:
             if self._closed:
                 return self.path
             self._closed = True
-            self._w.finish()
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
-            self._fh.close()
-            if self.path.exists() and not self._overwrite:
-                from racecli.errors import OutputExistsError
-
-                raise OutputExistsError(self.path)
-            os.replace(self._tmp, self.path)
+            try:
+                self._w.finish()
+                self._fh.flush()
+                self._fh.close()
+                commit_file(self._tmp, self.path, self._overwrite)
+            except BaseException:
+                self._fh.close()
+                self._tmp.unlink(missing_ok=True)
+                raise
         if self._prev_handler is not None and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, self._prev_handler)
         return self.path

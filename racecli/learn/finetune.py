@@ -20,6 +20,60 @@ from pathlib import Path
 from racecli.errors import DependencyError, FileFormatError, InputError, OutputExistsError
 
 CKPT_DIR = "checkpoints"
+TRAINING_STATE = "training_state.pt"
+
+
+def check_training_state(path: Path) -> None:
+    if not path.is_file():
+        raise FileFormatError(f"--resume: {path} is missing; the checkpoint cannot be resumed")
+
+
+def load_training_state(path: Path) -> dict:
+    """The optimizer/scheduler state of a checkpoint, loaded as data only: tensors, numbers,
+    strings and containers (``torch.load(weights_only=True)``). A file that needs anything else to
+    load (a pickled object, which could run code) is refused."""
+    import pickle
+
+    import torch
+
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise FileFormatError(f"--resume: {path} is not a plain training state (race loads tensors and numbers only, "
+                              f"never pickled objects): {first[:160]}") from None
+    if not isinstance(state, dict) or not isinstance(state.get("step"), int) or "optimizer" not in state:
+        raise FileFormatError(f"--resume: {path} holds no training state (expected step and optimizer)")
+    return state
+
+
+def _check_training_data(path: Path, target: str) -> None:
+    """The dataset can be trained on: a readable robomimic file or LeRobot folder with the targets."""
+    from racecli.datasets.relabel import detect_format
+
+    if detect_format(path) == "robomimic":
+        from racecli.datasets.robomimic import demo_names, open_robomimic
+
+        f = open_robomimic(path)
+        try:
+            names = demo_names(f)
+            if not names:
+                raise FileFormatError(f"{path}: no demo_K groups under data")
+            relabeled = "actions_command" in f["data"][names[0]]
+        finally:
+            f.close()
+        if target == "state" and not relabeled:
+            from racecli.learn.dataset_view import _relabeled_hint
+
+            raise FileFormatError(f"{path} has no desired-state targets (no actions_command); {_relabeled_hint(path)}")
+    else:
+        from racecli.datasets.lerobot_io import check_info
+
+        feats = check_info(path)["features"]
+        if target == "state" and "action_command" not in feats:
+            from racecli.learn.dataset_view import _relabeled_hint
+
+            raise FileFormatError(f"{path}: no desired-state targets (no action_command feature); {_relabeled_hint(path)}")
 
 
 @dataclass(frozen=True)
@@ -47,19 +101,23 @@ def _imports():
         raise DependencyError(str(exc.name or "lerobot"), "learn") from None
 
 
-def check_checkpoint(path: Path) -> str:
+def check_checkpoint(path: Path, option: str = "--from") -> str:
     """The policy type of a lerobot checkpoint folder (config.json with a type), or an error."""
-    cfg = Path(path) / "config.json"
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{option} {path}: not found (expected a lerobot checkpoint folder)")
+    cfg = path / "config.json"
     if not cfg.is_file():
-        raise FileFormatError(f"--from {path}: not a lerobot checkpoint (no config.json; expected a folder written by save_pretrained)")
+        raise FileFormatError(f"{option} {path}: not a lerobot checkpoint (no config.json; expected a folder written by save_pretrained)")
     try:
-        t = json.loads(cfg.read_text()).get("type")
-    except json.JSONDecodeError:
-        t = None
-    if not t:
-        raise FileFormatError(f"--from {path}: config.json has no policy 'type'; not a lerobot policy checkpoint")
-    if not (Path(path) / "model.safetensors").is_file():
-        raise FileFormatError(f"--from {path}: no model.safetensors; not a lerobot policy checkpoint")
+        doc = json.loads(cfg.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        doc = None
+    t = doc.get("type") if isinstance(doc, dict) else None
+    if not t or not isinstance(t, str):
+        raise FileFormatError(f"{option} {path}: config.json has no policy 'type'; not a lerobot policy checkpoint")
+    if not (path / "model.safetensors").is_file():
+        raise FileFormatError(f"{option} {path}: no model.safetensors; not a lerobot policy checkpoint")
     return t
 
 
@@ -77,7 +135,7 @@ def save_checkpoint(dirpath: Path, policy, pre, post, optimizer=None, scheduler=
         state["optimizer"] = optimizer.state_dict()
     if scheduler is not None:
         state["scheduler"] = scheduler.state_dict()
-    torch.save(state, tmp / "training_state.pt")
+    torch.save(state, tmp / TRAINING_STATE)
     (tmp / "race_train.json").write_text(json.dumps({"step": step, **(extra or {})}, indent=1, default=str))
     if dirpath.exists():
         shutil.rmtree(dirpath)
@@ -105,16 +163,28 @@ def train_step(policy, batch, optimizer, scheduler, clip: float):
 def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps: int = 1000, batch_size: int = 32,
              preset_name: str = "cpu-small", seed: int = 0, save_every: int = 0, resume: bool = False,
              overwrite: bool = False, progress=None, lr: float | None = None) -> FinetuneReport:
-    _imports()
-    import torch
-
+    from racecli.datasets.relabel import detect_format
+    from racecli.io.atomic import check_not_input
+    from racecli.learn.dataset_view import TARGETS
     from racecli.learn.presets import preset
 
-    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     out = Path(out)
     opts = preset(policy_type, preset_name)
+    if target not in TARGETS:
+        from racecli.errors import UnknownNameError
+
+        raise UnknownNameError("target", target, TARGETS)
     if steps < 1 or batch_size < 1:
         raise InputError(f"--steps and --batch-size must be >= 1; found {steps} and {batch_size}")
+    if save_every < 0:
+        raise InputError(f"--save-every must be >= 0 steps (0: only at the end); found {save_every}")
+    # OUT is never, never holds and never lies inside the dataset or the starting checkpoint
+    check_not_input(out, [dataset, from_ckpt], what="--out")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file; expected a checkpoint folder")
+    if not out.parent.is_dir():
+        raise InputError(f"output folder {out.parent} does not exist")
+    detect_format(Path(dataset))
     if from_ckpt is not None:
         t = check_checkpoint(Path(from_ckpt))
         if t != policy_type:
@@ -124,12 +194,20 @@ def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps:
         ckpts = sorted((out / CKPT_DIR).glob("step_*")) if (out / CKPT_DIR).is_dir() else []
         if resume and ckpts:
             resume_dir = ckpts[-1]
+            check_training_state(resume_dir / TRAINING_STATE)
+        elif resume:
+            raise InputError(f"--resume: {out} holds no checkpoint to resume ({CKPT_DIR}/step_*)")
         elif not overwrite:
             raise OutputExistsError(out)
-        else:
-            shutil.rmtree(out)
     elif resume:
         raise InputError(f"--resume: {out} does not exist (nothing to resume)")
+    _check_training_data(Path(dataset), target)
+    _imports()
+    import torch
+
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    if out.exists() and resume_dir is None:
+        shutil.rmtree(out)  # --overwrite (checked above: OUT holds no input)
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -181,7 +259,7 @@ def _train(dataset, policy_type, target, out, from_ckpt, steps, batch_size, pres
     scheduler = sched_cfg.build(optimizer, steps) if sched_cfg is not None else None
     step0 = 0
     if resume_dir is not None:
-        state = torch.load(resume_dir / "training_state.pt", weights_only=False)
+        state = load_training_state(resume_dir / TRAINING_STATE)
         step0 = int(state["step"])
         optimizer.load_state_dict(state["optimizer"])
         if scheduler is not None and "scheduler" in state:
@@ -236,7 +314,7 @@ def _train(dataset, policy_type, target, out, from_ckpt, steps, batch_size, pres
     # the final policy at OUT (what from_pretrained(OUT) loads), and a resumable checkpoint
     save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance)
     for f in (out / CKPT_DIR / f"step_{step:07d}").iterdir():
-        if f.name != "training_state.pt":
+        if f.name != TRAINING_STATE:
             shutil.copy(f, out / f.name)
     el = time.perf_counter() - t0
     med = sorted(step_times)[len(step_times) // 2] if step_times else float("nan")

@@ -11,11 +11,13 @@ import numpy as np
 
 from racecli.core import best_of_n, retime_chunk, smoothness
 from racecli.core.handoff import DISCARD_MODES, discard_count
+from racecli import interrupts
 from racecli.errors import InputError
 from racecli.io.atomic import sha256_file
 from racecli.io.log_reader import ChunkEvent, JointStateEvent, LogReader
 from racecli.io.race_log import SCHEMAS, TOPIC_PLAN, RaceLogWriter
 
+MAX_PLAN_HZ = 10_000.0
 JOINT_STATE_WINDOW = 512  # joint states kept to find the one at a chunk's take-over time
 
 
@@ -109,7 +111,7 @@ def parse_sweep(spec: str | None, margin: float) -> list[tuple[str, float]]:
     if not spec:
         return [(f"margin={margin:g}", margin)]
     key, _, values = spec.partition("=")
-    if key.strip() != "margin" or not values:
+    if key.strip() != "margin" or not values.strip(", "):
         raise InputError(f"--sweep must look like margin=0.8,0.9,1.0; found {spec!r} (only margin can be swept)")
     try:
         ms = [float(v) for v in values.split(",") if v.strip()]
@@ -118,6 +120,8 @@ def parse_sweep(spec: str | None, margin: float) -> list[tuple[str, float]]:
     for m in ms:
         if not 0 < m <= 1:
             raise InputError(f"--sweep margins must be in (0, 1]; found {m}")
+    if len(set(ms)) != len(ms):
+        raise InputError(f"--sweep lists a margin twice: {values!r}")
     return [(f"margin={m:g}", m) for m in ms]
 
 
@@ -177,6 +181,10 @@ def retime_log(
 
     smoothing = check_strength(smoothing)
     in_path = Path(in_path)
+    import math
+
+    if not (math.isfinite(plan_hz) and 0 < plan_hz <= MAX_PLAN_HZ):
+        raise InputError(f"--plan-hz must be in (0, {MAX_PLAN_HZ:g}] Hz; found {plan_hz}")
     if discard not in DISCARD_MODES:
         from racecli.errors import UnknownNameError
 
@@ -191,10 +199,9 @@ def retime_log(
 
     writer = None
     if out_path is not None:
-        if Path(out_path).resolve() == in_path.resolve():
-            raise InputError(f"output {out_path} is the input; inputs are never modified")
         writer = RaceLogWriter(
             out_path, robots[0][2].name, joint_names, overwrite=overwrite, handle_sigint=False, keep_on_error=False,
+            inputs=(in_path,),
             extra_metadata={"source": str(in_path), "source_sha256": sha256_file(in_path),
                             "settings": [n for n, _, _ in robots], "best_of": best_of or "",
                             "config": {"plan_hz": plan_hz, "discard": discard, "recover": recover, "smoothing": smoothing,
@@ -255,6 +262,7 @@ def retime_log(
                     resolve(T, ev, state_at(T))
                 else:
                     pending.append((T, ev))
+                interrupts.check()
                 if progress is not None:
                     progress(raw.log_time)
         for T, ch in pending:

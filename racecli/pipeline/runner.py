@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import re
 import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from racecli.errors import FileFormatError, InputError, UnknownNameError
+from racecli.errors import FileFormatError, InputError, RaceError, UnknownNameError
 from racecli.pipeline.stages import STAGE_TYPES
 
 STAMP_DIR = ".race-stages"
@@ -33,11 +35,59 @@ class Pipeline:
     stages: list = field(default_factory=list)
 
 
-def _resolve(value, produced: dict, root: Path, where: str):
+STAGE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$")
+
+
+def _type_name(v) -> str:
+    return {str: "a string", bool: "true/false", int: "an integer", float: "a number", list: "a list",
+            dict: "a table"}.get(type(v), type(v).__name__)
+
+
+def _check_option(where: str, key: str, value, default):
+    """An option's value must have its default's type (ints are accepted for numbers)."""
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if ok and not math.isfinite(value):
+            raise FileFormatError(f"{where}: {key} must be a finite number; found {value!r}")
+        value = float(value) if ok else value
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif isinstance(default, list):
+        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
+        if ok and len(set(value)) != len(value):
+            raise FileFormatError(f"{where}: {key} lists a value twice: {value}")
+    else:
+        ok = isinstance(value, str)
+    if not ok:
+        want = "a list of strings" if isinstance(default, list) else _type_name(default)
+        raise FileFormatError(f"{where}: {key} must be {want} (like {default!r}); found {_type_name(value)} {value!r}")
+    return value
+
+
+def _relative_inside(where: str, key: str, value, base: Path) -> Path:
+    """``base / value`` for a relative path that stays inside ``base`` (symlinks resolved)."""
+    if not isinstance(value, str) or not value.strip():
+        raise FileFormatError(f"{where}: {key} must be a non-empty relative path string; found {_type_name(value)} {value!r}")
+    if Path(value).is_absolute():
+        raise FileFormatError(f"{where}: {key} must be a path relative to {base}; found the absolute path {value!r}")
+    p = base / value
+    rb, rp = base.resolve(), p.resolve()
+    if rp == rb or rb not in rp.parents:
+        raise FileFormatError(f"{where}: {key} {value!r} resolves outside {base}; outputs stay inside it")
+    return p
+
+
+def _resolve(value, produced: dict, root: Path, where: str, many: bool):
     if isinstance(value, list):
-        return [_resolve(v, produced, root, where) for v in value]
-    if not isinstance(value, str):
-        raise FileFormatError(f"{where}: inputs must be paths or '@stage' references; found {value!r}")
+        if not many:
+            raise FileFormatError(f"{where}: this input takes one path or '@stage'; found a list {value!r}")
+        if not value:
+            raise FileFormatError(f"{where}: the list of inputs is empty")
+        return [_resolve(v, produced, root, where, False) for v in value]
+    if not isinstance(value, str) or not value:
+        raise FileFormatError(f"{where}: inputs must be paths or '@stage' references; found {_type_name(value)} {value!r}")
     if value.startswith("@"):
         ref = value[1:]
         if ref not in produced:
@@ -49,37 +99,59 @@ def _resolve(value, produced: dict, root: Path, where: str):
     return p
 
 
+def _paths(v) -> list[Path]:
+    return [Path(x) for x in (v if isinstance(v, list) else [v])]
+
+
 def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
     path = Path(path)
     root = Path(root) if root is not None else Path.cwd()
+    if path.is_dir():
+        raise InputError(f"pipeline {path} is a folder; expected a pipeline TOML file")
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(f"pipeline file not found: {path}") from None
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{path} is not a text (UTF-8) TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise FileFormatError(f"{path} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise InputError(f"pipeline {path} cannot be read: {exc.strerror}") from None
     unknown_top = [k for k in doc if k not in ("pipeline", "stage")]
     if unknown_top:
         raise FileFormatError(f"{path}: unknown top-level keys {unknown_top}; expected [pipeline] and [[stage]]")
     meta = doc.get("pipeline", {})
+    if not isinstance(meta, dict):
+        raise FileFormatError(f"{path}: 'pipeline' must be a table ([pipeline]); found {_type_name(meta)}")
     bad_meta = [k for k in meta if k not in ("name", "out_dir")]
     if bad_meta:
         raise FileFormatError(f"{path}: unknown [pipeline] keys {bad_meta}; valid: name, out_dir")
-    pipe = Pipeline(path, meta.get("name", path.stem), root / meta.get("out_dir", f"out/{path.stem}"))
+    name = meta.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise FileFormatError(f"{path}: [pipeline] name must be a non-empty string; found {_type_name(name)} {name!r}")
+    out_dir = _relative_inside(f"{path}: [pipeline]", "out_dir", meta.get("out_dir", f"out/{path.stem}"), root)
+    pipe = Pipeline(path, name, out_dir)
     produced: dict[str, Path] = {}
     stages = doc.get("stage", [])
+    if not isinstance(stages, list) or not all(isinstance(st, dict) for st in stages):
+        raise FileFormatError(f"{path}: stages must be [[stage]] tables; found {_type_name(stages)}")
     if not stages:
-        raise FileFormatError(f"{path}: no [[stage]] entries")
+        raise FileFormatError(f"{path}: no [[stage]] entries; a pipeline needs at least one stage")
+    file_inputs: list[tuple[str, Path]] = []
     for k, st in enumerate(stages):
         where = f"{path}: stage {k + 1}"
         if "type" not in st or "name" not in st or "out" not in st:
             raise FileFormatError(f"{where}: every stage needs name, type and out; found {', '.join(st) or 'nothing'}")
         name, typ = st["name"], st["type"]
+        if not isinstance(name, str) or not STAGE_NAME.match(name):
+            raise FileFormatError(f"{where}: name must be an identifier (letters, digits, _ and -, not starting with a digit); "
+                                  f"found {name!r}")
         where = f"{path}: stage {name!r}"
         if name in produced:
             raise FileFormatError(f"{where}: duplicate stage name")
-        if typ not in STAGE_TYPES:
-            raise UnknownNameError("stage type", typ, STAGE_TYPES)
+        if not isinstance(typ, str) or typ not in STAGE_TYPES:
+            raise UnknownNameError("stage type", str(typ), STAGE_TYPES)
         spec = STAGE_TYPES[typ]
         ins = st.get("in", {})
         if not isinstance(ins, dict):
@@ -92,11 +164,32 @@ def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
         unknown = [k for k in opts if k not in spec.options]
         if unknown:
             raise FileFormatError(f"{where}: unknown keys {unknown}; valid keys: {', '.join(sorted(STAGE_KEYS | set(spec.options)))}")
+        opts = {k: _check_option(where, k, v, spec.options[k]) for k, v in opts.items()}
         options = {**spec.options, **opts}
-        inputs = {key: _resolve(v, produced, root, where) for key, v in ins.items()}
-        out = pipe.out_dir / st["out"]
+        if spec.check is not None:
+            try:
+                spec.check(options)
+            except RaceError as exc:
+                raise FileFormatError(f"{where}: {exc}") from None
+        inputs = {key: _resolve(v, produced, root, f"{where}: input {key!r}", key in spec.many) for key, v in ins.items()}
+        for key, v in ins.items():
+            for raw, p in zip(v if isinstance(v, list) else [v], _paths(inputs[key])):
+                if isinstance(raw, str) and not raw.startswith("@"):
+                    file_inputs.append((f"{where}: input {key!r}", p))
+        out = _relative_inside(where, "out", st["out"], pipe.out_dir)
+        if (out.resolve() / "x").is_relative_to((pipe.out_dir / STAMP_DIR).resolve()):
+            raise FileFormatError(f"{where}: out {st['out']!r} lies in race's stage records ({STAMP_DIR}/)")
+        for other, o in produced.items():
+            a, b = out.resolve(), o.resolve()
+            if a == b or a in b.parents or b in a.parents:
+                raise FileFormatError(f"{where}: out {st['out']!r} collides with the output of stage {other!r} ({o}); "
+                                      "every stage writes its own output")
         pipe.stages.append(Stage(name, typ, inputs, out, options))
         produced[name] = out
+    from racecli.io.atomic import check_not_input
+
+    for where, p in file_inputs:
+        check_not_input(pipe.out_dir, [p], what=f"{where}: pipeline out_dir")
     return pipe
 
 
@@ -128,24 +221,44 @@ def _stamp_path(pipe: Pipeline, stage: Stage) -> Path:
     return pipe.out_dir / STAMP_DIR / f"{stage.name}.json"
 
 
+def output_key(p: Path) -> str | None:
+    """A digest of a stage's output as it lies on disk (None when it is missing)."""
+    if not (p.exists() or p.is_symlink()):
+        return None
+    h = hashlib.sha256()
+    _hash_path(p, h)
+    return h.hexdigest()
+
+
+def _stamp(pipe: Pipeline, stage: Stage) -> dict:
+    f = _stamp_path(pipe, stage)
+    try:
+        doc = json.loads(f.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    return doc if isinstance(doc, dict) else {}
+
+
 def plan(pipe: Pipeline, force: set[str]) -> list[tuple[Stage, str]]:
-    """(stage, 'run' | 'skip' | 'run (forced)' | 'run (inputs from an earlier stage that reruns)')."""
+    """(stage, 'run' | 'skip' | 'run (forced)' | 'run (...)'): a stage is skipped only when its
+    inputs, options and race version are those it last ran with and its output is still the one it
+    wrote (a damaged, replaced or deleted output runs the stage again)."""
     out, rerun = [], set()
     for st in pipe.stages:
-        stamp = _stamp_path(pipe, st)
-        depends = any(
-            Path(p) in {s.out for s in pipe.stages if s.name in rerun}
-            for v in st.inputs.values() for p in (v if isinstance(v, list) else [v])
-        )
+        depends = any(p in {s.out for s in pipe.stages if s.name in rerun} for v in st.inputs.values() for p in _paths(v))
+        stamp = _stamp(pipe, st)
         if st.name in force:
             why = "run (forced)"
         elif depends:
             why = "run (an input is rebuilt first)"
-        elif stamp.is_file() and st.out.exists() and all(Path(p).exists() for v in st.inputs.values() for p in (v if isinstance(v, list) else [v])) \
-                and json.loads(stamp.read_text()).get("key") == stage_key(st):
-            why = "skip"
-        else:
+        elif not stamp:
             why = "run"
+        elif not all(p.exists() for v in st.inputs.values() for p in _paths(v)) or stamp.get("key") != stage_key(st):
+            why = "run (inputs or options changed)"
+        elif stamp.get("output") is None or stamp.get("output") != output_key(st.out):
+            why = "run (output missing or changed)"
+        else:
+            why = "skip"
         if why != "skip":
             rerun.add(st.name)
         out.append((st, why))
@@ -153,14 +266,20 @@ def plan(pipe: Pipeline, force: set[str]) -> list[tuple[Stage, str]]:
 
 
 def run_pipeline(pipe: Pipeline, force: set[str] | None = None, on_stage=None) -> list[dict]:
+    from racecli import interrupts
+    from racecli.io.atomic import write_text_atomic
+
     force = set(force or ())
     unknown = force - {s.name for s in pipe.stages}
     if unknown:
         raise UnknownNameError("stage", sorted(unknown)[0], [s.name for s in pipe.stages])
+    if pipe.out_dir.exists() and not pipe.out_dir.is_dir():
+        raise InputError(f"pipeline out_dir {pipe.out_dir} is a file; expected a folder")
     pipe.out_dir.mkdir(parents=True, exist_ok=True)
     (pipe.out_dir / STAMP_DIR).mkdir(exist_ok=True)
     results = []
     for st, why in plan(pipe, force):
+        interrupts.check()
         if on_stage:
             on_stage(st, why)
         if why == "skip":
@@ -169,9 +288,7 @@ def run_pipeline(pipe: Pipeline, force: set[str] | None = None, on_stage=None) -
         t0 = time.perf_counter()
         summary = STAGE_TYPES[st.type].run(st.inputs, st.out, st.options)
         el = time.perf_counter() - t0
-        from racecli.io.atomic import write_text_atomic
-
-        write_text_atomic(_stamp_path(pipe, st), json.dumps({"key": stage_key(st), "seconds": el, "summary": summary},
-                                                           default=str, indent=1), overwrite=True)
+        write_text_atomic(_stamp_path(pipe, st), json.dumps({"key": stage_key(st), "output": output_key(st.out), "seconds": el,
+                                                            "summary": summary}, default=str, indent=1), overwrite=True)
         results.append({"stage": st.name, "status": "ran", "seconds": round(el, 2), "out": str(st.out)})
     return results

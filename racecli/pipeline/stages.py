@@ -14,6 +14,77 @@ class StageType:
     options: dict  # option -> default
     run: Callable
     optional: tuple[str, ...] = ()  # optional input keys
+    many: tuple[str, ...] = ()  # input keys that take a list of paths
+    check: Callable | None = None  # check(options): raise a RaceError for bad values, before anything runs
+
+
+def _choice(kind, value, choices):
+    if value not in choices:
+        from racecli.errors import UnknownNameError
+
+        raise UnknownNameError(kind, value, choices)
+
+
+def _check_robot(o):
+    from racecli.robots.profiles import PROFILES
+
+    _choice("robot", o["robot"], PROFILES)
+
+
+def _check_relabel(o):
+    from racecli.datasets.relabel import GRIPPER_MODES, SPACES
+
+    _choice("gripper mode", o["gripper"], GRIPPER_MODES)
+    _choice("space", o["space"], SPACES)
+
+
+def _check_retime_log(o):
+    from racecli.core.handoff import DISCARD_MODES
+    from racecli.core.search import OBJECTIVES
+    from racecli.core.smoothing import check_strength
+    from racecli.logs.retime_log import parse_sweep
+
+    _check_robot(o)
+    parse_sweep(o["sweep"] or None, float(o["margin"]))
+    if o["best_of"]:
+        _choice("objective", o["best_of"], OBJECTIVES)
+    _choice("discard mode", o["discard"], DISCARD_MODES)
+    check_strength(o["smoothing"], "smoothing")
+
+
+def _check_eval_log(o):
+    from racecli.errors import InputError
+
+    _check_robot(o)
+    if o["demo_duration"] < 0:
+        raise InputError(f"eval_log: demo_duration must be >= 0 seconds (0: no SOD); found {o['demo_duration']}")
+
+
+def _check_finetune(o):
+    from racecli.learn.dataset_view import TARGETS
+    from racecli.learn.presets import preset
+
+    preset(o["policy"], o["preset"])
+    _choice("target", o["target"], TARGETS)
+
+
+def _check_eval_sim(o):
+    from racecli.core.search import OBJECTIVES
+    from racecli.parallel import BACKENDS
+    from racecli.runtime.executors import parse_method
+    from racecli.sim.robosuite_env import check_task
+
+    check_task(o["task"])
+    for m in o["methods"]:
+        parse_method(m)
+    _choice("objective", o["tts_objective"], OBJECTIVES)
+    _choice("backend", o["backend"], BACKENDS)
+
+
+def _check_demos(o):
+    from racecli.sim.robosuite_env import check_task
+
+    check_task(o["task"])
 
 
 def _demos(inp, out, o):
@@ -47,7 +118,7 @@ def _robot_loader(o):
 
 
 def _retime_log(inp, out, o):
-    from racecli.cli._common import provenance
+    from racecli.cli._common import json_safe, provenance
     from racecli.io.atomic import write_text_atomic
     from racecli.logs.retime_log import parse_sweep, retime_log
 
@@ -55,19 +126,19 @@ def _retime_log(inp, out, o):
     rep = retime_log(inp["log"], _robot_loader(o), None, settings, o["best_of"] or None, discard=o["discard"],
                      smoothing=float(o["smoothing"]))
     doc = {**provenance({"log": str(inp["log"])}, dict(o)), **rep.as_dict(detail=True)}
-    write_text_atomic(out, json.dumps(doc, indent=1, default=float), overwrite=True)
+    write_text_atomic(out, json.dumps(json_safe(doc), indent=1, allow_nan=False, default=float), overwrite=True, inputs=[inp["log"]])
     return {s["setting"]: s["total_speedup"] for s in doc["settings"]}
 
 
 def _eval_log(inp, out, o):
-    from racecli.cli._common import provenance
+    from racecli.cli._common import json_safe, provenance
     from racecli.io.atomic import write_text_atomic
     from racecli.logs.eval_log import eval_log
     from racecli.robots import Robot
 
-    m = eval_log(inp["log"], Robot.load(o["robot"]).joint_names, o["demo_duration"])
+    m = eval_log(inp["log"], Robot.load(o["robot"]).joint_names, o["demo_duration"] or None)
     doc = {**provenance({"log": str(inp["log"])}, dict(o)), "metrics": m.as_dict()}
-    write_text_atomic(out, json.dumps(doc, indent=1, default=float), overwrite=True)
+    write_text_atomic(out, json.dumps(json_safe(doc), indent=1, allow_nan=False, default=float), overwrite=True, inputs=[inp["log"]])
     return {"joint_error": m.joint_error, "success_rate": m.success_rate}
 
 
@@ -77,7 +148,7 @@ def _report(inp, out, o):
     from racecli.report.inputs import collect
 
     inputs = collect(inp["results"] if isinstance(inp["results"], list) else [inp["results"]])
-    write_text_atomic(out, build_html(inputs, o["title"]), overwrite=True)
+    write_text_atomic(out, build_html(inputs, o["title"]), overwrite=True, inputs=inp["results"])
     return {"rows": len(key_rows(inputs))}
 
 
@@ -101,21 +172,24 @@ def _eval_sim(inp, out, o):
 
 
 STAGE_TYPES: dict[str, StageType] = {
-    "demos": StageType("demos", (), {"task": "Lift", "n": 20, "seed": 0}, _demos),
-    "relabel": StageType("relabel", ("dataset",), {"gripper": "command", "space": "joint", "state_keys": []}, _relabel),
-    "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert),
+    "demos": StageType("demos", (), {"task": "Lift", "n": 20, "seed": 0}, _demos, check=_check_demos),
+    "relabel": StageType("relabel", ("dataset",), {"gripper": "command", "space": "joint", "state_keys": []}, _relabel,
+                         check=_check_relabel),
+    "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert,
+                         check=lambda o: _choice("target format", o["to"], ("lerobot", "robomimic"))),
     "retime_log": StageType("retime_log", ("log",), {"robot": "panda", "margin": 0.9, "sweep": "", "best_of": "",
-                                                     "discard": "elapsed", "smoothing": 0.0}, _retime_log),
-    "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log),
-    "report": StageType("report", ("results",), {"title": "race report"}, _report),
+                                                     "discard": "elapsed", "smoothing": 0.0}, _retime_log,
+                            check=_check_retime_log),
+    "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log, check=_check_eval_log),
+    "report": StageType("report", ("results",), {"title": "race report"}, _report, many=("results",)),
     "finetune": StageType("finetune", ("dataset",), {"policy": "diffusion", "target": "state", "steps": 1000,
                                                      "batch_size": 32, "preset": "cpu-small", "seed": 0}, _finetune,
-                          optional=("from",)),
+                          optional=("from",), check=_check_finetune),
     "eval_sim": StageType("eval_sim", ("dataset",), {"task": "Lift", "methods": ["state-ff@1", "race"], "episodes": 50,
                                                      "delay": 0.0, "seed": 0, "workers": 1, "n_candidates": 8,
                                                      "horizon": 10.0, "logs": True, "tts": True, "topp": True,
                                                      "tts_objective": "smoothness", "backend": "local", "address": "",
                                                      "lookahead": 0, "smoothing": 0.0},
                           _eval_sim,
-                          optional=("policy", "command_policy")),
+                          optional=("policy", "command_policy"), check=_check_eval_sim),
 }

@@ -179,9 +179,14 @@ class Robot:
 
 # ---------------------------------------------------------------------- helpers
 def _reduced_model_from_urdf(urdf: Path, arm_joints: tuple[str, ...] | None):
+    from racecli.io.quiet import native_stderr_silenced
+
     pin = _pin()
+    if not urdf.is_file():
+        raise InputError(f"--urdf {urdf}: expected a URDF file; found {'a folder' if urdf.is_dir() else 'nothing'}")
     try:
-        full = pin.buildModelFromUrdf(str(urdf))
+        with native_stderr_silenced():  # urdfdom prints parse errors from C++; the error below says it once
+            full = pin.buildModelFromUrdf(str(urdf))
     except Exception as exc:
         raise RobotModelError(f"could not build a model from {urdf}: {str(exc).splitlines()[0] if str(exc) else exc}") from exc
     return _lock_all_but(full, arm_joints, str(urdf))
@@ -310,12 +315,18 @@ def _apply_limits_toml(limits: JointLimits, joint_names: tuple[str, ...], path: 
     joint order or a table ``{joint_name = value}`` (joints not named keep their value).
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"--limits {path} is a folder; expected a limits TOML file")
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(f"limits file not found: {path}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError:
+        raise FileFormatError(f"limits file {path} is not a text (UTF-8) TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
         raise FileFormatError(f"limits file {path} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise InputError(f"limits file {path} cannot be read: {exc.strerror}") from None
     valid = ("velocity", "acceleration", "effort", "lower", "upper")
     unknown = [k for k in doc if k not in valid]
     if unknown:
@@ -324,6 +335,8 @@ def _apply_limits_toml(limits: JointLimits, joint_names: tuple[str, ...], path: 
     nq = len(joint_names)
     for key, value in doc.items():
         if isinstance(value, list):
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                raise FileFormatError(f"limits file {path}: {key!r} must be a list of {nq} numbers; found {value!r}")
             arr = np.asarray(value, dtype=float)
             if arr.shape != (nq,):
                 raise ShapeError(f"limits file {path}: {key!r} needs {nq} values; found {arr.shape[0]}")
@@ -334,6 +347,8 @@ def _apply_limits_toml(limits: JointLimits, joint_names: tuple[str, ...], path: 
                     raise FileFormatError(
                         f"limits file {path}: {key}.{j}: unknown joint; joints are {', '.join(joint_names)}"
                     )
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise FileFormatError(f"limits file {path}: {key}.{j} must be a number; found {v!r}")
                 new[key][joint_names.index(j)] = float(v)
         else:
             raise FileFormatError(f"limits file {path}: {key!r} must be an array or a table; found {type(value).__name__}")
@@ -342,4 +357,7 @@ def _apply_limits_toml(limits: JointLimits, joint_names: tuple[str, ...], path: 
         if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
             bad = [joint_names[i] for i in np.flatnonzero(~np.isfinite(arr) | (arr <= 0))]
             raise FileFormatError(f"limits file {path}: {key} limits must be positive and finite; missing or bad for {bad}")
+    bad = [joint_names[i] for i in np.flatnonzero(~(new["lower"] <= new["upper"]))]
+    if bad:
+        raise FileFormatError(f"limits file {path}: lower must not exceed upper; found otherwise for {bad}")
     return JointLimits(**new)

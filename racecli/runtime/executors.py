@@ -394,6 +394,9 @@ class Race(Executor):
 EXECUTORS = ("action-ff", "state-ff", "action-ff-async", "action-ff-inpaint", "race", "race-async")
 
 
+MAX_RATE = 16.0
+
+
 def parse_method(spec: str) -> tuple[str, float]:
     """'state-ff@2' -> ('state-ff', 2.0); 'race' -> ('race', 1.0)."""
     name, _, rate = spec.partition("@")
@@ -406,6 +409,8 @@ def parse_method(spec: str) -> tuple[str, float]:
         raise InputError(f"method {spec!r}: the rate after @ must be a number (e.g. state-ff@2)") from None
     if name.startswith("race") and rate:
         raise InputError(f"method {spec!r}: race sets its own rate; write 'race' or 'race-async'")
+    if not 0 < k <= MAX_RATE:
+        raise InputError(f"method {spec!r}: the rate after @ must be a speed-up in (0, {MAX_RATE:g}]; found {k:g}")
     return name, k
 
 

@@ -123,9 +123,13 @@ def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: b
         if not run_file.is_file():
             raise InputError(f"--resume: {out_dir} holds no run.json (not a `race eval sim` run directory)")
         try:
-            prev = json.loads(run_file.read_text()).get("config", {})
-        except json.JSONDecodeError as exc:
-            raise FileFormatError(f"{run_file}: not valid JSON ({exc.msg})") from None
+            doc = json.loads(run_file.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise FileFormatError(f"{run_file}: not valid JSON ({type(exc).__name__})") from None
+        prev = doc.get("config") if isinstance(doc, dict) else None
+        if not isinstance(prev, dict):
+            raise FileFormatError(f"{run_file}: expected a race eval run record (an object with a config); "
+                                  f"found {type(doc).__name__}")
         diff = [k for k in RESULT_AFFECTING if prev.get(k, _ADDED_LATER.get(k)) != run_config.get(k)]
         if diff:
             k = diff[0]
@@ -171,33 +175,72 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
 
     from racecli.sim.robosuite_env import check_task
 
+    import math
+
+    from racecli.io.atomic import check_not_input
+    from racecli.learn.finetune import check_checkpoint
+
+    # every option and input is checked before RUN_DIR is touched
     out_dir = Path(out_dir)
-    check_task(task)  # before anything is written
+    check_task(task)
+    if not methods:
+        raise InputError("--methods names no method; e.g. --methods state-ff@1,race")
+    if len(set(methods)) != len(methods):
+        raise InputError(f"--methods lists a method twice: {', '.join(methods)}")
     parsed = [parse_method(m) for m in methods]
     if tts_objective not in OBJECTIVES:
         raise UnknownNameError("objective", tts_objective, OBJECTIVES)
     if backend not in BACKENDS:
         raise UnknownNameError("backend", backend, BACKENDS)
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1; found {workers}")
     if any(n.startswith("action-ff") for n, _ in parsed) and not command_policy:
         raise InputError("action-ff methods need --command-policy (a policy trained with --target command)")
     if any(not n.startswith("action-ff") for n, _ in parsed) and not policy:
         raise InputError("state-ff and race methods need --policy (a policy trained with --target state)")
     if episodes < 1:
         raise InputError(f"--episodes must be >= 1; found {episodes}")
+    if not 1 <= n_candidates <= 1024:
+        raise InputError(f"--n-candidates must be in [1, 1024]; found {n_candidates}")
+    if not (math.isfinite(delay) and 0 <= delay <= 10):
+        raise InputError(f"--delay must be in [0, 10] seconds; found {delay}")
+    if not (math.isfinite(horizon_s) and 0 < horizon_s <= 3600):
+        raise InputError(f"--horizon must be in (0, 3600] seconds; found {horizon_s}")
     if lookahead < 0:
         raise InputError(f"--lookahead must be >= 0 waypoints; found {lookahead}")
     from racecli.core.smoothing import check_strength
 
     smoothing = check_strength(smoothing, "--smoothing")
+    if policy:
+        check_checkpoint(Path(policy), "--policy")
+    if command_policy:
+        check_checkpoint(Path(command_policy), "--command-policy")
+    from racecli.robots import DEFAULT_MARGIN, Robot
+
+    Robot.load(robot_name, margin=DEFAULT_MARGIN if margin is None else margin, limits_toml=limits)
     if dataset is None:
         cfg = Path(policy or command_policy) / "race_config.json"
         if cfg.is_file():
-            dataset = json.loads(cfg.read_text()).get("dataset")
+            try:
+                doc = json.loads(cfg.read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                raise FileFormatError(f"{cfg}: not valid JSON") from None
+            dataset = doc.get("dataset") if isinstance(doc, dict) else None
     if dataset is not None and Path(dataset).is_dir():  # a LeRobot dataset converted from robomimic: use the source
-        info = json.loads((Path(dataset) / "meta" / "info.json").read_text()) if (Path(dataset) / "meta" / "info.json").is_file() else {}
-        dataset = info.get("race", {}).get("source", dataset)
+        info = Path(dataset) / "meta" / "info.json"
+        try:
+            doc = json.loads(info.read_text()) if info.is_file() else {}
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise FileFormatError(f"{info}: not valid JSON") from None
+        race_meta = doc.get("race", {}) if isinstance(doc, dict) else {}
+        dataset = race_meta.get("source", dataset) if isinstance(race_meta, dict) else dataset
     if dataset is None or not str(dataset).endswith((".hdf5", ".h5")):
         raise InputError("give --dataset DEMOS.hdf5 to measure the demonstrations' mean duration (for SOD)")
+    check_not_input(out_dir, [policy, command_policy, dataset, limits], what="--out")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out {out_dir} is a file; expected a run folder")
+    if not resume and not out_dir.parent.is_dir():
+        raise InputError(f"output folder {out_dir.parent} does not exist")
     demo_duration = demo_duration_of(dataset)
     config = {"methods": methods, "episodes": episodes, "delay": delay, "seed": seed, "n_candidates": n_candidates,
               "horizon_s": horizon_s, "use_tts": use_tts, "use_topp": use_topp, "tts_objective": tts_objective,
