@@ -56,3 +56,20 @@ def assert_one_line_error(result, *needles):
     assert "Traceback" not in result.output
     for n in needles:
         assert n in lines[0], lines[0]
+
+
+@pytest.fixture(scope="session")
+def tiny_policy(tmp_path_factory):
+    """(raw Lift demos, a 5-step state policy trained on them): enough to run `race eval sim`."""
+    from typer.testing import CliRunner
+
+    from racecli.cli import app
+
+    runner = CliRunner()
+    d = tmp_path_factory.mktemp("evsim")
+    raw, rel, pol = d / "lift.hdf5", d / "lift_states.hdf5", d / "policy"
+    assert runner.invoke(app, ["demos", "generate", "--task", "Lift", "--n", "2", "--seed", "5", "--out", str(raw)]).exit_code == 0
+    assert runner.invoke(app, ["relabel", str(raw), str(rel)]).exit_code == 0
+    r = runner.invoke(app, ["finetune", str(rel), "--out", str(pol), "--steps", "5", "--batch-size", "8"])
+    assert r.exit_code == 0, r.output
+    return raw, pol

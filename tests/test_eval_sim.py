@@ -10,17 +10,6 @@ from racecli.cli import app
 runner = CliRunner()
 
 
-@pytest.fixture(scope="module")
-def tiny_policy(tmp_path_factory):
-    d = tmp_path_factory.mktemp("evsim")
-    raw, rel, pol = d / "lift.hdf5", d / "lift_states.hdf5", d / "policy"
-    assert runner.invoke(app, ["demos", "generate", "--task", "Lift", "--n", "2", "--seed", "5", "--out", str(raw)]).exit_code == 0
-    assert runner.invoke(app, ["relabel", str(raw), str(rel)]).exit_code == 0
-    r = runner.invoke(app, ["finetune", str(rel), "--out", str(pol), "--steps", "5", "--batch-size", "8"])
-    assert r.exit_code == 0, r.output
-    return raw, pol
-
-
 def _run(pol, raw, out, *extra):
     r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift",
                             "--methods", "state-ff@2,race-async", "--episodes", "2", "--horizon", "1.0",
@@ -136,25 +125,31 @@ def test_eval_sim_smoothing_is_recorded_and_moves_race_chunks_only(tiny_policy, 
     assert d["points"][1]["fallback_rate"] != base["points"][1]["fallback_rate"] or d["points"][1]["joint_error"] != base["points"][1]["joint_error"]
 
 
-def test_eval_sim_local_pool_survives_a_killed_worker(tiny_policy, tmp_path, monkeypatch):
+def test_eval_sim_local_pool_survives_a_killed_worker(tiny_policy, tmp_path):
+    from faults import KillOneWorker, local_pool_worker
+
     raw, pol = tiny_policy
     clean = _run(pol, raw, tmp_path / "clean")
-    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crashed"))
-    faulty = _run(pol, raw, tmp_path / "faulty", "--workers", "2")
-    assert (tmp_path / "crashed").exists()  # the fault fired: a worker died mid-run
+    episodes = tmp_path / "faulty" / "episodes"
+    # a worker is SIGKILLed once the first episode is in (the others are then running)
+    with KillOneWorker(local_pool_worker, ready=lambda: episodes.is_dir() and any(episodes.iterdir())) as killer:
+        faulty = _run(pol, raw, tmp_path / "faulty", "--workers", "2")
+    assert killer.killed is not None  # the fault fired: a worker died mid-run
     assert faulty["retries"]["worker_failures"] == 1 and faulty["retries"]["retried_episodes"] >= 1
     assert faulty["points"] == clean["points"]
 
 
-def test_eval_sim_on_ray_matches_local_and_retries_a_killed_worker(tiny_policy, tmp_path, monkeypatch):
+def test_eval_sim_on_ray_matches_local_and_retries_a_killed_worker(tiny_policy, tmp_path):
     pytest.importorskip("ray")
     raw, pol = tiny_policy
     local = _run(pol, raw, tmp_path / "local")
     on_ray = _run(pol, raw, tmp_path / "ray", "--backend", "ray", "--workers", "2")  # ray.init(num_cpus=2)
     assert on_ray == local  # the whole results.json
-    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crashed"))
-    faulty = _run(pol, raw, tmp_path / "ray_faulty", "--backend", "ray", "--workers", "2")
-    assert (tmp_path / "crashed").exists()
+    from faults import KillOneWorker, busy_ray_worker
+
+    with KillOneWorker(busy_ray_worker) as killer:
+        faulty = _run(pol, raw, tmp_path / "ray_faulty", "--backend", "ray", "--workers", "2")
+    assert killer.killed is not None
     assert faulty["retries"] == {"worker_failures": 1, "retried_episodes": 1}
     assert faulty["points"] == local["points"]
     assert len(list((tmp_path / "ray_faulty" / "episodes").glob("*.json"))) == 4

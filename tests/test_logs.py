@@ -339,12 +339,14 @@ def test_retime_several_logs_into_a_folder(fleet, tmp_path):
                           "collide")
 
 
-def test_retime_several_logs_on_ray(fleet, tmp_path, monkeypatch):
+def test_retime_several_logs_on_ray(fleet, tmp_path):
+    from faults import KillOneWorker, busy_ray_worker
+
     pytest.importorskip("ray")
     local = _many(fleet, tmp_path / "local")
-    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crashed"))
-    on_ray = _many(fleet, tmp_path / "ray", "--backend", "ray", "--workers", "2")
-    assert (tmp_path / "crashed").exists()
+    with KillOneWorker(busy_ray_worker) as killer:
+        on_ray = _many(fleet, tmp_path / "ray", "--backend", "ray", "--workers", "2")
+    assert killer.killed is not None
     assert on_ray["settings"] == local["settings"]
     assert on_ray["retries"] == {"worker_failures": 1, "retried_logs": 1}
     assert sorted(p.name for p in (tmp_path / "ray").iterdir()) == [p.name for p in fleet]

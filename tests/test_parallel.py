@@ -22,9 +22,15 @@ def test_local_serial_and_pool_give_the_same_results():
     assert s1.completed == s2.completed == 8 and s2.worker_failures == 0
 
 
-def test_a_killed_worker_is_replaced_and_counted(tmp_path, monkeypatch):
-    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crash"))
-    out, stats = _collect(workers=2)
+def _crashing(marker, **kw):
+    out = {}
+    jobs = [(k, (str(marker), v)) for k, v in JOBS]
+    stats = run_jobs("jobs:crash_once", jobs, on_result=lambda k, v: out.__setitem__(k, v), **kw)
+    return out, stats
+
+
+def test_a_killed_worker_is_replaced_and_counted(tmp_path):
+    out, stats = _crashing(tmp_path / "crash", workers=2)
     assert (tmp_path / "crash").exists()
     assert out == {k: float(k) for k in range(8)}
     assert stats.worker_failures == 1 and stats.retried_jobs >= 1 and stats.completed == 8
@@ -40,8 +46,13 @@ def test_job_errors_and_bad_options():
 
 
 def test_ray_backend_same_results_and_retry(tmp_path, monkeypatch):
+    import os
+    from pathlib import Path
+
     pytest.importorskip("ray")
-    monkeypatch.setenv("RACE_FAULT_CRASH_ONCE", str(tmp_path / "crash"))
-    out, stats = _collect(backend="ray", workers=2)
+    # Ray's workers inherit the environment: they find tests/jobs.py on PYTHONPATH
+    tests_dir = str(Path(__file__).parent)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [tests_dir, os.environ.get("PYTHONPATH")])))
+    out, stats = _crashing(tmp_path / "crash", backend="ray", workers=2)
     assert out == {k: float(k) for k in range(8)}
     assert stats.worker_failures == 1 and stats.retried_jobs == 1 and stats.attempts

@@ -28,15 +28,13 @@ POSITION_TOLERANCE = 1e-3  # rad beyond a joint limit still accepted (rounding i
 
 
 def check_joint_vectors(path, robot, c) -> None:
-    """The chunk fits the robot: one value per joint, positions within the joint limits."""
+    """The chunk's positions lie within the robot's joint limits (a plan through them is unsafe)."""
     import numpy as np
 
-    from racecli.errors import InputError, ShapeError
+    from racecli.errors import InputError
 
-    for key, arr in (("q0", c.q0), ("qd0", c.qd0), ("waypoints", c.waypoints)):
-        if arr.shape[-1] != robot.nq:
-            raise ShapeError(f"{path}: {key} must have {robot.nq} values per row for {robot.name} "
-                             f"({', '.join(robot.joint_names)}); found {arr.shape[-1]}")
+    if any(arr.shape[-1] != robot.nq for arr in (c.q0, c.qd0, c.waypoints)):
+        return  # the retimer names the shapes it expected
     lo, hi = robot.limits.lower - POSITION_TOLERANCE, robot.limits.upper + POSITION_TOLERANCE
     for key, arr in (("q0", c.q0[None]), ("waypoints", c.waypoints)):
         bad = np.argwhere((arr < lo) | (arr > hi))

@@ -161,23 +161,62 @@ def atomic_dir(path: str | Path, overwrite: bool = False, inputs: Iterable = (),
         shutil.rmtree(holder, ignore_errors=True)
 
 
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    import ctypes
+    import errno
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EXDEV):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
 def publish_dir(staged: Path, path: Path, overwrite: bool) -> None:
-    """Move the finished folder ``staged`` to ``path``; a previous ``path`` is moved aside under a
-    unique hidden name first and removed after."""
-    if path.exists() or path.is_symlink():
+    """Move the finished folder ``staged`` to ``path``. A previous ``path`` (only with
+    ``overwrite``) is swapped out in one atomic step where the OS allows (so a reader, a concurrent
+    writer or a crash sees the old folder or the new one, never neither), else moved aside under a
+    unique hidden name first; the old folder is then removed."""
+    import errno
+
+    for _ in range(5):  # a concurrent writer may publish between our check and our rename
+        if not (path.exists() or path.is_symlink()):
+            try:
+                os.replace(staged, path)
+                break
+            except OSError as exc:
+                if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+                    raise
         if not overwrite:
             raise OutputExistsError(path)
+        if path.is_symlink() or not path.is_dir():
+            raise InputError(f"output {path} is no longer a folder; another program replaced it meanwhile")
+        if _exchange(staged, path):
+            shutil.rmtree(staged, ignore_errors=True)  # staged now holds the previous output
+            break
         aside = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent or "."))
-        os.replace(path, aside / "old")
         try:
+            os.replace(path, aside / "old")
             os.replace(staged, path)
-        except BaseException:
-            os.replace(aside / "old", path)  # put the previous output back
-            raise
+            break
+        except FileNotFoundError:
+            continue  # another writer moved it meanwhile: try again
         finally:
             shutil.rmtree(aside, ignore_errors=True)
     else:
-        os.replace(staged, path)
+        raise InputError(f"output {path} kept changing while it was written (another process writing it?)")
     _fsync_dir(path.parent if str(path.parent) else Path("."))
 
 

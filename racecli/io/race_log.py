@@ -8,7 +8,6 @@ interrupt propagates, so a stopped control loop keeps its log.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import threading
 from pathlib import Path

@@ -59,9 +59,13 @@ def _check_training_data(path: Path, target: str) -> None:
             names = demo_names(f)
             if not names:
                 raise FileFormatError(f"{path}: no demo_K groups under data")
-            relabeled = "actions_command" in f["data"][names[0]]
+            first = f["data"][names[0]]
+            relabeled = "actions_command" in first
+            has_env = "obs" in first and "object" in first["obs"]
         finally:
             f.close()
+        if not has_env:
+            raise FileFormatError(f"{path}: needs obs/object (environment state) for Diffusion/ACT without images")
         if target == "state" and not relabeled:
             from racecli.learn.dataset_view import _relabeled_hint
 
@@ -194,6 +198,7 @@ def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps:
         ckpts = sorted((out / CKPT_DIR).glob("step_*")) if (out / CKPT_DIR).is_dir() else []
         if resume and ckpts:
             resume_dir = ckpts[-1]
+            check_checkpoint(resume_dir, "--resume")
             check_training_state(resume_dir / TRAINING_STATE)
         elif resume:
             raise InputError(f"--resume: {out} holds no checkpoint to resume ({CKPT_DIR}/step_*)")
@@ -206,6 +211,8 @@ def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps:
     import torch
 
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    if resume_dir is not None:
+        load_training_state(resume_dir / TRAINING_STATE)  # refused before anything is written or loaded
     if out.exists() and resume_dir is None:
         shutil.rmtree(out)  # --overwrite (checked above: OUT holds no input)
     created = not out.exists()

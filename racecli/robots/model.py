@@ -6,7 +6,6 @@ reduced model), so every array in race is ordered like ``robot.joint_names``.
 
 from __future__ import annotations
 
-import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,7 +43,6 @@ class JointLimits:
 
 
 def _pin():
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     import pinocchio
 
     return pinocchio

@@ -211,6 +211,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     from racecli.core.smoothing import check_strength
 
     smoothing = check_strength(smoothing, "--smoothing")
+    check_not_input(out_dir, [policy, command_policy, dataset, limits], what="--out")
     if policy:
         check_checkpoint(Path(policy), "--policy")
     if command_policy:
