@@ -56,3 +56,41 @@ def test_bad_input_is_refused_cleanly(case, tmp_path, monkeypatch):
     assert lines[0].startswith("error: "), lines[0]
     assert case.needle.lower() in lines[0].lower(), lines[0]
     assert snapshot(tmp_path) == before
+
+
+# the same contract in a real `race` process: library output (urdfdom's C++ messages, lerobot's
+# and datasets' logging, warnings, robosuite's import chatter) never adds a line
+REAL_PROCESS = ["robots-urdf-garbage", "retime-dt-huge", "rlog-not-mcap", "relabel-damaged-header", "relabel-lerobot-fps",
+                "convert-nan-obs", "report-points-not-list", "sim-policy-not-checkpoint", "sim-limits-bad",
+                "ft-from-wrong-type", "run-out-escapes", "retime-markup-path"]
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c.id in REAL_PROCESS], ids=lambda c: c.id)
+def test_bad_input_in_a_real_process(case, tmp_path):
+    import subprocess
+    import sys
+
+    world = tmp_path / "w"
+    world.mkdir()
+    if case.setup is not None:
+        case.setup(world)
+    before = snapshot(tmp_path)
+    argv = [a.replace("{d}", str(world)) for a in case.argv]
+    env = {k: v for k, v in os.environ.items() if k != "RACE_DEBUG"}
+    r = subprocess.run([sys.executable, "-c", "from racecli.cli import main; main()", *argv], cwd=world, capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert case.needle.lower() in lines[0].lower()
+    assert r.stdout == ""
+    assert snapshot(tmp_path) == before
+
+
+def test_race_debug_shows_the_traceback(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "from racecli.cli import main; main()", "retime", str(tmp_path / "nope.json"),
+                        "--robot", "panda"], capture_output=True, text=True, env={**os.environ, "RACE_DEBUG": "1"}, timeout=120)
+    assert r.returncode != 0 and "Traceback" in r.stderr and "chunk file not found" in r.stderr

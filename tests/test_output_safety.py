@@ -192,3 +192,35 @@ def test_a_planted_pickle_is_refused_and_runs_nothing(tmp_path):
     assert len(line) == 1 and "training_state.pt" in line[0] and "pickled" in line[0], r.stderr
     assert not marker.exists()
     assert snapshot(tmp_path) == before
+
+
+def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
+    """The file system refusing a write (ENOSPC here) is the user's environment: one line, exit 2,
+    no partial output and no temporary left."""
+    import errno
+
+    import racecli.io.atomic as atomic
+
+    def full(tmp, path, overwrite):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(atomic, "commit_file", full)
+    shutil.copy(SAMPLE / "lift_ph.hdf5", tmp_path / "lift.hdf5")
+    before = snapshot(tmp_path)
+    r = runner.invoke(app, ["relabel", str(tmp_path / "lift.hdf5"), str(tmp_path / "o.hdf5")])
+    assert r.exit_code == 2, r.output
+    line = r.stderr.strip().splitlines()
+    assert len(line) == 1 and "No space left" in line[0] and "o.hdf5" in line[0], r.stderr
+    assert snapshot(tmp_path) == before
+
+
+def test_pipeline_eval_log_stage_without_demo_duration(tmp_path, monkeypatch):
+    """The stage's default (0: no SOD) is the CLI's (no --demo-duration): it runs."""
+    shutil.copy(SAMPLE / "run_panda.mcap", tmp_path / "run.mcap")
+    (tmp_path / "p.toml").write_text('[pipeline]\nout_dir = "out"\n[[stage]]\nname = "el"\ntype = "eval_log"\n'
+                                     'in = { log = "run.mcap" }\nout = "el.json"\n')
+    monkeypatch.chdir(tmp_path)
+    r = runner.invoke(app, ["run", "p.toml"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "out" / "el.json").read_text())
+    assert doc["metrics"]["sod"] is None and doc["metrics"]["joint_error"] is not None

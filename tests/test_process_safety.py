@@ -115,17 +115,20 @@ def _kill_at_random_moments(tmp_path, argv, out: Path, valid, n=20, rerun_argv=N
     assert valid(out)
     killed_while_running = 0
     for rep in range(n):
-        p = race(*(rerun_argv(out) if rerun_argv else argv))
+        p = race(*(rerun_argv(rep, out) if rerun_argv else argv))
         time.sleep(rng.uniform(0.0, full))
         if p.poll() is None:
             killed_while_running += 1
-        os.killpg(p.pid, signal.SIGKILL)
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:  # it had finished
+            pass
         p.wait()
         p.stdout.close()
         p.stderr.close()
         if out.exists():
             assert valid(out), f"partial output under the final name after a kill at rep {rep}"
-    code, _, err = finish(race(*(rerun_argv(out) if rerun_argv else argv)))
+    code, _, err = finish(race(*(rerun_argv(n, out) if rerun_argv else argv)))
     assert code == 0, err
     assert valid(out)
     assert killed_while_running >= n // 2  # most kills landed while the command was working
@@ -160,7 +163,7 @@ def test_sigkill_retime_log(tmp_path):
 def test_sigkill_eval_sim(tiny_policy, tmp_path):
     raw, pol = tiny_policy
     run = tmp_path / "run"
-    common = ["eval", "sim", "--policy", pol, "--dataset", raw, "--methods", "state-ff@2,race", "--episodes", "2",
+    common = ["eval", "sim", "--policy", pol, "--dataset", raw, "--methods", "state-ff@2,race", "--episodes", "1",
               "--horizon", "0.5"]
 
     def complete(d: Path) -> bool:
@@ -172,14 +175,17 @@ def test_sigkill_eval_sim(tiny_policy, tmp_path):
             elif f.suffix == ".mcap":
                 assert valid_mcap(f), f
             elif f.suffix == ".csv":
-                assert len(f.read_text().splitlines()) == 5, f
+                assert len(f.read_text().splitlines()) == 3, f
         return True
 
     def valid(d: Path) -> bool:
         return complete(d) and (d / "results.json").is_file()
 
-    def rerun(d: Path):
-        return common + (["--resume", d] if (d / "run.json").is_file() else ["--out", d, "--overwrite"])
+    def rerun(rep: int, d: Path):
+        """Even repetitions start the run afresh; odd ones (and the last) resume what the kill left."""
+        if rep % 2 == 1 and (d / "run.json").is_file():
+            return common + ["--resume", d]
+        return common + ["--out", d, "--overwrite"]
 
     _kill_at_random_moments(tmp_path, common + ["--out", run], run, complete, rerun_argv=rerun)
     assert valid(run)

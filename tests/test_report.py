@@ -118,17 +118,20 @@ def test_report_bad_inputs(tmp_path, runs):
 
 
 def _chromium():
+    """The browser for the render check; tests install nothing (CI's .ci/run installs Debian's
+    chromium and sets RACE_REQUIRE_BROWSER=1, so the check cannot silently skip there)."""
+    import os
+
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
-    if exe is None and shutil.which("apt-get"):
-        subprocess.run(["apt-get", "install", "-y", "-q", "chromium"], capture_output=True, timeout=600)
-        exe = shutil.which("chromium")
+    if exe is None and os.environ.get("RACE_REQUIRE_BROWSER") == "1":
+        pytest.fail("RACE_REQUIRE_BROWSER=1 but chromium is not on PATH (.ci/run installs it: apt-get install chromium)")
     return exe
 
 
 def test_report_renders_in_headless_chromium(runs, tmp_path):
     exe = _chromium()
     if exe is None:
-        pytest.skip("chromium is not installed and could not be installed (apt-get install chromium)")
+        pytest.skip("chromium is not installed (apt-get install chromium); CI installs it and requires this check")
     out = tmp_path / "report.html"
     assert runner.invoke(app, ["report", str(runs[0]), str(runs[1]), "--out", str(out)]).exit_code == 0
     shot = tmp_path / "shot.png"

@@ -25,8 +25,9 @@ def configure_process() -> None:
 
     * ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` unless set (latency-critical numeric paths on shared cores),
     * ``HF_HUB_OFFLINE=1`` unless set (race never loads from the Hugging Face hub at run time),
-    * library loggers above (toppra, datasets, ...) at ERROR and Python warnings off, so that a
-      failure is one line (``RACE_DEBUG=1`` keeps them),
+    * library loggers above (toppra, datasets, ...) at ERROR, a NullHandler on the root logger
+      (records no library handler takes are dropped, not printed) and Python warnings off, so
+      that a failure is one line (``RACE_DEBUG=1`` keeps them),
     * a SIGINT handler that records every Ctrl-C (``racecli.interrupts``).
     """
     import logging
@@ -41,6 +42,8 @@ def configure_process() -> None:
     if not debug_enabled():
         for name in QUIET_LOGGERS:
             logging.getLogger(name).setLevel(logging.ERROR)
+        # records no library handler takes end here, not on stderr (logging's last resort)
+        logging.getLogger().addHandler(logging.NullHandler())
         warnings.simplefilter("ignore")
     interrupts.reset()
     interrupts.install_handler()

@@ -53,6 +53,16 @@ def handle_errors(fn):
                 raise
             print_error("error", str(exc))
             raise typer.Exit(exc.exit_code) from None
+        except OSError as exc:
+            # the file system said no (no space, no permission, read-only, a path that vanished):
+            # the user's environment, not a bug; nothing partial was published (atomic outputs)
+            if debug_enabled():
+                raise
+            if exc.errno is None:
+                _internal(exc)
+            where = f" ({exc.filename})" if exc.filename else ""
+            print_error("error", f"{exc.strerror or exc}{where}")
+            raise typer.Exit(2) from None
         except KeyboardInterrupt:
             if debug_enabled():
                 raise
@@ -61,11 +71,15 @@ def handle_errors(fn):
         except Exception as exc:
             if debug_enabled():
                 raise
-            first = str(exc).splitlines()[0] if str(exc) else ""
-            print_error("internal error", f"{type(exc).__name__}: {first} (set RACE_DEBUG=1 for the traceback)")
-            raise typer.Exit(1) from None
+            _internal(exc)
 
     return wrapper
+
+
+def _internal(exc: BaseException):
+    first = str(exc).splitlines()[0] if str(exc) else ""
+    print_error("internal error", f"{type(exc).__name__}: {first} (set RACE_DEBUG=1 for the traceback)")
+    raise typer.Exit(1) from None
 
 
 def print_json(obj: Any) -> None:

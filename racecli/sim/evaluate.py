@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -138,17 +137,23 @@ def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: b
         return
     if ((out_dir / "results.json").exists() or (out_dir / "episodes").exists()) and not overwrite:
         raise OutputExistsError(out_dir / "results.json")
-    if (out_dir / "episodes").exists():
-        import shutil
+    import shutil
 
-        shutil.rmtree(out_dir / "episodes")
-    (out_dir / "episodes").mkdir(parents=True, exist_ok=True)
-    if run_config.get("logs"):
-        (out_dir / "logs").mkdir(parents=True, exist_ok=True)
+    # --overwrite replaces race's own files of the previous run (nothing else in the folder)
+    for stale in ("results.json", "episodes.csv"):
+        (out_dir / stale).unlink(missing_ok=True)
+    for stale in ("episodes", "logs"):
+        if (out_dir / stale).is_dir():
+            shutil.rmtree(out_dir / stale)
     from racecli import SCHEMA_VERSION, __version__
 
+    # run.json first: a folder with episodes always says how they were made (a killed run resumes)
+    out_dir.mkdir(exist_ok=True)
     write_text_atomic(run_file, json.dumps({"schema_version": SCHEMA_VERSION, "kind": "race.eval.run", "race_version": __version__,
                                             "config": run_config}, indent=1), overwrite=True)
+    (out_dir / "episodes").mkdir(exist_ok=True)
+    if run_config.get("logs"):
+        (out_dir / "logs").mkdir(exist_ok=True)
 
 
 def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None, command_policy=None, delay: float = 0.0,
@@ -291,15 +296,16 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
         "demo_duration": demo_duration, "points": points, "inputs": inputs, "config": config,
         "retries": {"worker_failures": stats.worker_failures, "retried_episodes": stats.retried_jobs},
     }
-    write_text_atomic(out_dir / "results.json", json.dumps(doc, indent=1, default=float), overwrite=True)
-    tmp = out_dir / ".episodes.csv.tmp"
-    with open(tmp, "w", newline="") as fh:
+    from racecli.io.atomic import atomic_path
+
+    with atomic_path(out_dir / "episodes.csv", overwrite=True) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["method", "episode", "seed", "success", "duration", "joint_error", "plans", "fallbacks", "inference_calls"])
         for r in ordered:
             je = r["joint_error_sum"] / r["joint_error_n"] if r["joint_error_n"] else ""
             w.writerow([r["method"], r["episode"], r["seed"], int(r["success"]), f"{r['duration']:.3f}", je, r["plans"], r["fallbacks"], r["inference_calls"]])
-    os.replace(tmp, out_dir / "episodes.csv")
+    # results.json last: its presence means the run is complete
+    write_text_atomic(out_dir / "results.json", json.dumps(doc, indent=1, default=float), overwrite=True)
     doc["seconds"] = time.perf_counter() - t0
     doc["run"] = {**stats.as_dict(), "resumed_episodes": resumed}
     return doc
