@@ -277,6 +277,10 @@ case("rlog-many-out-file", "retime-log {d}/run.mcap {d}/b.mcap --robot panda --o
 case("rlog-many-missing", "retime-log {d}/run.mcap {d}/nope.mcap --robot panda", mcap, needle="nope.mcap")
 case("rlog-many-out-is-input-folder", "retime-log {d}/run.mcap {d}/b.mcap --robot panda --out {d} --overwrite",
      both(mcap, lambda d: mcap(d, "b.mcap")), needle="input")
+case("rlog-many-out-contains-input", "retime-log {d}/x/run.mcap {d}/x/b.mcap --robot panda --out {d}",
+     both(mkdir("x"), lambda d: mcap(d, "x/run.mcap"), lambda d: mcap(d, "x/b.mcap")), needle="input")
+case("rlog-many-out-no-parent", "retime-log {d}/run.mcap {d}/b.mcap --robot panda --out {d}/no/o",
+     both(mcap, lambda d: mcap(d, "b.mcap")), needle="does not exist")
 case("rlog-discarded-negative", "retime-log {d}/bad.mcap --robot panda", lambda d: log_with(d, discarded=-3), needle="discarded")
 case("rlog-discarded-too-many", "retime-log {d}/bad.mcap --robot panda", lambda d: log_with(d, discarded=99), needle="discarded")
 case("rlog-chunk-dt-zero", "retime-log {d}/bad.mcap --robot panda", lambda d: log_with(d, dt=0.0), needle="dt")

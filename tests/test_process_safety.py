@@ -224,7 +224,7 @@ def test_concurrent_relabel(tmp_path):
 def test_concurrent_convert(tmp_path):
     shutil.copy(SAMPLE / "lift_ph.hdf5", tmp_path / "lift.hdf5")
     _concurrent(tmp_path, ["convert", tmp_path / "lift.hdf5", tmp_path / "o", "--to", "lerobot", "--overwrite"], tmp_path / "o",
-                valid_lerobot, reps=8)
+                valid_lerobot)
 
 
 def test_concurrent_retime_log(tmp_path):

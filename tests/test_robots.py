@@ -112,3 +112,26 @@ def test_robosuite_panda_dynamics_match_the_simulator(robots):
         M = np.triu(M) + np.triu(M, 1).T
         np.testing.assert_allclose(M, full[np.ix_(vi, vi)], atol=2e-3)  # the fingers' opening is ignored
         np.testing.assert_allclose(r.inverse_dynamics(q, qd, np.zeros(7)), d.qfrc_bias[vi], atol=5e-3)
+
+
+def test_robosuite_profile_never_falls_back_to_another_model(monkeypatch):
+    """robosuite_panda plans with robosuite's own model or not at all: without robosuite it names
+    the extra to install; a model that cannot be built is an error naming why."""
+    import importlib.util
+    import xml.etree.ElementTree as ET
+
+    from racecli.errors import DependencyError, RobotModelError
+    from racecli.robots import Robot
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "robosuite" else real(name, *a))
+    with pytest.raises(DependencyError, match=r"race-toolkit\[sim\]"):
+        Robot.load("robosuite_panda")
+    monkeypatch.setattr(importlib.util, "find_spec", real)
+
+    def damaged(*a, **k):
+        raise ET.ParseError("not well-formed (invalid token): line 1, column 0")
+
+    monkeypatch.setattr(ET, "parse", damaged)
+    with pytest.raises(RobotModelError, match="robosuite_panda.*ParseError"):
+        Robot.load("robosuite_panda")

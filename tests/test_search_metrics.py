@@ -55,14 +55,7 @@ def test_controllability_and_duration_objectives(robots):
     rng = np.random.default_rng(4)
     w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
     cands = np.stack([w, q0 + 2.5 * (w - q0), q0 + 0.5 * (w - q0)])
-    # the toppra reference retimes every candidate through retime_chunk
-    rc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", backend="toppra")
-    sizes = [r.k0_size if r.ok else -np.inf for r in rc.results]
-    assert rc.index == int(np.argmax(sizes))
-    rd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", backend="toppra")
-    durs = [r.duration if r.ok else np.inf for r in rd.results]
-    assert rd.index == int(np.argmin(durs))
-    # the fast backend scores all candidates in one compiled call: the same TOPP-RA quantities
+    # both solvers score the same TOPP-RA quantities (the fast one in one compiled call)
     G = 49
     noisy = [w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(4)]
     cands = np.concatenate([cands, np.stack(noisy)])
@@ -79,13 +72,33 @@ def test_controllability_and_duration_objectives(robots):
             ref_dur.append(-np.inf)
     fc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", gridpoints=G)
     fd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", gridpoints=G)
-    assert fc.results == () and fd.results == ()
-    np.testing.assert_allclose(fc.scores, ref_k0, rtol=1e-6)
+    for backend in ("fast", "toppra"):
+        fc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", gridpoints=G, backend=backend)
+        fd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", gridpoints=G, backend=backend)
+        np.testing.assert_allclose(fc.scores, ref_k0, rtol=1e-6)
+        np.testing.assert_allclose(fd.scores, ref_dur, rtol=1e-6)
     np.testing.assert_allclose(fd.scores, ref_dur, rtol=1e-6)
     assert fc.index == int(np.argmax(ref_k0)) and fd.index == int(np.argmax(ref_dur))
     assert np.isfinite(fd.scores).sum() >= 2  # the test separates feasible candidates by duration
     with pytest.raises(UnknownNameError, match="smoothness"):
         best_of_n(robot, cands, q0, qd0, dt, objective="fastest")
+
+
+@pytest.mark.parametrize("objective", ["controllability", "duration"])
+def test_best_of_n_choice_does_not_depend_on_the_solver(robots, objective):
+    """200 random candidate sets (raw-sample-like: random-walk accelerations, some misaligned
+    starts): the same index with the fast and the toppra solver."""
+    robot = robots("panda")
+    rng = np.random.default_rng(11)
+    differ = []
+    for k in range(200):
+        w, q0, qd0, dt = smooth_chunk(rng, "panda", L=8, misalign=0.2 if k % 3 == 0 else 0.0)
+        cands = np.stack([w + 0.02 * rng.normal(size=w.shape).cumsum(axis=0) for _ in range(4)])
+        a = best_of_n(robot, cands, q0, qd0, dt, objective=objective)
+        b = best_of_n(robot, cands, q0, qd0, dt, objective=objective, backend="toppra")
+        if a.index != b.index:
+            differ.append((k, a.scores, b.scores))
+    assert not differ, differ[:2]
     with pytest.raises(ShapeError):
         best_of_n(robot, cands[:, :, :3], q0, qd0, dt)
     with pytest.raises(InputError, match="end_index"):

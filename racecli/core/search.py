@@ -17,7 +17,6 @@ class SearchResult:
     index: int
     scores: np.ndarray  # higher is better for every objective
     objective: str
-    results: tuple = ()  # RetimeResults when the objective retimed the candidates
 
 
 def smoothness_score(waypoints, q0, qd0, dt: float, end_index: int | None = None, nq: int | None = None) -> float:
@@ -88,11 +87,11 @@ def best_of_n(
       not controllable ranked last;
     - ``duration``: shortest time-optimal duration, infeasible candidates ranked last.
 
-    With the fast backend the two retiming objectives solve all N candidates in one compiled call
-    (the TOPP-RA profile on the default grid; the chosen candidate is then retimed and certified by
-    the caller as usual) and ``results`` is empty; with ``backend="toppra"`` every candidate goes
-    through ``retime_chunk`` and ``results`` holds the plans. When no candidate is feasible, the
-    smoothest one is chosen.
+    The two retiming objectives score every candidate's TOPP-RA profile on the default grid (K0
+    and the profile's duration; the chosen candidate is then retimed and certified by the caller as
+    usual), the same quantities whatever the solver, so the solver never changes the choice: the
+    fast backend solves all N in one compiled call, ``backend="toppra"`` one toppra problem each.
+    When no candidate is feasible, the smoothest one is chosen.
 
     ``start_speed``: the path speed at the start (``retime_chunk``'s); the candidates' paths then
     start with tangent qd0 / start_speed, and smoothness is scored on those paths."""
@@ -107,24 +106,36 @@ def best_of_n(
     if objective == "smoothness":
         scores = smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)
         return SearchResult(int(np.argmax(scores)), scores, objective)
-    from racecli.core.retime import _fast_chain, retime_chunk
+    from racecli.core.retime import _fast_chain
 
     chain = _fast_chain(robot, backend)
-    results: tuple = ()
     if chain is not None:
         scores = _batched_scores(robot, chain, c, q0, tangent, dt, objective, gridpoints, x0)
     else:
-        results = tuple(retime_chunk(robot, w, q0, qd0, dt, gridpoints, backend=backend, start_speed=start_speed)
-                        for w in c)
-        if objective == "controllability":
-            scores = np.array([r.k0_size if r.ok else -np.inf for r in results])
-        else:
-            scores = np.array([-r.duration if r.ok else -np.inf for r in results])
+        scores = _profile_scores(robot, c, q0, tangent, dt, objective, gridpoints, x0)
     if np.all(scores == -np.inf):
         index = int(np.argmax(smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)))
     else:
         index = int(np.argmax(scores))
-    return SearchResult(index, scores, objective, results)
+    return SearchResult(index, scores, objective)
+
+
+def _profile_scores(robot, c, q0, tangent, dt, objective, gridpoints, x0: float) -> np.ndarray:
+    """The batched scores' quantities from toppra, one candidate at a time (the reference)."""
+    from racecli.core.retime import ProfileError, default_gridpoints, time_optimal_profile
+
+    _stacked(c, q0, tangent, dt, robot.nq)  # the same input checks
+    L = c.shape[1]
+    G = default_gridpoints(L) if gridpoints is None else int(gridpoints)
+    grid = np.linspace(0.0, L * float(dt), G)
+    scores = np.full(c.shape[0], -np.inf)
+    for k, w in enumerate(c):
+        try:
+            K, timing = time_optimal_profile(robot, chunk_path(w, q0, tangent, dt, nq=robot.nq), grid, x0, backend="toppra")
+        except ProfileError:
+            continue
+        scores[k] = K[0, 1] - K[0, 0] if objective == "controllability" else -timing.duration
+    return scores
 
 
 def _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints, x0: float):

@@ -51,7 +51,17 @@ def retime_logs(logs: list[Path], robot_spec: tuple, out_dir: Path | None, setti
         if not Path(log).is_file():
             raise InputError(f"log not found: {log}")
     if out_dir is not None:  # only once the inputs are there: nothing is left behind otherwise
-        out_dir.mkdir(parents=True, exist_ok=True)
+        from racecli.io.atomic import check_not_input
+
+        check_not_input(out_dir, logs, what="--out folder")
+        if not out_dir.parent.is_dir():
+            raise InputError(f"output folder {out_dir.parent} does not exist")
+        for out in outs:
+            if out.exists() and not overwrite:
+                from racecli.errors import OutputExistsError
+
+                raise OutputExistsError(out)
+        out_dir.mkdir(exist_ok=True)
         for out in outs:
             check_output(out, overwrite, tuple(logs))
     jobs = [(k, (str(log), tuple(robot_spec), str(out) if out else None, list(settings), best_of, recover, overwrite,

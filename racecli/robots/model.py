@@ -226,17 +226,20 @@ def _limits_from_model(model, acceleration, velocity_override, effort_override) 
 
 
 def _robosuite_model(robot: str, profile: Profile):
-    """robosuite's own MJCF through pinocchio if it loads, else example-robot-data's URDF."""
+    """robosuite's own MJCF through pinocchio, with its actuators' torque limits, its armature and
+    the gripper's inertia. No fallback: a model that cannot be built is an error saying why (a
+    different model would plan with other limits and inertias than the simulator's)."""
+    import importlib.util
     import xml.etree.ElementTree as ET
 
-    pin = _pin()
-    try:
-        import importlib.util
+    from racecli.errors import DependencyError
 
-        spec = importlib.util.find_spec("robosuite")
-        if spec is None or spec.origin is None:
-            raise FileNotFoundError("robosuite is not installed")
-        xml = Path(spec.origin).parent / "models" / "assets" / "robots" / robot / "robot.xml"
+    pin = _pin()
+    spec = importlib.util.find_spec("robosuite")
+    if spec is None or spec.origin is None:
+        raise DependencyError("robosuite", "sim")
+    xml = Path(spec.origin).parent / "models" / "assets" / "robots" / robot / "robot.xml"
+    try:
         root = ET.parse(xml).getroot()
         ctrl = {}
         for m in root.iter("motor"):
@@ -249,13 +252,11 @@ def _robosuite_model(robot: str, profile: Profile):
         if profile.gripper:
             gripper_xml = Path(spec.origin).parent / "models" / "assets" / "grippers" / f"{profile.gripper}.xml"
             _attach_gripper(model, gripper_xml, profile.gripper_mount)
-        return model, str(xml), effort
-    except (FileNotFoundError, ET.ParseError, KeyError, ValueError, RuntimeError, RobotModelError):
-        # Fallback: the Panda URDF (with its hand) with robosuite's actuator torque limits and armature.
-        urdf = _erd_urdf(PROFILES["panda"].source.partition(":")[2])
-        model = _reduced_model_from_urdf(urdf, PROFILES["panda"].arm_joints)
-        _set_robosuite_armature(model, None, PROFILES["panda"].arm_joints)
-        return model, str(urdf), (80.0, 80.0, 80.0, 80.0, 80.0, 12.0, 12.0)
+    except (OSError, ET.ParseError, KeyError, ValueError, RuntimeError, AttributeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RobotModelError(f"profile {profile.name!r}: cannot build the model from robosuite's {xml} "
+                              f"({type(exc).__name__}: {first})") from None
+    return model, str(xml), effort
 
 
 def _set_robosuite_armature(model, root, joints) -> None:
