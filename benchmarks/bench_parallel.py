@@ -25,6 +25,7 @@ def main():
     ap.add_argument("--horizon", type=float, default=10.0)
     ap.add_argument("--no-ray", action="store_true")
     a = ap.parse_args()
+    from racecli.sim.config import EvalConfig
     from racecli.sim.evaluate import evaluate
 
     with tempfile.TemporaryDirectory() as d:
@@ -37,8 +38,9 @@ def main():
         base = None
         for backend, workers in rows:
             t = time.perf_counter()
-            doc = evaluate("Lift", a.methods.split(","), a.episodes, d / f"{backend}{workers}", policy, None, 0.0, 0, workers,
-                           8, a.horizon, a.dataset, logs=False, backend=backend)
+            cfg = EvalConfig(policy=policy, dataset=a.dataset, task="Lift", methods=tuple(a.methods.split(",")),
+                             episodes=a.episodes, workers=workers, horizon=a.horizon, logs=False, backend=backend)
+            doc = evaluate(cfg, d / f"{backend}{workers}")
             wall = time.perf_counter() - t
             if ref is None:
                 ref = doc["points"]

@@ -31,25 +31,24 @@ def main():
     from racecli.learn.policy_adapter import PolicySampler
     from racecli.robots import Robot
     from racecli.sim.robosuite_env import env_kwargs
-    from racecli.sim.rollout import run_episode
+    from racecli.sim.config import EvalConfig
+    from racecli.sim.rollout import SimWorld, run_episode
 
     with tempfile.TemporaryDirectory() as d:
         policy = policy_or_tiny(a.policy, a.dataset, d)
-        sampler = PolicySampler(policy)
-        robot = Robot.load("robosuite_panda")
-        kw = env_kwargs("Lift")
-        cache: dict = {}
+        world = SimWorld("Lift", env_kwargs("Lift"), Robot.load("robosuite_panda"), PolicySampler(policy))
         # warm-up (not timed): the first chunk validates the compiled RNEA against pinocchio and loads
         # the compiled functions from numba's cache (~1 s once per process)
-        run_episode("Lift", kw, "race", sampler, robot, 0, 999, env_cache=cache, horizon_s=1.0)
+        run_episode(world, "race", 0, 999, EvalConfig(policy=policy, horizon=1.0))
         print(f"Lift, {a.episodes} episodes per method, delay {a.delay:g} s for the async method, smoothing {a.smoothing:g}, "
               f"look-ahead {a.lookahead}; seconds of wall time")
         print(f"{'method':>11} | {'steps':>6} {'sim s':>7} {'planning s':>10} {'inference s':>11} | {'planning/sim':>12} {'per step us':>11}")
         for m in a.methods.split(","):
             tm: dict = {}
+            cfg = EvalConfig(policy=policy, methods=(m,), delay=a.delay if m.endswith("async") else 0.0,
+                             smoothing=a.smoothing, lookahead=a.lookahead)
             for e in range(a.episodes):
-                run_episode("Lift", kw, m, sampler, robot, e, 1000 + e, a.delay if m.endswith("async") else 0.0,
-                            env_cache=cache, timers=tm, smoothing=a.smoothing, lookahead=a.lookahead)
+                run_episode(world, m, e, 1000 + e, cfg, timers=tm)
             steps = tm["steps"]
             print(f"{m:>11} | {steps:>6} {tm['simulation']:>7.2f} {tm['planning']:>10.2f} {tm['inference']:>11.2f} | "
                   f"{tm['planning'] / tm['simulation']:>11.1%} {1e6 * tm['planning'] / max(steps, 1):>11.0f}")

@@ -186,44 +186,13 @@ def eval_log_cmd(
     console.print(table)
 
 
-@eval_app.command("sim")
-@handle_errors
-def eval_sim_cmd(
-    policy: Path = typer.Option(None, "--policy", help="State-target policy (race finetune --target state)."),
-    command_policy: Path = typer.Option(None, "--command-policy", help="Command-target policy, for action-ff methods."),
-    task: str = typer.Option("Lift", "--task"),
-    methods: str = typer.Option("state-ff@1,state-ff@2,race", "--methods",
-                                help="Comma-separated: action-ff@k, state-ff@k, action-ff-async@k, action-ff-inpaint@k, race, race-async."),
-    episodes: int = typer.Option(50, "--episodes"),
-    delay: float = typer.Option(0.0, "--delay", help="Inference delay in simulation seconds."),
-    delay_steps: int = typer.Option(None, "--delay-steps", help="Inference delay in policy steps (App. E.6)."),
-    seed: int = typer.Option(0, "--seed"),
-    workers: int = typer.Option(1, "--workers"),
-    n_candidates: int = typer.Option(8, "--n-candidates", help="Best-of-N samples for race-async."),
-    no_tts: bool = typer.Option(False, "--no-tts", help="Ablation: no test-time search."),
-    no_topp: bool = typer.Option(False, "--no-topp", help="Ablation: no retiming (nominal rate)."),
-    dataset: Path = typer.Option(None, "--dataset", help="Demonstrations (HDF5) for SOD; default: the policy's training data."),
-    horizon: float = typer.Option(10.0, "--horizon", help="Episode time limit (s)."),
-    margin: float = typer.Option(None, "--margin", help="Safety margin of the planner's limits (default 0.9)."),
-    limits: Path = typer.Option(None, "--limits", help="Limits TOML overriding the robosuite_panda profile's."),
-    tts_objective: str = typer.Option("smoothness", "--tts-objective",
-                                      help="Best-of-N ranking: smoothness (eq. 2)|controllability (K0 size)|duration (retimed)."),
-    lookahead: int = typer.Option(0, "--lookahead", help="race: also retime the next M predicted states of the policy's "
-                                  "horizon and hand over at the chunk's last waypoint (0: the paper's per-chunk plan)."),
-    smoothing: float = typer.Option(0.0, "--smoothing", help="race: denoise each sampled chunk with this strength "
-                                    "before ranking and retiming (0: off, the paper; 1-3 typical)."),
-    out: Path = typer.Option(None, "--out", help="RUN_DIR: results.json, episodes.csv, episodes/*.json, logs/*.mcap."),
-    resume: Path = typer.Option(None, "--resume", help="RUN_DIR of an interrupted run: run only its missing episodes."),
-    backend: str = typer.Option("local", "--backend", help="local (process pool) | ray."),
-    address: str = typer.Option(None, "--address", help="Ray cluster: auto or HOST:PORT (default: start a local Ray)."),
-    no_logs: bool = typer.Option(False, "--no-logs"),
-    overwrite: bool = typer.Option(False, "--overwrite"),
-    json_out: bool = typer.Option(False, "--json"),
-):
+def _eval_sim(*, delay_steps=None, out=None, resume=None, overwrite=False, json_out=False, **settings):
     """Simulated rollouts in robosuite: RACE against the paper's baselines, same initial states for all."""
     from rich.live import Live
 
+    from racecli.config import from_cli
     from racecli.errors import InputError
+    from racecli.sim.config import EvalConfig
     from racecli.sim.evaluate import evaluate
 
     if resume is not None:
@@ -232,13 +201,14 @@ def eval_sim_cmd(
         out = resume
     if out is None:
         raise InputError("--out RUN_DIR is required (or --resume RUN_DIR)")
-    if address is not None and backend != "ray":
-        raise InputError("--address is for --backend ray")
-
     if delay_steps is not None and delay_steps < 0:
         raise InputError(f"--delay-steps must be >= 0 policy steps; found {delay_steps}")
-    d = delay if delay_steps is None else delay_steps * 0.05
-    method_list = [m.strip() for m in methods.split(",") if m.strip()]
+    if delay_steps is not None:
+        from racecli.sim.rollout import POLICY_DT
+
+        settings["delay"] = delay_steps * POLICY_DT
+    cfg = from_cli(EvalConfig, settings)
+    d, task, episodes = cfg.delay, cfg.task, cfg.episodes
     live_rows: dict = {}
 
     def render():
@@ -255,10 +225,7 @@ def eval_sim_cmd(
             live_rows[r["method"]] = (n + 1, s + int(r["success"]), dur + (r["duration"] if r["success"] else 0.0))
             live.update(render())
 
-        doc = evaluate(task, method_list, episodes, out, policy, command_policy, d, seed, workers, n_candidates, horizon,
-                       dataset, not no_tts, not no_topp, logs=not no_logs, overwrite=overwrite, progress=tick,
-                       tts_objective=tts_objective, backend=backend, address=address, resume=resume is not None,
-                       margin=margin, limits=limits, lookahead=lookahead, smoothing=smoothing)
+        doc = evaluate(cfg, out, resume=resume is not None, overwrite=overwrite, progress=tick)
     if json_out:
         print_json(doc)
         return
@@ -279,3 +246,26 @@ def eval_sim_cmd(
         extra.append(f"{run['retried_jobs']} episodes retried after {run['worker_failures']} lost workers")
     console.print(f"results: {out}/results.json ({run['backend']}, {run['workers']} workers"
                   + "".join(f"; {x}" for x in extra) + ")", highlight=False)
+
+
+def _eval_sim_command():
+    import inspect
+
+    from racecli.config import cli_parameters, with_signature
+    from racecli.sim.config import EvalConfig
+
+    kw = inspect.Parameter.KEYWORD_ONLY
+    extras = [
+        inspect.Parameter("delay_steps", kw, annotation=int | None, default=typer.Option(
+            None, "--delay-steps", help="Inference delay in policy steps (App. E.6); sets --delay.")),
+        inspect.Parameter("out", kw, annotation=Path | None, default=typer.Option(
+            None, "--out", help="RUN_DIR: results.json, episodes.csv, episodes/*.json, logs/*.mcap.")),
+        inspect.Parameter("resume", kw, annotation=Path | None, default=typer.Option(
+            None, "--resume", help="RUN_DIR of an interrupted run: run only its missing episodes.")),
+        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite")),
+        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json")),
+    ]
+    return with_signature(handle_errors(_eval_sim), cli_parameters(EvalConfig) + extras)
+
+
+eval_app.command("sim")(_eval_sim_command())

@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from racecli.errors import FileFormatError, InputError, RaceError, UnknownNameError
-from racecli.pipeline.stages import STAGE_TYPES
+from racecli.config import check_value_type, stage_types
+from racecli.pipeline.stages import STAGE_TYPES, config_of
 
 STAMP_DIR = ".race-stages"
 STAGE_KEYS = {"name", "type", "out", "in"}
@@ -164,14 +165,21 @@ def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
         unknown = [k for k in opts if k not in spec.options]
         if unknown:
             raise FileFormatError(f"{where}: unknown keys {unknown}; valid keys: {', '.join(sorted(STAGE_KEYS | set(spec.options)))}")
-        opts = {k: _check_option(where, k, v, spec.options[k]) for k, v in opts.items()}
-        options = {**spec.options, **opts}
-        if spec.check is not None:
-            try:
-                spec.check(options)
-            except RaceError as exc:
-                raise FileFormatError(f"{where}: {exc}") from None
         inputs = {key: _resolve(v, produced, root, f"{where}: input {key!r}", key in spec.many) for key, v in ins.items()}
+        try:
+            if spec.config is not None:
+                types = stage_types(spec.config)
+                opts = {k: check_value_type(where, k, v, types[k]) for k, v in opts.items()}
+                options = {**spec.options, **opts}
+                config_of(spec, inputs, options)  # every value checked by the command's own config
+            else:
+                opts = {k: _check_option(where, k, v, spec.options[k]) for k, v in opts.items()}
+                options = {**spec.options, **opts}
+                if spec.check is not None:
+                    spec.check(options)
+        except RaceError as exc:
+            msg = str(exc)
+            raise FileFormatError(msg if msg.startswith(str(path)) else f"{where}: {msg}") from None
         for key, v in ins.items():
             for raw, p in zip(v if isinstance(v, list) else [v], _paths(inputs[key])):
                 if isinstance(raw, str) and not raw.startswith("@"):

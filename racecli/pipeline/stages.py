@@ -6,6 +6,9 @@ import json
 from dataclasses import dataclass
 from typing import Callable
 
+from racecli.config import stage_defaults
+from racecli.sim.config import EvalConfig
+
 
 @dataclass(frozen=True)
 class StageType:
@@ -16,6 +19,7 @@ class StageType:
     optional: tuple[str, ...] = ()  # optional input keys
     many: tuple[str, ...] = ()  # input keys that take a list of paths
     check: Callable | None = None  # check(options): raise a RaceError for bad values, before anything runs
+    config: type | None = None  # the command's config class: the stage table is exactly its options
 
 
 def _choice(kind, value, choices):
@@ -66,19 +70,6 @@ def _check_finetune(o):
 
     preset(o["policy"], o["preset"])
     _choice("target", o["target"], TARGETS)
-
-
-def _check_eval_sim(o):
-    from racecli.core.search import OBJECTIVES
-    from racecli.parallel import BACKENDS
-    from racecli.runtime.executors import parse_method
-    from racecli.sim.robosuite_env import check_task
-
-    check_task(o["task"])
-    for m in o["methods"]:
-        parse_method(m)
-    _choice("objective", o["tts_objective"], OBJECTIVES)
-    _choice("backend", o["backend"], BACKENDS)
 
 
 def _check_demos(o):
@@ -160,14 +151,16 @@ def _finetune(inp, out, o):
     return rep.as_dict()
 
 
+def config_of(stage_type: "StageType", inputs: dict, options: dict):
+    """The command config a stage runs with: its table's options and its named inputs."""
+    names = {f for f in stage_type.inputs + stage_type.optional if f in inputs}
+    return stage_type.config(**options, **{k: inputs[k] for k in names})
+
+
 def _eval_sim(inp, out, o):
     from racecli.sim.evaluate import evaluate
 
-    doc = evaluate(o["task"], list(o["methods"]), int(o["episodes"]), out, inp.get("policy"), inp.get("command_policy"),
-                   float(o["delay"]), int(o["seed"]), int(o["workers"]), int(o["n_candidates"]), float(o["horizon"]),
-                   inp.get("dataset"), use_tts=bool(o["tts"]), use_topp=bool(o["topp"]), overwrite=True, logs=bool(o["logs"]),
-                   tts_objective=str(o["tts_objective"]), backend=str(o["backend"]), address=str(o["address"]) or None,
-                   lookahead=int(o["lookahead"]), smoothing=float(o["smoothing"]))
+    doc = evaluate(config_of(STAGE_TYPES["eval_sim"], inp, o), out, overwrite=True)
     return {p["method"] + "@" + str(p["rate"]): p["sr"] for p in doc["points"]}
 
 
@@ -185,11 +178,6 @@ STAGE_TYPES: dict[str, StageType] = {
     "finetune": StageType("finetune", ("dataset",), {"policy": "diffusion", "target": "state", "steps": 1000,
                                                      "batch_size": 32, "preset": "cpu-small", "seed": 0}, _finetune,
                           optional=("from",), check=_check_finetune),
-    "eval_sim": StageType("eval_sim", ("dataset",), {"task": "Lift", "methods": ["state-ff@1", "race"], "episodes": 50,
-                                                     "delay": 0.0, "seed": 0, "workers": 1, "n_candidates": 8,
-                                                     "horizon": 10.0, "logs": True, "tts": True, "topp": True,
-                                                     "tts_objective": "smoothness", "backend": "local", "address": "",
-                                                     "lookahead": 0, "smoothing": 0.0},
-                          _eval_sim,
-                          optional=("policy", "command_policy"), check=_check_eval_sim),
+    "eval_sim": StageType("eval_sim", ("dataset",), stage_defaults(EvalConfig), _eval_sim,
+                          optional=("policy", "command_policy"), config=EvalConfig),
 }

@@ -6,12 +6,13 @@ from __future__ import annotations
 import csv
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from racecli.errors import FileFormatError, InputError
+from racecli.sim.config import EvalConfig
 
 
 def demo_duration_of(dataset: str | Path, fps: float = 20.0) -> float:
@@ -27,40 +28,47 @@ def demo_duration_of(dataset: str | Path, fps: float = 20.0) -> float:
     return float(np.mean(lens)) / fps
 
 
-_WORKER = {}
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to run: the run's config and which method, episode and initial state."""
+
+    cfg: EvalConfig
+    method: str
+    episode: int
+    seed: int
+    log: str | None  # MCAP log path, or None
 
 
-def _init_worker(task, policy, command_policy, robot_name, margin=None, limits=None):
+_WORKER: dict = {}
+
+
+def _init_worker(cfg: EvalConfig) -> None:
+    """Once per worker process: the environment settings, the policies and the planner's robot."""
     import torch
 
     torch.set_num_threads(1)
     from racecli.learn.policy_adapter import PolicySampler
-    from racecli.robots import Robot
+    from racecli.robots import DEFAULT_MARGIN, Robot
     from racecli.sim.robosuite_env import env_kwargs
+    from racecli.sim.rollout import SimWorld
 
-    _WORKER["kw"] = env_kwargs(task)
-    _WORKER["state"] = PolicySampler(policy) if policy else None
-    _WORKER["command"] = PolicySampler(command_policy) if command_policy else None
-    from racecli.robots import DEFAULT_MARGIN
-
-    _WORKER["robot"] = Robot.load(robot_name, margin=DEFAULT_MARGIN if margin is None else margin, limits_toml=limits)
-    _WORKER["envs"] = {}
-    _WORKER["task"] = task
+    _WORKER["world"] = SimWorld(
+        cfg.task, env_kwargs(cfg.task),
+        Robot.load(cfg.robot, margin=DEFAULT_MARGIN if cfg.margin is None else cfg.margin, limits_toml=cfg.limits),
+        PolicySampler(cfg.policy) if cfg.policy else None,
+        PolicySampler(cfg.command_policy) if cfg.command_policy else None)
 
 
-def _run_one(job):
+def _run_one(job: EpisodeJob) -> dict:
     """One episode in a worker (after _init_worker); returns the EpisodeResult as a dict."""
     from racecli.io.race_log import RaceLogWriter
     from racecli.sim.rollout import run_episode
 
-    spec, episode, seed, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log_path, lookahead, smoothing = job
-    sampler = _WORKER["command"] if spec.startswith("action-ff") else _WORKER["state"]
-    log = RaceLogWriter(log_path, _WORKER["robot"].name, _WORKER["robot"].joint_names, overwrite=True,
-                        handle_sigint=False) if log_path else None
+    world = _WORKER["world"]
+    log = RaceLogWriter(job.log, world.robot.name, world.robot.joint_names, overwrite=True,
+                        handle_sigint=False) if job.log else None
     try:
-        r = run_episode(_WORKER["task"], _WORKER["kw"], spec, sampler, _WORKER["robot"], episode, seed, delay,
-                        n_candidates, horizon_s, use_tts=use_tts, use_topp=use_topp, log=log, env_cache=_WORKER["envs"],
-                        tts_objective=tts_objective, lookahead=lookahead, smoothing=smoothing)
+        r = run_episode(world, job.method, job.episode, job.seed, job.cfg, log=log)
     finally:
         if log is not None:
             log.close()
@@ -156,83 +164,19 @@ def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: b
         (out_dir / "logs").mkdir(exist_ok=True)
 
 
-def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None, command_policy=None, delay: float = 0.0,
-             seed: int = 0, workers: int = 1, n_candidates: int = 8, horizon_s: float = 10.0, dataset=None,
-             use_tts: bool = True, use_topp: bool = True, robot_name: str = "robosuite_panda", logs: bool = True,
-             overwrite: bool = False, progress=None, tts_objective: str = "smoothness", backend: str = "local",
-             address: str | None = None, resume: bool = False, margin: float | None = None,
-             limits: str | None = None, lookahead: int = 0, smoothing: float = 0.0) -> dict:
-    """Run every (method, episode) and write results.json / episodes.csv into ``out_dir``.
-
-    Each finished episode is saved at once (episodes/*.json; its MCAP log under logs/), so an
-    interrupted run keeps them and ``resume=True`` runs only the missing ones. Results do not depend
-    on ``workers``, ``backend`` or resuming: episodes are seeded by index and merged in job order.
-    ``backend="ray"`` runs episodes as Ray tasks (``address``: "auto", HOST:PORT or None for a local
-    Ray); logs are then written by the workers, so RUN_DIR must be on a filesystem they share.
-    ``lookahead``: predicted states after each chunk that the race methods retime with it;
-    ``smoothing``: the race methods' chunk denoising strength (``core.smoothing``, 0 = off)."""
-    from racecli import SCHEMA_VERSION, __version__
-    from racecli.core.search import OBJECTIVES
-    from racecli.errors import InterruptedRunError, UnknownNameError
-    from racecli.io.atomic import write_text_atomic
-    from racecli.parallel import BACKENDS, run_jobs
-    from racecli.runtime.executors import parse_method
-
-    from racecli.sim.robosuite_env import check_task
-
-    import math
-
-    from racecli.io.atomic import check_not_input
-    from racecli.learn.finetune import check_checkpoint
-
-    # every option and input is checked before RUN_DIR is touched
-    out_dir = Path(out_dir)
-    check_task(task)
-    if not methods:
-        raise InputError("--methods names no method; e.g. --methods state-ff@1,race")
-    if len(set(methods)) != len(methods):
-        raise InputError(f"--methods lists a method twice: {', '.join(methods)}")
-    parsed = [parse_method(m) for m in methods]
-    if tts_objective not in OBJECTIVES:
-        raise UnknownNameError("objective", tts_objective, OBJECTIVES)
-    if backend not in BACKENDS:
-        raise UnknownNameError("backend", backend, BACKENDS)
-    if workers < 1:
-        raise InputError(f"--workers must be >= 1; found {workers}")
-    if any(n.startswith("action-ff") for n, _ in parsed) and not command_policy:
-        raise InputError("action-ff methods need --command-policy (a policy trained with --target command)")
-    if any(not n.startswith("action-ff") for n, _ in parsed) and not policy:
-        raise InputError("state-ff and race methods need --policy (a policy trained with --target state)")
-    if episodes < 1:
-        raise InputError(f"--episodes must be >= 1; found {episodes}")
-    if not 1 <= n_candidates <= 1024:
-        raise InputError(f"--n-candidates must be in [1, 1024]; found {n_candidates}")
-    if not (math.isfinite(delay) and 0 <= delay <= 10):
-        raise InputError(f"--delay must be in [0, 10] seconds; found {delay}")
-    if not (math.isfinite(horizon_s) and 0 < horizon_s <= 3600):
-        raise InputError(f"--horizon must be in (0, 3600] seconds; found {horizon_s}")
-    if lookahead < 0:
-        raise InputError(f"--lookahead must be >= 0 waypoints; found {lookahead}")
-    from racecli.core.smoothing import check_strength
-
-    smoothing = check_strength(smoothing, "--smoothing")
-    check_not_input(out_dir, [policy, command_policy, dataset, limits], what="--out")
-    if policy:
-        check_checkpoint(Path(policy), "--policy")
-    if command_policy:
-        check_checkpoint(Path(command_policy), "--command-policy")
-    from racecli.robots import DEFAULT_MARGIN, Robot
-
-    Robot.load(robot_name, margin=DEFAULT_MARGIN if margin is None else margin, limits_toml=limits)
+def demos_of(cfg: EvalConfig) -> Path:
+    """The demonstrations SOD is measured on: ``cfg.dataset``, else the policy's training data (a
+    LeRobot dataset converted from robomimic: its source HDF5)."""
+    dataset = cfg.dataset
     if dataset is None:
-        cfg = Path(policy or command_policy) / "race_config.json"
-        if cfg.is_file():
+        rc = Path(cfg.policy or cfg.command_policy) / "race_config.json"
+        if rc.is_file():
             try:
-                doc = json.loads(cfg.read_text())
+                doc = json.loads(rc.read_text())
             except (json.JSONDecodeError, UnicodeDecodeError):
-                raise FileFormatError(f"{cfg}: not valid JSON") from None
+                raise FileFormatError(f"{rc}: not valid JSON") from None
             dataset = doc.get("dataset") if isinstance(doc, dict) else None
-    if dataset is not None and Path(dataset).is_dir():  # a LeRobot dataset converted from robomimic: use the source
+    if dataset is not None and Path(dataset).is_dir():
         info = Path(dataset) / "meta" / "info.json"
         try:
             doc = json.loads(info.read_text()) if info.is_file() else {}
@@ -242,18 +186,47 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
         dataset = race_meta.get("source", dataset) if isinstance(race_meta, dict) else dataset
     if dataset is None or not str(dataset).endswith((".hdf5", ".h5")):
         raise InputError("give --dataset DEMOS.hdf5 to measure the demonstrations' mean duration (for SOD)")
-    check_not_input(out_dir, [policy, command_policy, dataset, limits], what="--out")
+    return Path(dataset)
+
+
+def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool = False, progress=None) -> dict:
+    """Run every (method, episode) of ``cfg`` and write results.json / episodes.csv into ``out_dir``.
+
+    Each finished episode is saved at once (episodes/*.json; its MCAP log under logs/), so an
+    interrupted run keeps them and ``resume=True`` runs only the missing ones. Results do not depend
+    on ``cfg.workers``, ``cfg.backend`` or resuming: episodes are seeded by index and merged in job
+    order. ``backend="ray"`` runs episodes as Ray tasks; logs are then written by the workers, so
+    RUN_DIR must be on a filesystem they share. ``progress(done, total, row)`` after each episode."""
+    from racecli import SCHEMA_VERSION, __version__
+    from racecli.errors import InterruptedRunError
+    from racecli.io.atomic import check_not_input, write_text_atomic
+    from racecli.learn.finetune import check_checkpoint
+    from racecli.parallel import run_jobs
+    from racecli.robots import DEFAULT_MARGIN, Robot
+    from racecli.runtime.executors import parse_method
+
+    # every input is checked before RUN_DIR is touched (the options were, by EvalConfig)
+    out_dir = Path(out_dir)
+    inputs_given = [cfg.policy, cfg.command_policy, cfg.dataset, cfg.limits]
+    check_not_input(out_dir, inputs_given, what="--out")
+    if cfg.policy:
+        check_checkpoint(cfg.policy, "--policy")
+    if cfg.command_policy:
+        check_checkpoint(cfg.command_policy, "--command-policy")
+    Robot.load(cfg.robot, margin=DEFAULT_MARGIN if cfg.margin is None else cfg.margin, limits_toml=cfg.limits)
+    dataset = demos_of(cfg)
+    check_not_input(out_dir, [*inputs_given, dataset], what="--out")
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out {out_dir} is a file; expected a run folder")
     if not resume and not out_dir.parent.is_dir():
         raise InputError(f"output folder {out_dir.parent} does not exist")
+    methods, episodes, task = list(cfg.methods), cfg.episodes, cfg.task
+    parsed = [parse_method(m) for m in methods]
     demo_duration = demo_duration_of(dataset)
-    config = {"methods": methods, "episodes": episodes, "delay": delay, "seed": seed, "n_candidates": n_candidates,
-              "horizon_s": horizon_s, "use_tts": use_tts, "use_topp": use_topp, "tts_objective": tts_objective,
-              "lookahead": int(lookahead), "smoothing": smoothing, "robot": robot_name, "margin": margin, "limits": str(limits) if limits else None}
-    inputs = {"policy": str(policy) if policy else None, "command_policy": str(command_policy) if command_policy else None,
-              "dataset": str(dataset)}
-    _prepare_run_dir(out_dir, {"task": task, **config, **inputs, "logs": bool(logs)}, resume, overwrite)
+    config = cfg.recorded()
+    inputs = {"policy": str(cfg.policy) if cfg.policy else None,
+              "command_policy": str(cfg.command_policy) if cfg.command_policy else None, "dataset": str(dataset)}
+    _prepare_run_dir(out_dir, {"task": task, **config, **inputs, "logs": cfg.logs}, resume, overwrite)
     rows: dict = {}
     jobs = []
     for m in methods:
@@ -265,9 +238,8 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
                     continue
                 except json.JSONDecodeError:
                     pass  # a damaged row: run the episode again
-            log = str(out_dir / "logs" / f"{_episode_stem(m, e)}.mcap") if logs else None
-            jobs.append(((m, e), (m, e, seed * 100_003 + e, delay, n_candidates, horizon_s, use_tts, use_topp, tts_objective, log,
-                                       int(lookahead), smoothing)))
+            log = str(out_dir / "logs" / f"{_episode_stem(m, e)}.mcap") if cfg.logs else None
+            jobs.append(((m, e), EpisodeJob(cfg, m, e, cfg.seed * 100_003 + e, log)))
     total = len(methods) * episodes
     resumed = len(rows)
     t0 = time.perf_counter()
@@ -280,9 +252,8 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
             progress(len(rows), total, row)
 
     try:
-        stats = run_jobs("racecli.sim.evaluate:_run_one", jobs, init="racecli.sim.evaluate:_init_worker",
-                         init_args=(task, inputs["policy"], inputs["command_policy"], robot_name, margin, config["limits"]),
-                         backend=backend, workers=workers, address=address, on_result=on_result)
+        stats = run_jobs("racecli.sim.evaluate:_run_one", jobs, init="racecli.sim.evaluate:_init_worker", init_args=(cfg,),
+                         backend=cfg.backend, workers=cfg.workers, address=cfg.address, on_result=on_result)
     except KeyboardInterrupt:
         raise InterruptedRunError(f"interrupted: {len(rows)} of {total} episodes finished and kept in {out_dir}; "
                                   f"run again with --resume {out_dir} to finish") from None
@@ -290,7 +261,7 @@ def evaluate(task: str, methods: list[str], episodes: int, out_dir, policy=None,
     points = []
     for m, (name, rate) in zip(methods, parsed):
         mrows = [r for r in ordered if r["method"] == m]
-        points.append({"method": name, "rate": rate, "delay": delay, **aggregate(mrows, demo_duration)})
+        points.append({"method": name, "rate": rate, "delay": cfg.delay, **aggregate(mrows, demo_duration)})
     doc = {
         "schema_version": SCHEMA_VERSION, "kind": "race.eval.sim", "race_version": __version__, "task": task,
         "demo_duration": demo_duration, "points": points, "inputs": inputs, "config": config,

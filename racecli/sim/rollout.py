@@ -13,7 +13,21 @@ import numpy as np
 from racecli.sim.robosuite_env import make_env, reset_env
 
 STATE_CONTROL_HZ = 100  # RACE samples its plan at this rate
+POLICY_DT = 0.05  # s between a policy's actions (robomimic's 20 Hz)
 KP = 1000.0  # joint position gains (fixed impedance, critically damped)
+
+
+@dataclass
+class SimWorld:
+    """What a worker holds across episodes: the task's environment settings, the planner's robot,
+    the policies (state and command targets) and the environments made so far (by control rate)."""
+
+    task: str
+    env_kwargs: dict
+    robot: object
+    sampler: object | None = None  # state-target policy (PolicySampler)
+    command_sampler: object | None = None  # command-target policy, for action-ff methods
+    envs: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -63,15 +77,19 @@ def policy_obs(o) -> dict:
             "observation.environment_state": np.asarray(o["object-state"])}
 
 
-def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, episode: int, seed: int,
-                delay: float = 0.0, n_candidates: int = 8, horizon_s: float = 10.0, dt: float = 0.05,
-                use_tts: bool = True, use_topp: bool = True, log=None, env_cache: dict | None = None,
-                tts_objective: str = "smoothness", timers: dict | None = None, lookahead: int = 0, smoothing: float = 0.0) -> EpisodeResult:
-    """One episode. ``lookahead``: predicted states after each chunk that race retimes with it;
-    ``smoothing``: race's chunk denoising strength (``core.smoothing``). ``timers`` (optional): seconds spent in policy inference, in the executor
-    (planning: on_chunk and setpoint) and in simulation (env.step) are added to it, and the
-    control steps to ``steps``."""
+def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=None, timers: dict | None = None) -> EpisodeResult:
+    """One episode of method ``spec`` from the initial state ``seed``, with the settings of ``cfg``
+    (an :class:`~racecli.sim.config.EvalConfig`: delay, Best-of-N, horizon, look-ahead, smoothing,
+    ablations). ``log``: a RaceLogWriter; ``timers`` (optional): seconds spent in policy inference,
+    in the executor (planning: on_chunk and setpoint) and in simulation (env.step) are added to it,
+    and the control steps to ``steps``."""
     import time
+
+    task, env_kwargs_base, robot, env_cache = world.task, world.env_kwargs, world.robot, world.envs
+    sampler = world.command_sampler if spec.startswith("action-ff") else world.sampler
+    delay, n_candidates, horizon_s, dt = cfg.delay, cfg.n_candidates, cfg.horizon, POLICY_DT
+    use_tts, use_topp, tts_objective = cfg.tts, cfg.topp, cfg.tts_objective
+    lookahead, smoothing = cfg.lookahead, cfg.smoothing
 
     clock = time.perf_counter
     tm = timers if timers is not None else {}
@@ -85,7 +103,6 @@ def run_episode(task: str, env_kwargs_base: dict, spec: str, sampler, robot, epi
     states = not name.startswith("action-ff")
     hz = STATE_CONTROL_HZ if name.startswith("race") else 20.0 * rate
     key = (name.startswith("race") or states, hz)
-    env_cache = env_cache if env_cache is not None else {}
     if key not in env_cache:
         kw = joint_position_kwargs(env_kwargs_base, hz) if states else osc_kwargs(env_kwargs_base, hz)
         env_cache[key] = make_env(task, kw)
