@@ -50,8 +50,13 @@ def choices_of(f: dataclasses.Field):
     return c
 
 
+def flags_of(f: dataclasses.Field) -> tuple[str, ...]:
+    flag = meta(f).get("flag") or "--" + f.name.replace("_", "-")
+    return tuple(flag) if isinstance(flag, tuple) else (flag,)
+
+
 def flag_of(f: dataclasses.Field) -> str:
-    return meta(f).get("flag") or "--" + f.name.replace("_", "-")
+    return flags_of(f)[0]
 
 
 # ------------------------------------------------------------------------------ field checks
@@ -172,7 +177,7 @@ def cli_parameters(cls, exclude: tuple = ()) -> list[inspect.Parameter]:
         flag = flag_of(f)
         if typing.get_origin(tp) is tuple:
             tp, default = str, ",".join(default)
-        decls = [f"{flag}/--no-{flag[2:]}"] if tp is bool else [flag]
+        decls = [f"{flag}/--no-{flag[2:]}"] if tp is bool else list(flags_of(f))
         params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, annotation=tp,
                                         default=typer.Option(default, *decls, help=help_text)))
     return params

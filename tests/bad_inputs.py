@@ -173,7 +173,8 @@ def log_with(d, name="bad.mcap", **chunk_over):
 
 
 P_HEAD = '[pipeline]\nname = "p"\nout_dir = "out"\n'
-STAGE_RL = '[[stage]]\nname = "rl"\ntype = "retime_log"\nin = { log = "run.mcap" }\n'
+STAGE_RL_ANY = '[[stage]]\nname = "rl"\ntype = "retime_log"\nin = { log = "run.mcap" }\n'  # no robot named
+STAGE_RL = STAGE_RL_ANY + 'robot = "panda"\n'
 
 # ------------------------------------------------------------------------------ robots show
 case("robots-unknown", "robots show kuka", needle="unknown robot 'kuka'")
@@ -490,7 +491,7 @@ case("run-out-dir-int", RUN, pipeline('[pipeline]\nout_dir = 3\n' + STAGE_RL + '
 case("run-out-int", RUN, pipeline(P_HEAD + STAGE_RL + 'out = 5\n'), needle="out")
 case("run-out-dir-holds-input", RUN, pipeline('[pipeline]\nout_dir = "."\n' + STAGE_RL + 'out = "a.json"\n'), needle="outside")
 case("run-out-dir-contains-input", RUN,
-     pipeline('[pipeline]\nout_dir = "o"\n[[stage]]\nname = "rl"\ntype = "retime_log"\nin = { log = "o/run.mcap" }\nout = "a.json"\n',
+     pipeline('[pipeline]\nout_dir = "o"\n[[stage]]\nname = "rl"\ntype = "retime_log"\nin = { log = "o/run.mcap" }\nout = "a.json"\nrobot = "panda"\n',
               extra=lambda d: ((d / "o").mkdir(), mcap(d, "o/run.mcap"))), needle="input")
 case("run-name-path", RUN, pipeline(P_HEAD + '[[stage]]\nname = "../../../../X"\ntype = "retime_log"\nin = { log = "run.mcap" }\n'
                                     'out = "a.json"\n'), needle="identifier")
@@ -505,7 +506,7 @@ case("run-dup-name", RUN, pipeline(P_HEAD + STAGE_RL + 'out = "a.json"\n' + STAG
 case("run-type", RUN, pipeline(P_HEAD + '[[stage]]\nname = "x"\ntype = "teleport"\nout = "a"\n'), needle="teleport")
 case("run-unknown-key", RUN, pipeline(P_HEAD + STAGE_RL + 'out = "a.json"\nspeed = 3\n'), needle="speed")
 case("run-string-for-number", RUN, pipeline(P_HEAD + STAGE_RL + 'out = "a.json"\nmargin = "high"\n'), needle="margin")
-case("run-number-for-string", RUN, pipeline(P_HEAD + STAGE_RL + 'out = "a.json"\nrobot = 5\n'), needle="robot")
+case("run-number-for-string", RUN, pipeline(P_HEAD + STAGE_RL_ANY + 'out = "a.json"\nrobot = 5\n'), needle="robot")
 case("run-string-for-list", RUN,
      pipeline(P_HEAD + '[[stage]]\nname = "e"\ntype = "eval_sim"\nin = { dataset = "run.mcap" }\nout = "e"\nmethods = "race"\n'),
      needle="methods")
@@ -531,7 +532,8 @@ case("run-out-dir-file", RUN, pipeline(P_HEAD + STAGE_RL + 'out = "a.json"\n', e
 case("run-eval-log-negative", RUN,
      pipeline(P_HEAD + '[[stage]]\nname = "el"\ntype = "eval_log"\nin = { log = "run.mcap" }\nout = "e.json"\ndemo_duration = -2.0\n'),
      needle="demo_duration")
-case("run-stage-bad-robot", RUN, pipeline(P_HEAD + STAGE_RL + 'out = "a.json"\nrobot = "kuka"\n'), needle="kuka")
+case("run-stage-bad-robot", RUN, pipeline(P_HEAD + STAGE_RL_ANY + 'out = "a.json"\nrobot = "kuka"\n'), needle="kuka")
+case("run-stage-no-robot", RUN, pipeline(P_HEAD + STAGE_RL_ANY + 'out = "a.json"\n'), needle="robot")
 case("run-stage-bad-sweep", RUN, pipeline(P_HEAD + STAGE_RL + 'out = "a.json"\nsweep = "margin=,"\n'), needle="sweep")
 case("run-stage-bad-gripper", RUN,
      pipeline(P_HEAD + '[[stage]]\nname = "r"\ntype = "relabel"\nin = { dataset = "lift.hdf5" }\nout = "o.hdf5"\ngripper = "foo"\n',

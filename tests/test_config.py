@@ -23,7 +23,8 @@ def _cli_defaults(path) -> dict:
     return {p.name: p.default for p in _command(path).params if p.param_type_name == "option"}
 
 
-CONFIGS = [("racecli.sim.config", "EvalConfig", ("eval", "sim"), "eval_sim")]
+CONFIGS = [("racecli.sim.config", "EvalConfig", ("eval", "sim"), "eval_sim"),
+           ("racecli.logs.config", "RetimeLogConfig", ("retime-log",), "retime_log")]
 
 
 @pytest.mark.parametrize("module,name,path,stage", CONFIGS)

@@ -151,7 +151,7 @@ def test_json_output_is_strict(tmp_path):
 def test_pipeline_rebuilds_a_damaged_or_deleted_output(tmp_path, monkeypatch):
     shutil.copy(SAMPLE / "run_panda.mcap", tmp_path / "run.mcap")
     (tmp_path / "p.toml").write_text('[pipeline]\nout_dir = "out"\n[[stage]]\nname = "rl"\ntype = "retime_log"\n'
-                                     'in = { log = "run.mcap" }\nout = "rl.json"\n')
+                                     'in = { log = "run.mcap" }\nout = "rl.json"\nrobot = "panda"\n')
     monkeypatch.chdir(tmp_path)
 
     def statuses():

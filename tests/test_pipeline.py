@@ -46,6 +46,7 @@ name = "retime"
 type = "retime_log"
 in = { log = "run.mcap" }
 out = "retime.json"
+robot = "panda"
 
 [[stage]]
 name = "report"

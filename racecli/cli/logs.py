@@ -20,62 +20,23 @@ def _progress():
                     TimeElapsedColumn(), console=console, transient=True, disable=not console.is_terminal)
 
 
-@handle_errors
-def retime_log_cmd(
-    logs: list[Path] = typer.Argument(..., help="Run log(s) (race MCAP, or ROS 2 MCAP with JointState/JointTrajectory)."),
-    robot: str = RobotOpt,
-    urdf: str = UrdfOpt,
-    joints: str = JointsOpt,
-    limits: str = LimitsOpt,
-    margin: float = MarginOpt,
-    out: Path = typer.Option(None, "--out", help="Write OUT.mcap: input channels plus the retimed /race/plan "
-                             "(several logs: a folder, one output per input)."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
-    best_of: str = typer.Option(None, "--best-of", help="Re-select among logged candidates: smoothness|controllability|duration."),
-    sweep: str = typer.Option(None, "--sweep", help="Compare settings in one pass, e.g. margin=0.8,0.9,1.0."),
-    recover: bool = typer.Option(False, "--recover", help="Go on with the messages before a truncation."),
-    chunk_topic: str = typer.Option(None, "--chunk-topic", help="ROS 2: JointTrajectory topic holding the chunks."),
-    joint_state_topic: str = typer.Option("/joint_states", "--joint-state-topic", help="ROS 2: JointState topic."),
-    plan_hz: float = typer.Option(100.0, "--plan-hz", help="Sampling rate of the plans written to --out."),
-    discard: str = typer.Option("elapsed", "--discard", help="Stale leading waypoints when the log does not say: elapsed|nearest|none."),
-    smoothing: float = typer.Option(0.0, "--smoothing", help="Denoise each chunk with this strength before retiming "
-                                    "(what-if; 0: off, as logged)."),
-    detail: bool = typer.Option(False, "--detail", help="Per-chunk rows."),
-    backend: str = typer.Option("local", "--backend", help="Several logs: local (process pool) | ray."),
-    workers: int = typer.Option(1, "--workers", help="Several logs: files retimed at once."),
-    address: str = typer.Option(None, "--address", help="Ray cluster: auto or HOST:PORT (default: start a local Ray)."),
-    json_out: bool = typer.Option(False, "--json", help="Print JSON."),
-):
+def _retime_log(logs: list[Path], *, out=None, overwrite=False, detail=False, json_out=False, **settings):
     """Replay logged runs through offline retiming: how fast could they have been, were they feasible?"""
-    from racecli.core.search import OBJECTIVES
-    from racecli.errors import InputError, UnknownNameError
+    from racecli.config import from_cli
+    from racecli.errors import InputError
     from racecli.io.atomic import check_output
-    from racecli.logs.retime_log import parse_sweep, retime_log
+    from racecli.logs.config import RetimeLogConfig
+    from racecli.logs.retime_log import retime_log
 
-    if best_of is not None and best_of not in OBJECTIVES:
-        raise UnknownNameError("objective", best_of, OBJECTIVES)
-    from racecli.core.smoothing import check_strength
-
-    check_strength(smoothing, "--smoothing")
-    if address is not None and backend != "ray":
-        raise InputError("--address is for --backend ray")
-    if workers < 1:
-        raise InputError(f"--workers must be >= 1; found {workers}")
-    if len(logs) > 1 or backend != "local" or workers > 1:
+    cfg = from_cli(RetimeLogConfig, settings)
+    if len(logs) > 1 or cfg.backend != "local" or cfg.workers > 1:
         if detail:
             raise InputError("--detail is for one log")
-        return _retime_many(logs, (robot, urdf, joints, limits), out, parse_sweep(sweep, margin), best_of, recover,
-                            overwrite, plan_hz, joint_state_topic, chunk_topic, discard, backend, workers, address,
-                            json_out, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of,
-                                       "smoothing": smoothing}, smoothing)
+        return _retime_many(logs, cfg, out, overwrite, json_out)
     log = logs[0]
     if out is not None:
         check_output(out, overwrite, (log,))
-    settings = parse_sweep(sweep, margin)
-    load_robot(robot, urdf, joints, limits, settings[0][1])  # fail fast on a bad robot
-
-    def loader(m):
-        return load_robot(robot, urdf, joints, limits, m)
+    cfg.robot_at(cfg.settings()[0][1])  # fail fast on a bad robot
 
     with _progress() as prog:
         task = prog.add_task("retime", total=None)
@@ -86,11 +47,8 @@ def retime_log_cmd(
                 t0[0] = log_time_ns
             prog.update(task, completed=(log_time_ns - t0[0]) / 1e9)
 
-        rep = retime_log(log, loader, out, settings, best_of, recover, overwrite, plan_hz, joint_state_topic,
-                         chunk_topic, keep_rows=detail, progress=tick, discard=discard, smoothing=smoothing)
-    doc = {**provenance({"log": str(log)}, {"robot": robot or urdf, "sweep": sweep, "margin": margin, "best_of": best_of,
-                                            "smoothing": smoothing}),
-           **rep.as_dict(detail)}
+        rep = retime_log(log, cfg, out, overwrite=overwrite, keep_rows=detail, progress=tick)
+    doc = {**provenance({"log": str(log)}, cfg.recorded()), **rep.as_dict(detail)}
     if json_out:
         print_json(doc)
         return
@@ -117,22 +75,21 @@ def retime_log_cmd(
         console.print(f"wrote {out}", highlight=False)
 
 
-def _retime_many(logs, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard, backend,
-                 workers, address, json_out, config, smoothing=0.0):
+def _retime_many(logs, cfg, out, overwrite, json_out):
     from racecli.logs.retime_many import retime_logs
 
-    load_robot(*spec, settings[0][1])  # fail fast on a bad robot
+    cfg.robot_at(cfg.settings()[0][1])  # fail fast on a bad robot
     prog = Progress(TextColumn("[bold]retiming logs[/]"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                     TimeElapsedColumn(), console=console, transient=True, disable=not console.is_terminal)
     with prog:
         task = prog.add_task("logs", total=len(logs))
-        rep = retime_logs(logs, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard,
-                          backend, workers, address, progress=lambda k, n: prog.update(task, completed=k), smoothing=smoothing)
-    doc = {**provenance({"logs": [str(x) for x in logs]}, {**config, "backend": backend, "workers": workers}), **rep}
+        rep = retime_logs(logs, cfg, out, overwrite=overwrite, progress=lambda k, n: prog.update(task, completed=k))
+    doc = {**provenance({"logs": [str(x) for x in logs]}, {**cfg.recorded(), "backend": cfg.backend, "workers": cfg.workers}),
+           **rep}
     if json_out:
         print_json(doc)
         return
-    table = Table(title=f"retime-log: {len(logs)} logs ({backend}, {workers} workers)")
+    table = Table(title=f"retime-log: {len(logs)} logs ({cfg.backend}, {cfg.workers} workers)")
     for col in ("log", "setting", "chunks", "ok/fb", "nominal->retimed s", "speedup"):
         table.add_column(col, justify="right")
     for r in rep["logs"] + [{"input": "all", "settings": rep["settings"]}]:
@@ -145,6 +102,30 @@ def _retime_many(logs, spec, out, settings, best_of, recover, overwrite, plan_hz
                       highlight=False)
     if out is not None:
         console.print(f"wrote {len(logs)} logs into {out}", highlight=False)
+
+
+def _retime_log_command():
+    import inspect
+
+    from racecli.config import cli_parameters, with_signature
+    from racecli.logs.config import RetimeLogConfig
+
+    kw = inspect.Parameter.KEYWORD_ONLY
+    params = [
+        inspect.Parameter("logs", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=list[Path], default=typer.Argument(
+            ..., help="Run log(s) (race MCAP, or ROS 2 MCAP with JointState/JointTrajectory).")),
+        *cli_parameters(RetimeLogConfig),
+        inspect.Parameter("out", kw, annotation=Path | None, default=typer.Option(
+            None, "--out", help="Write OUT.mcap: input channels plus the retimed /race/plan (several logs: a folder, "
+            "one output per input).")),
+        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite", help="Replace an existing --out.")),
+        inspect.Parameter("detail", kw, annotation=bool, default=typer.Option(False, "--detail", help="Per-chunk rows.")),
+        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json", help="Print JSON.")),
+    ]
+    return with_signature(handle_errors(_retime_log), params)
+
+
+retime_log_cmd = _retime_log_command()
 
 
 @eval_app.command("log")

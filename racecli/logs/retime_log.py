@@ -16,8 +16,8 @@ from racecli.errors import InputError
 from racecli.io.atomic import sha256_file
 from racecli.io.log_reader import ChunkEvent, JointStateEvent, LogReader
 from racecli.io.race_log import SCHEMAS, TOPIC_PLAN, RaceLogWriter
+from racecli.logs.config import RetimeLogConfig
 
-MAX_PLAN_HZ = 10_000.0
 JOINT_STATE_WINDOW = 512  # joint states kept to find the one at a chunk's take-over time
 
 
@@ -155,41 +155,22 @@ def _plan_starts(in_path, reader_factory) -> dict[int, float]:
     return starts
 
 
-def retime_log(
-    in_path: str | Path,
-    robot_loader,
-    out_path: str | Path | None,
-    settings: list[tuple[str, float]],
-    best_of: str | None = None,
-    recover: bool = False,
-    overwrite: bool = False,
-    plan_hz: float = 100.0,
-    joint_state_topic: str = "/joint_states",
-    chunk_topic: str | None = None,
-    keep_rows: bool = True,
-    progress=None,
-    discard: str = "elapsed",
-    smoothing: float = 0.0,
-) -> RetimeLogReport:
-    """``robot_loader(margin) -> Robot``. Writes OUT (if given) atomically: the input's channels
-    copied, plus ``/race/plan`` (``/race/plan/<setting>`` when sweeping; the input's own plans move
-    to ``/race/plan_logged``). Leading waypoints the arm passed during inference are dropped as the
-    log says (chunk field ``discarded``), else by ``discard`` (see ``core.handoff.discard_count``).
-    ``smoothing`` > 0: each chunk's remaining waypoints are denoised (``core.smoothing``, from the
-    logged state along its velocity) before they are retimed, as ``Race(smoothing=...)`` does."""
-    from racecli.core.smoothing import check_strength, smooth_waypoints
+def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path | None = None, *, overwrite: bool = False,
+               keep_rows: bool = True, progress=None) -> RetimeLogReport:
+    """Retime every chunk of the log at ``in_path`` under each of ``cfg.settings()``. Writes OUT
+    (if given) atomically: the input's channels copied, plus ``/race/plan``
+    (``/race/plan/<setting>`` when sweeping; the input's own plans move to ``/race/plan_logged``).
+    Leading waypoints the arm passed during inference are dropped as the log says (chunk field
+    ``discarded``), else by ``cfg.discard`` (see ``core.handoff.discard_count``). ``cfg.smoothing``
+    > 0: each chunk's remaining waypoints are denoised (``core.smoothing``, from the logged state
+    along its velocity) before they are retimed, as ``Race(smoothing=...)`` does.
+    ``progress(log_time_ns)`` after each chunk."""
+    from racecli.core.smoothing import smooth_waypoints
 
-    smoothing = check_strength(smoothing)
     in_path = Path(in_path)
-    import math
-
-    if not (math.isfinite(plan_hz) and 0 < plan_hz <= MAX_PLAN_HZ):
-        raise InputError(f"--plan-hz must be in (0, {MAX_PLAN_HZ:g}] Hz; found {plan_hz}")
-    if discard not in DISCARD_MODES:
-        from racecli.errors import UnknownNameError
-
-        raise UnknownNameError("discard mode", discard, DISCARD_MODES)
-    robots = [(name, m, robot_loader(m)) for name, m in settings]
+    settings, best_of, smoothing, discard, plan_hz = cfg.settings(), cfg.best_of, cfg.smoothing, cfg.discard, cfg.plan_hz
+    recover, joint_state_topic, chunk_topic = cfg.recover, cfg.joint_state_topic, cfg.chunk_topic
+    robots = [(name, m, cfg.robot_at(m)) for name, m in settings]
     joint_names = robots[0][2].joint_names
     reader = LogReader(in_path, joint_names, recover, joint_state_topic, chunk_topic)
     starts = _plan_starts(in_path, lambda: LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))

@@ -2,17 +2,27 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
+from racecli.logs.config import RetimeLogConfig
 
-def _retime_one(args) -> dict:
+
+@dataclass(frozen=True)
+class LogJob:
+    """One log to retime: the run's config, the input and its output (or None)."""
+
+    cfg: RetimeLogConfig
+    log: str
+    out: str | None
+    overwrite: bool
+
+
+def _retime_one(job: LogJob) -> dict:
     """Worker: retime one log; returns its report and the per-setting samples the summary merges."""
     from racecli.logs.retime_log import retime_log
-    from racecli.robots import resolve_robot
 
-    (log, spec, out, settings, best_of, recover, overwrite, plan_hz, js_topic, chunk_topic, discard, smoothing) = args
-    rep = retime_log(log, lambda m: resolve_robot(*spec, m), out, settings, best_of, recover, overwrite, plan_hz,
-                     js_topic, chunk_topic, keep_rows=False, discard=discard, smoothing=smoothing)
+    rep = retime_log(job.log, job.cfg, job.out, overwrite=job.overwrite, keep_rows=False)
     samples = {s.name: {"speedups": list(map(float, s.speedups)), "k0_sizes": list(map(float, s.k0_sizes)),
                         "smoothness": list(map(float, s.smoothness)), "reasons": dict(s.reasons)} for s in rep.settings}
     return {"report": rep.as_dict(), "samples": samples}
@@ -35,11 +45,11 @@ def output_paths(logs: list[Path], out_dir: Path | None) -> list[Path | None]:
     return [out_dir / log.name for log in logs]
 
 
-def retime_logs(logs: list[Path], robot_spec: tuple, out_dir: Path | None, settings, best_of=None, recover=False,
-                overwrite=False, plan_hz=100.0, joint_state_topic="/joint_states", chunk_topic=None, discard="elapsed",
-                backend="local", workers=1, address=None, progress=None, smoothing=0.0) -> dict:
-    """Retime every log (``robot_spec`` = (robot, urdf, joints, limits)); returns the per-log
-    reports and a summary per setting over all of them. ``progress(done, total)`` after each file."""
+def retime_logs(logs: list[Path], cfg: RetimeLogConfig, out_dir: Path | None = None, *, overwrite: bool = False,
+                progress=None) -> dict:
+    """Retime every log under ``cfg`` (one job each, on ``cfg.backend`` with ``cfg.workers``);
+    returns the per-log reports and a summary per setting over all of them.
+    ``progress(done, total)`` after each file."""
     from racecli.io.atomic import check_output
     from racecli.logs.retime_log import SettingSummary
     from racecli.parallel import run_jobs
@@ -64,8 +74,8 @@ def retime_logs(logs: list[Path], robot_spec: tuple, out_dir: Path | None, setti
         out_dir.mkdir(exist_ok=True)
         for out in outs:
             check_output(out, overwrite, tuple(logs))
-    jobs = [(k, (str(log), tuple(robot_spec), str(out) if out else None, list(settings), best_of, recover, overwrite,
-                 plan_hz, joint_state_topic, chunk_topic, discard, smoothing)) for k, (log, out) in enumerate(zip(logs, outs))]
+    settings = cfg.settings()
+    jobs = [(k, LogJob(cfg, str(log), str(out) if out else None, overwrite)) for k, (log, out) in enumerate(zip(logs, outs))]
     results: dict = {}
 
     def on_result(k, value):
@@ -73,8 +83,8 @@ def retime_logs(logs: list[Path], robot_spec: tuple, out_dir: Path | None, setti
         if progress:
             progress(len(results), len(jobs))
 
-    stats = run_jobs("racecli.logs.retime_many:_retime_one", jobs, backend=backend, workers=workers, address=address,
-                     on_result=on_result)
+    stats = run_jobs("racecli.logs.retime_many:_retime_one", jobs, backend=cfg.backend, workers=cfg.workers,
+                     address=cfg.address, on_result=on_result)
     merged = {}
     for name, margin in settings:
         s = SettingSummary(name, margin)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from racecli.config import stage_defaults
+from racecli.logs.config import RetimeLogConfig
 from racecli.sim.config import EvalConfig
 
 
@@ -40,20 +41,6 @@ def _check_relabel(o):
 
     _choice("gripper mode", o["gripper"], GRIPPER_MODES)
     _choice("space", o["space"], SPACES)
-
-
-def _check_retime_log(o):
-    from racecli.core.handoff import DISCARD_MODES
-    from racecli.core.search import OBJECTIVES
-    from racecli.core.smoothing import check_strength
-    from racecli.logs.retime_log import parse_sweep
-
-    _check_robot(o)
-    parse_sweep(o["sweep"] or None, float(o["margin"]))
-    if o["best_of"]:
-        _choice("objective", o["best_of"], OBJECTIVES)
-    _choice("discard mode", o["discard"], DISCARD_MODES)
-    check_strength(o["smoothing"], "smoothing")
 
 
 def _check_eval_log(o):
@@ -102,21 +89,15 @@ def _convert(inp, out, o):
     return lerobot_to_robomimic(inp["dataset"], out, overwrite=True)
 
 
-def _robot_loader(o):
-    from racecli.robots import Robot
-
-    return lambda m: Robot.load(o["robot"], margin=m)
-
-
 def _retime_log(inp, out, o):
     from racecli.cli._common import json_safe, provenance
+    from racecli.config import as_dict
     from racecli.io.atomic import write_text_atomic
-    from racecli.logs.retime_log import parse_sweep, retime_log
+    from racecli.logs.retime_log import retime_log
 
-    settings = parse_sweep(o["sweep"] or None, float(o["margin"]))
-    rep = retime_log(inp["log"], _robot_loader(o), None, settings, o["best_of"] or None, discard=o["discard"],
-                     smoothing=float(o["smoothing"]))
-    doc = {**provenance({"log": str(inp["log"])}, dict(o)), **rep.as_dict(detail=True)}
+    cfg = config_of(STAGE_TYPES["retime_log"], inp, o)
+    rep = retime_log(inp["log"], cfg)
+    doc = {**provenance({"log": str(inp["log"])}, as_dict(cfg)), **rep.as_dict(detail=True)}
     write_text_atomic(out, json.dumps(json_safe(doc), indent=1, allow_nan=False, default=float), overwrite=True, inputs=[inp["log"]])
     return {s["setting"]: s["total_speedup"] for s in doc["settings"]}
 
@@ -153,8 +134,10 @@ def _finetune(inp, out, o):
 
 def config_of(stage_type: "StageType", inputs: dict, options: dict):
     """The command config a stage runs with: its table's options and its named inputs."""
-    names = {f for f in stage_type.inputs + stage_type.optional if f in inputs}
-    return stage_type.config(**options, **{k: inputs[k] for k in names})
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(stage_type.config)}
+    return stage_type.config(**options, **{k: v for k, v in inputs.items() if k in fields})
 
 
 def _eval_sim(inp, out, o):
@@ -170,9 +153,7 @@ STAGE_TYPES: dict[str, StageType] = {
                          check=_check_relabel),
     "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert,
                          check=lambda o: _choice("target format", o["to"], ("lerobot", "robomimic"))),
-    "retime_log": StageType("retime_log", ("log",), {"robot": "panda", "margin": 0.9, "sweep": "", "best_of": "",
-                                                     "discard": "elapsed", "smoothing": 0.0}, _retime_log,
-                            check=_check_retime_log),
+    "retime_log": StageType("retime_log", ("log",), stage_defaults(RetimeLogConfig), _retime_log, config=RetimeLogConfig),
     "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log, check=_check_eval_log),
     "report": StageType("report", ("results",), {"title": "race report"}, _report, many=("results",)),
     "finetune": StageType("finetune", ("dataset",), {"policy": "diffusion", "target": "state", "steps": 1000,

@@ -1,0 +1,88 @@
+"""`RetimeLogConfig`: every setting of `race retime-log`, the `retime_log` pipeline stage and its
+jobs (one log file each)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from racecli.config import at_least, in_range, non_negative, option, validate
+
+OBJECTIVES = "racecli.core.search:OBJECTIVES"
+DISCARD_MODES = "racecli.core.handoff:DISCARD_MODES"
+BACKENDS = "racecli.parallel:BACKENDS"
+
+
+def _best_of(v) -> str | None:
+    from racecli.core.search import OBJECTIVES as names
+
+    if v is not None and v not in names:
+        from racecli.errors import UnknownNameError
+
+        raise UnknownNameError("objective", v, names)
+    return None
+
+
+def _sweep(v) -> str | None:
+    if v is not None:
+        from racecli.logs.retime_log import parse_sweep
+
+        parse_sweep(v, 0.9)  # names what is wrong
+    return None
+
+
+@dataclass(frozen=True)
+class RetimeLogConfig:
+    """Replay logged runs through offline retiming: the robot, the settings compared, how the log
+    is read and where the work runs."""
+
+    robot: str | None = option(None, "Robot profile (see `race robots`).", flag=("--robot", "-r"))
+    urdf: str | None = option(None, "Your own robot's URDF (with --joints and --limits).")
+    joints: str | None = option(None, "Comma-separated arm joints of the URDF (others are locked).")
+    limits: str | None = option(None, "Limits TOML: velocity/acceleration/effort arrays or {joint = value} tables.")
+    margin: float = option(0.9, "Safety margin scaling every limit (paper App. D.1).", check=in_range(0.0, 1.0, lo_open=True))
+    sweep: str | None = option(None, "Compare settings in one pass, e.g. margin=0.8,0.9,1.0.", check=_sweep)
+    best_of: str | None = option(None, "Re-select among logged candidates: smoothness|controllability|duration.",
+                                 check=_best_of)
+    smoothing: float = option(0.0, "Denoise each chunk with this strength before retiming (what-if; 0: off, as logged).",
+                              check=non_negative)
+    discard: str = option("elapsed", "Stale leading waypoints when the log does not say: elapsed|nearest|none.",
+                          choices=DISCARD_MODES, kind="discard mode")
+    plan_hz: float = option(100.0, "Sampling rate of the plans written to --out.", unit="Hz",
+                            check=in_range(0.0, 10_000.0, lo_open=True))
+    recover: bool = option(False, "Go on with the messages before a truncation.")
+    chunk_topic: str | None = option(None, "ROS 2: JointTrajectory topic holding the chunks.")
+    joint_state_topic: str = option("/joint_states", "ROS 2: JointState topic.")
+    backend: str = option("local", "Several logs: local (process pool) | ray.", choices=BACKENDS, kind="backend")
+    workers: int = option(1, "Several logs: files retimed at once.", check=at_least(1))
+    address: str | None = option(None, "Ray cluster: auto or HOST:PORT (default: start a local Ray).")
+
+    def __post_init__(self):
+        validate(self)
+        from racecli.errors import InputError, UnknownRobotError
+        from racecli.robots.profiles import PROFILES
+
+        if self.robot is not None and self.urdf is not None:
+            raise InputError("give either --robot or --urdf, not both")
+        if self.robot is None and self.urdf is None:
+            raise InputError(f"--robot is required (one of: {', '.join(sorted(PROFILES))}) or --urdf with --limits")
+        if self.robot is not None and self.robot not in PROFILES:
+            raise UnknownRobotError(self.robot, PROFILES)
+        if self.address is not None and self.backend != "ray":
+            raise InputError("--address is for --backend ray")
+
+    def settings(self) -> list[tuple[str, float]]:
+        """The compared settings: (name, margin) per swept margin, or the one margin."""
+        from racecli.logs.retime_log import parse_sweep
+
+        return parse_sweep(self.sweep, self.margin)
+
+    def robot_at(self, margin: float):
+        """The robot with its limits scaled by ``margin``."""
+        from racecli.robots import resolve_robot
+
+        return resolve_robot(self.robot, self.urdf, self.joints, self.limits, margin)
+
+    def recorded(self) -> dict:
+        """What the outputs record of the settings."""
+        return {"robot": self.robot or self.urdf, "sweep": self.sweep, "margin": self.margin, "best_of": self.best_of,
+                "smoothing": self.smoothing}
