@@ -14,6 +14,8 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 test: venv
+	$(BIN)/ruff check racecli tests benchmarks scripts
+	$(BIN)/mypy
 	HF_HUB_OFFLINE=1 $(BIN)/python -m pytest
 
 demo: venv

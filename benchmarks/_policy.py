@@ -13,9 +13,10 @@ def policy_or_tiny(policy, dataset, workdir) -> Path:
     if policy is not None:
         return Path(policy)
     from racecli.datasets.relabel import relabel_robomimic
+    from racecli.learn.config import FinetuneConfig
     from racecli.learn.finetune import finetune
 
     workdir = Path(workdir)
     relabel_robomimic(dataset, workdir / "states.hdf5")
-    finetune(str(workdir / "states.hdf5"), "diffusion", "state", workdir / "policy", steps=5, batch_size=8)
+    finetune(str(workdir / "states.hdf5"), workdir / "policy", FinetuneConfig(steps=5, batch_size=8))
     return workdir / "policy"

@@ -30,8 +30,8 @@ def main():
     torch.set_num_threads(1)
     from racecli.learn.policy_adapter import PolicySampler
     from racecli.robots import Robot
-    from racecli.sim.robosuite_env import env_kwargs
     from racecli.sim.config import EvalConfig
+    from racecli.sim.robosuite_env import env_kwargs
     from racecli.sim.rollout import SimWorld, run_episode
 
     with tempfile.TemporaryDirectory() as d:

@@ -6,9 +6,9 @@ import os
 from pathlib import Path
 
 import pytest
+from bad_inputs import CASES
 from typer.testing import CliRunner
 
-from bad_inputs import CASES
 from racecli.cli import app
 
 runner = CliRunner()

@@ -7,9 +7,9 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error, smooth_chunk
 from typer.testing import CliRunner
 
-from conftest import assert_one_line_error, smooth_chunk
 from racecli.cli import app
 
 runner = CliRunner()

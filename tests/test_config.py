@@ -24,7 +24,8 @@ def _cli_defaults(path) -> dict:
 
 
 CONFIGS = [("racecli.sim.config", "EvalConfig", ("eval", "sim"), "eval_sim"),
-           ("racecli.logs.config", "RetimeLogConfig", ("retime-log",), "retime_log")]
+           ("racecli.logs.config", "RetimeLogConfig", ("retime-log",), "retime_log"),
+           ("racecli.learn.config", "FinetuneConfig", ("finetune",), "finetune")]
 
 
 @pytest.mark.parametrize("module,name,path,stage", CONFIGS)

@@ -9,9 +9,9 @@ import sys
 import h5py
 import numpy as np
 import pytest
+from conftest import assert_one_line_error
 from typer.testing import CliRunner
 
-from conftest import assert_one_line_error
 from racecli.cli import app
 
 runner = CliRunner()

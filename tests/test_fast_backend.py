@@ -3,8 +3,8 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-
 from conftest import smooth_chunk
+
 from racecli.core import retime as R
 from racecli.core import retime_chunk, verify_trajectory
 from racecli.core.fast.backend import chain_for, fast_controllable_sets, fast_forward, fast_problem

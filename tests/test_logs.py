@@ -1,16 +1,16 @@
 """Run logs: writer/reader round trip with schema validation, ROS 2 logs, retime-log and eval log."""
 
 import hashlib
-from pathlib import Path
 import json
+from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
+from conftest import HOME, assert_one_line_error
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from conftest import assert_one_line_error, HOME
 from racecli.cli import app
 from racecli.io.race_log import SCHEMAS, RaceLogWriter
 from racecli.logs.synthetic import synthesize_run
@@ -78,7 +78,7 @@ def test_retime_log_writes_plans_and_copies_channels(run_log, tmp_path):
     assert _sha(run_log) == before
     topics = {}
     with open(out, "rb") as fh:
-        for schema, channel, message in make_reader(fh).iter_messages():
+        for _schema, channel, message in make_reader(fh).iter_messages():
             topics[channel.topic] = topics.get(channel.topic, 0) + 1
             if channel.topic == "/race/plan":
                 jsonschema.validate(json.loads(message.data), SCHEMAS["/race/plan"])
@@ -209,9 +209,8 @@ uint32 nanosec
 
 
 def test_ros2_log(tmp_path, robots):
-    from mcap_ros2.writer import Writer as Ros2Writer
-
     from conftest import smooth_chunk
+    from mcap_ros2.writer import Writer as Ros2Writer
 
     names = list(robots("panda").joint_names)
     perm = [3, 0, 6, 1, 5, 2, 4]  # a ROS driver's own joint order, mapped back by name

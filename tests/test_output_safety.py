@@ -3,23 +3,21 @@ containing an input (directly or through a symlink) is refused before anything i
 with --overwrite. Also: the import of racecli changes nothing in the process; the pipeline's skip
 check sees damaged outputs; --json is strict JSON; a planted pickle is never loaded."""
 
-import hashlib
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from bad_inputs import SAMPLE, fake_policy
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_bad_inputs import snapshot
 from typer.testing import CliRunner
 
-from bad_inputs import SAMPLE, fake_policy
 from racecli.cli import app
-from test_bad_inputs import snapshot
 
 runner = CliRunner()
 

@@ -3,9 +3,9 @@
 import json
 
 import pytest
+from conftest import HOME
 from typer.testing import CliRunner
 
-from conftest import HOME
 from racecli.cli import app
 
 runner = CliRunner()

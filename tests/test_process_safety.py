@@ -19,7 +19,6 @@ from pathlib import Path
 
 import h5py
 import pytest
-
 from bad_inputs import SAMPLE
 
 RACE = [sys.executable, "-c", "from racecli.cli import main; main()"]

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-
 from conftest import HOME, smooth_chunk
-from racecli.core import retime_chunk, verify_trajectory
+
 from racecli.core import retime as R
+from racecli.core import retime_chunk, verify_trajectory
 from racecli.core.path import chunk_path
 from racecli.errors import NonFiniteError, ShapeError
 

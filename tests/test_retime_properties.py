@@ -1,10 +1,10 @@
 """Property tests of the retimer (>= 500 random chunks of 8-32 waypoints, panda and ur5)."""
 
 import numpy as np
+from conftest import smooth_chunk
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import smooth_chunk
 from racecli.core import retime_chunk, verify_trajectory
 from racecli.core.retime import nominal_plan
 

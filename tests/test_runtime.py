@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from conftest import HOME, smooth_chunk
+
 from racecli.errors import InputError, UnknownNameError
 from racecli.runtime.executors import Chunk, make_executor, parse_method
 

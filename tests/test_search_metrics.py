@@ -1,14 +1,22 @@
 import numpy as np
 import pytest
+from conftest import smooth_chunk
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import smooth_chunk
+from racecli.core import (
+    best_of_n,
+    chunk_error,
+    consistency,
+    controllability,
+    joint_error,
+    smoothness,
+    smoothness_score,
+    speedup_over_demo,
+    success_rate,
+)
 from racecli.core import retime as R
-from racecli.core.path import chunk_path
-from racecli.core import best_of_n, chunk_error, consistency, controllability, joint_error
-from racecli.core import smoothness, smoothness_score, speedup_over_demo, success_rate
-from racecli.core.path import curvature_integral
+from racecli.core.path import chunk_path, curvature_integral
 from racecli.errors import InputError, ShapeError, UnknownNameError
 
 

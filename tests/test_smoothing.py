@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from conftest import HOME, smooth_chunk
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import HOME, smooth_chunk
 from racecli.core import retime_chunk, verify_trajectory
 from racecli.core.path import chunk_path, curvature_integral, shift_waypoints
 from racecli.core.smoothing import smooth_waypoints

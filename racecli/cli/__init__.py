@@ -13,8 +13,8 @@ from racecli.cli import data as _data
 from racecli.cli import learn as _learn
 from racecli.cli import logs as _logs
 from racecli.cli import retime as _retime
-from racecli.cli import run as _run
 from racecli.cli import robots as _robots
+from racecli.cli import run as _run
 
 QUIET_LOGGERS = ("toppra", "datasets", "huggingface_hub", "urllib3", "filelock", "fsspec", "numba", "h5py")
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")

@@ -125,7 +125,6 @@ def convert(
     from racecli.datasets.lerobot_io import lerobot_to_robomimic, robomimic_to_lerobot
     from racecli.datasets.relabel import detect_format
     from racecli.errors import InputError, UnknownNameError
-
     from racecli.io.atomic import check_output
 
     if to not in ("lerobot", "robomimic"):
@@ -157,12 +156,11 @@ def report(
     json_out: bool = typer.Option(False, "--json", help="Print the key rows as JSON (with schema_version and provenance)."),
 ):
     """A self-contained HTML report with the paper's figures."""
+    from racecli.errors import InputError
     from racecli.io.atomic import check_output, write_text_atomic
     from racecli.report.build import KEY_HEADERS, _key_cells, build_html, key_rows, plain
     from racecli.report.build import markdown as to_markdown
     from racecli.report.inputs import collect
-
-    from racecli.errors import InputError
 
     check_output(out, overwrite, runs)
     if markdown is not None:

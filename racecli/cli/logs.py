@@ -9,7 +9,15 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from racecli.cli._common import (
-    JointsOpt, LimitsOpt, MarginOpt, RobotOpt, UrdfOpt, console, handle_errors, load_robot, print_json, provenance,
+    JointsOpt,
+    LimitsOpt,
+    RobotOpt,
+    UrdfOpt,
+    console,
+    handle_errors,
+    load_robot,
+    print_json,
+    provenance,
 )
 
 eval_app = typer.Typer(help="Evaluation: simulated rollouts (`race eval sim`) and metrics on run logs (`race eval log`).", no_args_is_help=True)

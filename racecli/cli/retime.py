@@ -20,7 +20,6 @@ from racecli.cli._common import (
     provenance,
 )
 
-
 MAX_HZ = 100_000.0
 MAX_GRIDPOINTS = 10_000
 MAX_SAMPLES = 10_000_000

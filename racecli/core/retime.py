@@ -57,7 +57,7 @@ class Timing:
         object.__setattr__(self, "u", u)
 
     @classmethod
-    def _solved(cls, s, sd, t, u) -> "Timing":
+    def _solved(cls, s, sd, t, u) -> Timing:
         """From arrays the compiled solver already computed (the same formulas as __post_init__)."""
         obj = object.__new__(cls)
         for name, value in (("s", s), ("sd", sd), ("t", t), ("u", u)):
@@ -170,9 +170,8 @@ def _toppra():
 
 def _constraints(robot, scale=(1.0, 1.0, 1.0)):
     ta = _toppra()
-    from toppra.constraint import DiscretizationType
-
     import pinocchio as pin
+    from toppra.constraint import DiscretizationType
 
     v = robot.velocity_limit * scale[0]
     a = robot.acceleration_limit * scale[1]
@@ -330,7 +329,7 @@ def time_optimal_profile(robot, path: ChunkPath, grid: np.ndarray, x0: float, te
     return K, timing
 
 
-def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal timing", backend: str = "fast") -> "RetimeResult":
+def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal timing", backend: str = "fast") -> RetimeResult:
     """The chunk at the policy's own rate (sdot = 1): what a fallback executes."""
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
     timing = _nominal_timing(path)
@@ -444,7 +443,7 @@ def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None
 
     x0 = start_x0(path.qd0) if x0 is None else float(x0)
     grid = np.linspace(0.0, nominal, G)
-    scale = np.ones(3)
+    scale: np.ndarray = np.ones(3)
     k0 = (np.nan, np.nan)
     reason = ""
     refine = False

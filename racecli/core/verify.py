@@ -50,7 +50,7 @@ def verify_trajectory(robot, result, hz: float = 1000.0) -> VerifyReport:
     names = ("velocity", "acceleration", "torque")
     stacks = (rv, ra, rt)
     which = int(np.argmax([s.max() for s in stacks]))
-    k, j = np.unravel_index(int(np.argmax(stacks[which])), stacks[which].shape)
+    k, j = (int(i) for i in np.unravel_index(int(np.argmax(stacks[which])), stacks[which].shape))
     worst = f"{names[which]} {robot.joint_names[j]} at t={t[k]:.4f} s"
     if T > 0 and n >= 3:
         fd = np.gradient(q, t, axis=0)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from racecli.errors import FileFormatError, InputError, NonFiniteError, UnknownNameError
 from racecli import interrupts
+from racecli.errors import FileFormatError, InputError, NonFiniteError, UnknownNameError
 from racecli.io.atomic import atomic_path, check_not_input, check_output, sha256_file
 
 GRIPPER_MODES = ("command", "state")

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from racecli.errors import DependencyError, FileFormatError, InputError, OutputExistsError
+from racecli.learn.config import FinetuneConfig
 
 CKPT_DIR = "checkpoints"
 TRAINING_STATE = "training_state.pt"
@@ -164,24 +165,18 @@ def train_step(policy, batch, optimizer, scheduler, clip: float):
     return loss
 
 
-def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps: int = 1000, batch_size: int = 32,
-             preset_name: str = "cpu-small", seed: int = 0, save_every: int = 0, resume: bool = False,
-             overwrite: bool = False, progress=None, lr: float | None = None) -> FinetuneReport:
+def finetune(dataset, out, settings: FinetuneConfig, *, from_ckpt=None, resume: bool = False, overwrite: bool = False,
+             progress=None) -> FinetuneReport:
+    """Train ``settings.policy`` on ``dataset``'s ``settings.target`` targets into the checkpoint
+    folder ``out`` (loads with lerobot's ``from_pretrained``), from ``from_ckpt`` if given, or
+    continuing the latest checkpoint in ``out`` (``resume``). ``progress(step, total, loss)``."""
+    policy_type, target, preset_name = settings.policy, settings.target, settings.preset
     from racecli.datasets.relabel import detect_format
     from racecli.io.atomic import check_not_input
-    from racecli.learn.dataset_view import TARGETS
     from racecli.learn.presets import preset
 
     out = Path(out)
     opts = preset(policy_type, preset_name)
-    if target not in TARGETS:
-        from racecli.errors import UnknownNameError
-
-        raise UnknownNameError("target", target, TARGETS)
-    if steps < 1 or batch_size < 1:
-        raise InputError(f"--steps and --batch-size must be >= 1; found {steps} and {batch_size}")
-    if save_every < 0:
-        raise InputError(f"--save-every must be >= 0 steps (0: only at the end); found {save_every}")
     # OUT is never, never holds and never lies inside the dataset or the starting checkpoint
     check_not_input(out, [dataset, from_ckpt], what="--out")
     if out.exists() and not out.is_dir():
@@ -218,8 +213,7 @@ def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps:
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     try:
-        return _train(dataset, policy_type, target, out, from_ckpt, steps, batch_size, preset_name, seed, save_every,
-                      resume_dir, progress, lr, opts)
+        return _train(dataset, out, settings, from_ckpt, resume_dir, progress, opts)
     except BaseException as exc:
         started = (out / "train_log.csv").exists() and len((out / "train_log.csv").read_text().splitlines()) > 1
         if created and not (started and isinstance(exc, KeyboardInterrupt)):
@@ -227,8 +221,9 @@ def finetune(dataset, policy_type: str, target: str, out, from_ckpt=None, steps:
         raise
 
 
-def _train(dataset, policy_type, target, out, from_ckpt, steps, batch_size, preset_name, seed, save_every, resume_dir,
-           progress, lr, opts):
+def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progress, opts):
+    policy_type, target, steps, preset_name = settings.policy, settings.target, settings.steps, settings.preset
+    batch_size, seed, save_every, lr = settings.batch_size, settings.seed, settings.save_every, settings.lr
     import torch
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.datasets.factory import resolve_delta_timestamps

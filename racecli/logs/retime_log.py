@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from racecli.core import best_of_n, retime_chunk, smoothness
-from racecli.core.handoff import DISCARD_MODES, discard_count
 from racecli import interrupts
+from racecli.core import best_of_n, retime_chunk, smoothness
+from racecli.core.handoff import discard_count
 from racecli.errors import InputError
 from racecli.io.atomic import sha256_file
 from racecli.io.log_reader import ChunkEvent, JointStateEvent, LogReader
@@ -204,7 +204,7 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
     def resolve(T: float, ch: ChunkEvent, js: JointStateEvent | None):
         if js is None:
             raise InputError(f"{in_path}: chunk {ch.id} (takes over at t={T:.6f} s) comes before any joint state")
-        for k, (name, margin, robot) in enumerate(robots):
+        for k, (name, _margin, robot) in enumerate(robots):
             waypoints, selected = ch.waypoints, ch.selected
             if best_of and ch.candidates is not None and len(ch.candidates) > 1:
                 sr = best_of_n(robot, ch.candidates, js.q, js.qd, ch.dt, objective=best_of)

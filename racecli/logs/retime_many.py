@@ -50,11 +50,10 @@ def retime_logs(logs: list[Path], cfg: RetimeLogConfig, out_dir: Path | None = N
     """Retime every log under ``cfg`` (one job each, on ``cfg.backend`` with ``cfg.workers``);
     returns the per-log reports and a summary per setting over all of them.
     ``progress(done, total)`` after each file."""
+    from racecli.errors import InputError
     from racecli.io.atomic import check_output
     from racecli.logs.retime_log import SettingSummary
     from racecli.parallel import run_jobs
-
-    from racecli.errors import InputError
 
     outs = output_paths(logs, out_dir)
     for log in logs:

@@ -11,8 +11,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from racecli.errors import FileFormatError, InputError, RaceError, UnknownNameError
 from racecli.config import check_value_type, stage_types
+from racecli.errors import FileFormatError, InputError, RaceError, UnknownNameError
 from racecli.pipeline.stages import STAGE_TYPES, config_of
 
 STAMP_DIR = ".race-stages"

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from racecli.config import stage_defaults
+from racecli.learn.config import FinetuneConfig
 from racecli.logs.config import RetimeLogConfig
 from racecli.sim.config import EvalConfig
 
@@ -49,14 +50,6 @@ def _check_eval_log(o):
     _check_robot(o)
     if o["demo_duration"] < 0:
         raise InputError(f"eval_log: demo_duration must be >= 0 seconds (0: no SOD); found {o['demo_duration']}")
-
-
-def _check_finetune(o):
-    from racecli.learn.dataset_view import TARGETS
-    from racecli.learn.presets import preset
-
-    preset(o["policy"], o["preset"])
-    _choice("target", o["target"], TARGETS)
 
 
 def _check_demos(o):
@@ -127,12 +120,11 @@ def _report(inp, out, o):
 def _finetune(inp, out, o):
     from racecli.learn.finetune import finetune
 
-    rep = finetune(inp["dataset"], o["policy"], o["target"], out, inp.get("from"), int(o["steps"]), int(o["batch_size"]),
-                   o["preset"], int(o["seed"]), overwrite=True)
+    rep = finetune(inp["dataset"], out, config_of(STAGE_TYPES["finetune"], {}, o), from_ckpt=inp.get("from"), overwrite=True)
     return rep.as_dict()
 
 
-def config_of(stage_type: "StageType", inputs: dict, options: dict):
+def config_of(stage_type: StageType, inputs: dict, options: dict):
     """The command config a stage runs with: its table's options and its named inputs."""
     import dataclasses
 
@@ -156,9 +148,8 @@ STAGE_TYPES: dict[str, StageType] = {
     "retime_log": StageType("retime_log", ("log",), stage_defaults(RetimeLogConfig), _retime_log, config=RetimeLogConfig),
     "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log, check=_check_eval_log),
     "report": StageType("report", ("results",), {"title": "race report"}, _report, many=("results",)),
-    "finetune": StageType("finetune", ("dataset",), {"policy": "diffusion", "target": "state", "steps": 1000,
-                                                     "batch_size": 32, "preset": "cpu-small", "seed": 0}, _finetune,
-                          optional=("from",), check=_check_finetune),
+    "finetune": StageType("finetune", ("dataset",), stage_defaults(FinetuneConfig), _finetune, optional=("from",),
+                          config=FinetuneConfig),
     "eval_sim": StageType("eval_sim", ("dataset",), stage_defaults(EvalConfig), _eval_sim,
                           optional=("policy", "command_policy"), config=EvalConfig),
 }

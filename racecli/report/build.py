@@ -125,7 +125,7 @@ th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}img{max-widt
 def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None) -> str:
     from racecli import __version__
 
-    now = now or _dt.datetime.now(_dt.timezone.utc)
+    now = now or _dt.datetime.now(_dt.UTC)
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{CSS}</style></head><body>",
              f"<h1>{html.escape(title)}</h1>",
              f"<p class='note' id='generated'>generated {now.strftime('%Y-%m-%d %H:%M UTC')} by race {__version__}</p>"]
@@ -161,7 +161,7 @@ def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None
                 order = [v for v in ("RACE", "w/o TTS", "w/o TOPP", "w/o TOPP, TTS") if v in vs]
                 parts.append(f"<h2 id='ablation'>Ablation ({html.escape(task)}, Table 2)</h2>"
                              + _table(["variant", "SR", "SOD"], [[v, f"{vs[v]['sr']:.2f} ± {vs[v].get('sr_se') or 0:.2f}", _fmt(vs[v].get("sod"))] for v in order]))
-        for path, doc in inputs.eval_sim:
+        for _path, doc in inputs.eval_sim:
             if doc.get("ablation"):
                 ab = doc["ablation"]
                 parts.append(f"<h2 id='ablation'>Ablation ({html.escape(doc.get('task', ''))}, Table 2)</h2>"

@@ -35,7 +35,7 @@ class JointLimits:
     acceleration: np.ndarray
     effort: np.ndarray
 
-    def scaled(self, margin: float) -> "JointLimits":
+    def scaled(self, margin: float) -> JointLimits:
         """Velocity, acceleration and effort limits times ``margin`` (positions are not scaled)."""
         return JointLimits(
             self.lower, self.upper, self.velocity * margin, self.acceleration * margin, self.effort * margin
@@ -92,7 +92,7 @@ class Robot:
         return sorted(PROFILES)
 
     @classmethod
-    def load(cls, name: str, margin: float = DEFAULT_MARGIN, limits_toml: str | Path | None = None) -> "Robot":
+    def load(cls, name: str, margin: float = DEFAULT_MARGIN, limits_toml: str | Path | None = None) -> Robot:
         """Load a built-in profile (``race robots`` lists them)."""
         if name not in PROFILES:
             raise UnknownRobotError(name, PROFILES)
@@ -118,7 +118,7 @@ class Robot:
         limits_toml: str | Path | None = None,
         margin: float = DEFAULT_MARGIN,
         name: str | None = None,
-    ) -> "Robot":
+    ) -> Robot:
         """A user robot: ``joints`` are the arm joints (others are locked); acceleration limits
         must come from ``limits_toml`` (URDFs carry none)."""
         urdf = Path(urdf)

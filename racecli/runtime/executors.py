@@ -38,7 +38,6 @@ import numpy as np
 
 from racecli.errors import InputError, UnknownNameError
 
-
 PLAN_HISTORY = 256  # plans an executor keeps (about a minute of chunks at 4 per second)
 
 

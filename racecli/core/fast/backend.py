@@ -29,7 +29,7 @@ def fast_problem(robot, chain, path, G: int, scale=(1.0, 1.0, 1.0)):
 
     maps = spline_maps(path.n_waypoints, path.dt, G)
     bufs = _alloc(G, path.q0.shape[0])
-    _build(maps.ET, y_matrix(path), chain.args, *_limits(robot, scale), _deltas(maps), bufs)
+    _build(maps.ET, y_matrix(path), chain.args, *_limits(robot, scale), _deltas(maps), bufs)  # type: ignore[call-arg]
     Lns, cnt, box = bufs[2], bufs[3], bufs[4]
     return maps.grid, (Lns[0], Lns[1], Lns[2], cnt, box, _deltas(maps))
 

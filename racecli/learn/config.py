@@ -1,0 +1,31 @@
+"""`FinetuneConfig`: the settings of `race finetune` and of the `finetune` pipeline stage (the
+dataset, the starting checkpoint and the output are its inputs, given beside it)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from racecli.config import at_least, in_range, option, optional, validate
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Train or fine-tune a lerobot policy on desired-state (or command) targets."""
+
+    policy: str = option("diffusion", "Policy type: diffusion|act.", choices="racecli.learn.presets:POLICIES",
+                         kind="policy type")
+    target: str = option("state", "state: relabeled desired states; command: the original actions.",
+                         choices="racecli.learn.dataset_view:TARGETS", kind="target")
+    steps: int = option(1000, "Training steps (with --resume: the total to reach).", check=at_least(1))
+    batch_size: int = option(32, "Samples per step.", check=at_least(1))
+    preset: str = option("cpu-small", "Policy size and horizons: cpu-small|paper.")
+    seed: int = option(0, "Seed of the initial weights and of the sampling order.")
+    save_every: int = option(0, "Checkpoint every K steps (0: only at the end).", check=at_least(0))
+    lr: float | None = option(None, "Learning rate (default: the policy's preset).", check=optional(in_range(0.0, 1.0, lo_open=True)),
+                              cli=False)
+
+    def __post_init__(self):
+        validate(self)
+        from racecli.learn.presets import preset
+
+        preset(self.policy, self.preset)  # an unknown preset names the valid ones
