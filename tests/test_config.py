@@ -25,7 +25,8 @@ def _cli_defaults(path) -> dict:
 
 CONFIGS = [("racecli.sim.config", "EvalConfig", ("eval", "sim"), "eval_sim"),
            ("racecli.logs.config", "RetimeLogConfig", ("retime-log",), "retime_log"),
-           ("racecli.learn.config", "FinetuneConfig", ("finetune",), "finetune")]
+           ("racecli.learn.config", "FinetuneConfig", ("finetune",), "finetune"),
+           ("racecli.logs.config", "EvalLogConfig", ("eval", "log"), "eval_log")]
 
 
 @pytest.mark.parametrize("module,name,path,stage", CONFIGS)

@@ -216,7 +216,7 @@ def test_pipeline_eval_log_stage_without_demo_duration(tmp_path, monkeypatch):
     """The stage's default (0: no SOD) is the CLI's (no --demo-duration): it runs."""
     shutil.copy(SAMPLE / "run_panda.mcap", tmp_path / "run.mcap")
     (tmp_path / "p.toml").write_text('[pipeline]\nout_dir = "out"\n[[stage]]\nname = "el"\ntype = "eval_log"\n'
-                                     'in = { log = "run.mcap" }\nout = "el.json"\n')
+                                     'in = { log = "run.mcap" }\nout = "el.json"\nrobot = "panda"\n')
     monkeypatch.chdir(tmp_path)
     r = runner.invoke(app, ["run", "p.toml"])
     assert r.exit_code == 0, r.output

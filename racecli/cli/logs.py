@@ -9,13 +9,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from racecli.cli._common import (
-    JointsOpt,
-    LimitsOpt,
-    RobotOpt,
-    UrdfOpt,
     console,
     handle_errors,
-    load_robot,
     print_json,
     provenance,
 )
@@ -136,31 +131,15 @@ def _retime_log_command():
 retime_log_cmd = _retime_log_command()
 
 
-@eval_app.command("log")
-@handle_errors
-def eval_log_cmd(
-    log: Path = typer.Argument(..., help="Run log (race MCAP or ROS 2 MCAP)."),
-    robot: str = RobotOpt,
-    urdf: str = UrdfOpt,
-    joints: str = JointsOpt,
-    limits: str = LimitsOpt,
-    demo_duration: float = typer.Option(None, "--demo-duration", help="Mean demonstration duration (s), for SOD."),
-    recover: bool = typer.Option(False, "--recover", help="Go on with the messages before a truncation."),
-    chunk_topic: str = typer.Option(None, "--chunk-topic"),
-    joint_state_topic: str = typer.Option("/joint_states", "--joint-state-topic"),
-    json_out: bool = typer.Option(False, "--json", help="Print JSON."),
-):
+def _eval_log(log: Path, *, json_out=False, **settings):
     """Metrics from a run log: joint error, chunk-level error, smoothness, controllability, consistency, SR, SOD."""
-    import math
-
-    from racecli.errors import InputError
+    from racecli.config import as_dict, from_cli
+    from racecli.logs.config import EvalLogConfig
     from racecli.logs.eval_log import eval_log
 
-    if demo_duration is not None and not (math.isfinite(demo_duration) and demo_duration > 0):
-        raise InputError(f"--demo-duration must be a positive number of seconds; found {demo_duration}")
-    rb = load_robot(robot, urdf, joints, limits, 0.9)
-    m = eval_log(log, rb.joint_names, demo_duration, recover, joint_state_topic, chunk_topic)
-    doc = {**provenance({"log": str(log)}, {"robot": rb.name, "demo_duration": demo_duration}), "metrics": m.as_dict()}
+    cfg = from_cli(EvalLogConfig, settings)
+    m = eval_log(log, cfg)
+    doc = {**provenance({"log": str(log)}, {**as_dict(cfg), "robot": cfg.robot or cfg.urdf}), "metrics": m.as_dict()}
     if json_out:
         print_json(doc)
         return
@@ -173,6 +152,25 @@ def eval_log_cmd(
             v = ", ".join("n/a" if x is None else f"{x:.3g}" for x in v) or "n/a"
         table.add_row(k, fmt(v) if not isinstance(v, str) else v)
     console.print(table)
+
+
+def _eval_log_command():
+    import inspect
+
+    from racecli.config import cli_parameters, with_signature
+    from racecli.logs.config import EvalLogConfig
+
+    params = [
+        inspect.Parameter("log", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=Path, default=typer.Argument(
+            ..., help="Run log (race MCAP or ROS 2 MCAP).")),
+        *cli_parameters(EvalLogConfig),
+        inspect.Parameter("json_out", inspect.Parameter.KEYWORD_ONLY, annotation=bool, default=typer.Option(
+            False, "--json", help="Print JSON.")),
+    ]
+    return with_signature(handle_errors(_eval_log), params)
+
+
+eval_app.command("log")(_eval_log_command())
 
 
 def _eval_sim(*, delay_steps=None, out=None, resume=None, overwrite=False, json_out=False, **settings):

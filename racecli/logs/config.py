@@ -1,11 +1,12 @@
-"""`RetimeLogConfig`: every setting of `race retime-log`, the `retime_log` pipeline stage and its
-jobs (one log file each)."""
+"""The configs of the commands on run logs: `RetimeLogConfig` (`race retime-log`, the `retime_log`
+stage and its jobs, one log file each) and `EvalLogConfig` (`race eval log`, the `eval_log` stage)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from racecli.config import at_least, in_range, non_negative, option, validate
+from racecli.config import at_least, in_range, non_negative, option, optional, positive, validate
+from racecli.robots.config import RobotChoice
 
 OBJECTIVES = "racecli.core.search:OBJECTIVES"
 DISCARD_MODES = "racecli.core.handoff:DISCARD_MODES"
@@ -31,14 +32,30 @@ def _sweep(v) -> str | None:
 
 
 @dataclass(frozen=True)
-class RetimeLogConfig:
+class LogReading(RobotChoice):
+    """How a run log is read: the robot whose joints it holds, the ROS 2 topics, truncation."""
+
+    recover: bool = option(False, "Go on with the messages before a truncation.")
+    chunk_topic: str | None = option(None, "ROS 2: JointTrajectory topic holding the chunks.")
+    joint_state_topic: str = option("/joint_states", "ROS 2: JointState topic.")
+
+
+@dataclass(frozen=True)
+class EvalLogConfig(LogReading):
+    """The metrics core on a run log."""
+
+    demo_duration: float | None = option(None, "Mean demonstration duration, for SOD.", unit="s", check=optional(positive))
+
+    def __post_init__(self):
+        validate(self)
+        self.check_robot()
+
+
+@dataclass(frozen=True)
+class RetimeLogConfig(LogReading):
     """Replay logged runs through offline retiming: the robot, the settings compared, how the log
     is read and where the work runs."""
 
-    robot: str | None = option(None, "Robot profile (see `race robots`).", flag=("--robot", "-r"))
-    urdf: str | None = option(None, "Your own robot's URDF (with --joints and --limits).")
-    joints: str | None = option(None, "Comma-separated arm joints of the URDF (others are locked).")
-    limits: str | None = option(None, "Limits TOML: velocity/acceleration/effort arrays or {joint = value} tables.")
     margin: float = option(0.9, "Safety margin scaling every limit (paper App. D.1).", check=in_range(0.0, 1.0, lo_open=True))
     sweep: str | None = option(None, "Compare settings in one pass, e.g. margin=0.8,0.9,1.0.", check=_sweep)
     best_of: str | None = option(None, "Re-select among logged candidates: smoothness|controllability|duration.",
@@ -49,24 +66,15 @@ class RetimeLogConfig:
                           choices=DISCARD_MODES, kind="discard mode")
     plan_hz: float = option(100.0, "Sampling rate of the plans written to --out.", unit="Hz",
                             check=in_range(0.0, 10_000.0, lo_open=True))
-    recover: bool = option(False, "Go on with the messages before a truncation.")
-    chunk_topic: str | None = option(None, "ROS 2: JointTrajectory topic holding the chunks.")
-    joint_state_topic: str = option("/joint_states", "ROS 2: JointState topic.")
     backend: str = option("local", "Several logs: local (process pool) | ray.", choices=BACKENDS, kind="backend")
     workers: int = option(1, "Several logs: files retimed at once.", check=at_least(1))
     address: str | None = option(None, "Ray cluster: auto or HOST:PORT (default: start a local Ray).")
 
     def __post_init__(self):
         validate(self)
-        from racecli.errors import InputError, UnknownRobotError
-        from racecli.robots.profiles import PROFILES
+        self.check_robot()
+        from racecli.errors import InputError
 
-        if self.robot is not None and self.urdf is not None:
-            raise InputError("give either --robot or --urdf, not both")
-        if self.robot is None and self.urdf is None:
-            raise InputError(f"--robot is required (one of: {', '.join(sorted(PROFILES))}) or --urdf with --limits")
-        if self.robot is not None and self.robot not in PROFILES:
-            raise UnknownRobotError(self.robot, PROFILES)
         if self.address is not None and self.backend != "ray":
             raise InputError("--address is for --backend ray")
 
@@ -75,12 +83,6 @@ class RetimeLogConfig:
         from racecli.logs.retime_log import parse_sweep
 
         return parse_sweep(self.sweep, self.margin)
-
-    def robot_at(self, margin: float):
-        """The robot with its limits scaled by ``margin``."""
-        from racecli.robots import resolve_robot
-
-        return resolve_robot(self.robot, self.urdf, self.joints, self.limits, margin)
 
     def recorded(self) -> dict:
         """What the outputs record of the settings."""

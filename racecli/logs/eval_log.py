@@ -9,6 +9,7 @@ import numpy as np
 
 from racecli.core import consistency, controllability, smoothness, speedup_over_demo, success_rate
 from racecli.io.log_reader import ChunkEvent, EpisodeEvent, JointStateEvent, LogReader, PlanEvent
+from racecli.logs.config import EvalLogConfig
 
 
 @dataclass(frozen=True)
@@ -38,9 +39,12 @@ def _plan_q(plan: PlanEvent, t: float) -> np.ndarray:
     return np.array([np.interp(t, plan.t, plan.q[:, j]) for j in range(plan.q.shape[1])])
 
 
-def eval_log(path: str | Path, joint_names, demo_duration: float | None = None, recover: bool = False,
-             joint_state_topic: str = "/joint_states", chunk_topic: str | None = None) -> LogMetrics:
-    reader = LogReader(path, joint_names, recover, joint_state_topic, chunk_topic)
+def eval_log(path: str | Path, cfg: EvalLogConfig) -> LogMetrics:
+    """The paper's metrics on the run log at ``path``, read as ``cfg`` says (SOD needs
+    ``cfg.demo_duration``)."""
+    joint_names = cfg.robot_at(1.0).joint_names
+    demo_duration = cfg.demo_duration
+    reader = LogReader(path, joint_names, cfg.recover, cfg.joint_state_topic, cfg.chunk_topic)
     n_js = n_chunks = n_plans = n_fallback = 0
     err_sum, err_n, err_src = 0.0, 0, "q_des"
     idx_sum: dict[int, float] = {}

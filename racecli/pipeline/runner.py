@@ -179,6 +179,13 @@ def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
                     spec.check(options)
         except RaceError as exc:
             msg = str(exc)
+            if spec.config is not None:  # a stage table names its keys, not the command's --flags
+                import dataclasses
+
+                from racecli.config import flag_of
+
+                for f in sorted(dataclasses.fields(spec.config), key=lambda f: -len(flag_of(f))):
+                    msg = msg.replace(flag_of(f), f.name)
             raise FileFormatError(msg if msg.startswith(str(path)) else f"{where}: {msg}") from None
         for key, v in ins.items():
             for raw, p in zip(v if isinstance(v, list) else [v], _paths(inputs[key])):

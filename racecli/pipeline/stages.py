@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from racecli.config import stage_defaults
 from racecli.learn.config import FinetuneConfig
-from racecli.logs.config import RetimeLogConfig
+from racecli.logs.config import EvalLogConfig, RetimeLogConfig
 from racecli.sim.config import EvalConfig
 
 
@@ -42,14 +42,6 @@ def _check_relabel(o):
 
     _choice("gripper mode", o["gripper"], GRIPPER_MODES)
     _choice("space", o["space"], SPACES)
-
-
-def _check_eval_log(o):
-    from racecli.errors import InputError
-
-    _check_robot(o)
-    if o["demo_duration"] < 0:
-        raise InputError(f"eval_log: demo_duration must be >= 0 seconds (0: no SOD); found {o['demo_duration']}")
 
 
 def _check_demos(o):
@@ -97,12 +89,13 @@ def _retime_log(inp, out, o):
 
 def _eval_log(inp, out, o):
     from racecli.cli._common import json_safe, provenance
+    from racecli.config import as_dict
     from racecli.io.atomic import write_text_atomic
     from racecli.logs.eval_log import eval_log
-    from racecli.robots import Robot
 
-    m = eval_log(inp["log"], Robot.load(o["robot"]).joint_names, o["demo_duration"] or None)
-    doc = {**provenance({"log": str(inp["log"])}, dict(o)), "metrics": m.as_dict()}
+    cfg = config_of(STAGE_TYPES["eval_log"], inp, o)
+    m = eval_log(inp["log"], cfg)
+    doc = {**provenance({"log": str(inp["log"])}, as_dict(cfg)), "metrics": m.as_dict()}
     write_text_atomic(out, json.dumps(json_safe(doc), indent=1, allow_nan=False, default=float), overwrite=True, inputs=[inp["log"]])
     return {"joint_error": m.joint_error, "success_rate": m.success_rate}
 
@@ -146,7 +139,7 @@ STAGE_TYPES: dict[str, StageType] = {
     "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert,
                          check=lambda o: _choice("target format", o["to"], ("lerobot", "robomimic"))),
     "retime_log": StageType("retime_log", ("log",), stage_defaults(RetimeLogConfig), _retime_log, config=RetimeLogConfig),
-    "eval_log": StageType("eval_log", ("log",), {"robot": "panda", "demo_duration": 0.0}, _eval_log, check=_check_eval_log),
+    "eval_log": StageType("eval_log", ("log",), stage_defaults(EvalLogConfig), _eval_log, config=EvalLogConfig),
     "report": StageType("report", ("results",), {"title": "race report"}, _report, many=("results",)),
     "finetune": StageType("finetune", ("dataset",), stage_defaults(FinetuneConfig), _finetune, optional=("from",),
                           config=FinetuneConfig),

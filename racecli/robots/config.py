@@ -1,0 +1,34 @@
+"""`RobotChoice`: how a command names its robot (a built-in profile, or a URDF with its joints and
+limits); the configs of the commands that plan or read joint states extend it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from racecli.config import option
+
+
+@dataclass(frozen=True)
+class RobotChoice:
+    robot: str | None = option(None, "Robot profile (see `race robots`).", flag=("--robot", "-r"))
+    urdf: str | None = option(None, "Your own robot's URDF (with --joints and --limits).")
+    joints: str | None = option(None, "Comma-separated arm joints of the URDF (others are locked).")
+    limits: str | None = option(None, "Limits TOML: velocity/acceleration/effort arrays or {joint = value} tables.")
+
+    def check_robot(self) -> None:
+        """A profile or a URDF is named, not both; a profile name is a known one."""
+        from racecli.errors import InputError, UnknownRobotError
+        from racecli.robots.profiles import PROFILES
+
+        if self.robot is not None and self.urdf is not None:
+            raise InputError("give either --robot or --urdf, not both")
+        if self.robot is None and self.urdf is None:
+            raise InputError(f"--robot is required (one of: {', '.join(sorted(PROFILES))}) or --urdf with --limits")
+        if self.robot is not None and self.robot not in PROFILES:
+            raise UnknownRobotError(self.robot, PROFILES)
+
+    def robot_at(self, margin: float):
+        """The robot with its limits scaled by ``margin``."""
+        from racecli.robots import resolve_robot
+
+        return resolve_robot(self.robot, self.urdf, self.joints, self.limits, margin)
