@@ -26,7 +26,9 @@ def _cli_defaults(path) -> dict:
 CONFIGS = [("racecli.sim.config", "EvalConfig", ("eval", "sim"), "eval_sim"),
            ("racecli.logs.config", "RetimeLogConfig", ("retime-log",), "retime_log"),
            ("racecli.learn.config", "FinetuneConfig", ("finetune",), "finetune"),
-           ("racecli.logs.config", "EvalLogConfig", ("eval", "log"), "eval_log")]
+           ("racecli.logs.config", "EvalLogConfig", ("eval", "log"), "eval_log"),
+           ("racecli.datasets.config", "RelabelConfig", ("relabel",), "relabel"),
+           ("racecli.datasets.config", "ConvertConfig", ("convert",), "convert")]
 
 
 @pytest.mark.parametrize("module,name,path,stage", CONFIGS)

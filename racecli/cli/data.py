@@ -53,49 +53,17 @@ def generate(
     console.print(table)
 
 
-@handle_errors
-def relabel(
-    src: Path = typer.Argument(..., help="robomimic HDF5 or LeRobot dataset folder."),
-    out: Path = typer.Argument(..., help="Output (same format)."),
-    fmt: str = typer.Option("auto", "--format", help="auto|robomimic|lerobot."),
-    state_keys: str = typer.Option(None, "--state-keys", help="robomimic obs keys forming the target (comma-separated)."),
-    gripper: str = typer.Option("command", "--gripper", help="command: keep the gripper command; state: the reached gripper width."),
-    space: str = typer.Option("joint", "--space", help="joint (robot0_joint_pos) or eef (robot0_eef_pos + quat) targets."),
-    overwrite: bool = typer.Option(False, "--overwrite"),
-    dry_run: bool = typer.Option(False, "--dry-run", help="Print what would change; write nothing."),
-    json_out: bool = typer.Option(False, "--json"),
-):
+def _relabel(src: Path, out: Path, *, overwrite=False, dry_run=False, json_out=False, **settings):
     """Turn action commands into desired-next-state targets (paper §3.1); the original actions are kept."""
-    from racecli.datasets.relabel import detect_format, relabel_robomimic
-    from racecli.errors import UnknownNameError
+    from racecli.config import as_dict, from_cli
+    from racecli.datasets.config import RelabelConfig
+    from racecli.datasets.relabel import relabel as run
 
-    if fmt not in ("auto", "robomimic", "lerobot"):
-        raise UnknownNameError("format", fmt, ("auto", "robomimic", "lerobot"))
-    from racecli.datasets.relabel import GRIPPER_MODES, SPACES
-
-    if gripper not in GRIPPER_MODES:
-        raise UnknownNameError("gripper mode", gripper, GRIPPER_MODES)
-    if space not in SPACES:
-        raise UnknownNameError("space", space, SPACES)
-    from racecli.errors import InputError
-
-    kind = detect_format(src)
-    if fmt != "auto" and kind != fmt:
-        raise InputError(f"--format {fmt}, but {src} is a {kind} dataset")
-    if kind == "lerobot" and (state_keys or space != "joint"):
-        raise InputError("--state-keys and --space are for robomimic HDF5; a LeRobot dataset's targets are its observation.state")
-    if kind == "robomimic":
-        with _bar("relabel") as bar:
-            t = bar.add_task("demos", total=None)
-            rep = relabel_robomimic(src, out, state_keys.split(",") if state_keys else None, gripper, space, overwrite,
-                                    dry_run, progress=lambda k, n: bar.update(t, completed=k, total=n))
-        doc = rep.as_dict()
-    else:
-        from racecli.datasets.lerobot_io import relabel_lerobot
-
-        doc = relabel_lerobot(src, out, gripper, overwrite, dry_run)
-        doc["format"] = "lerobot"
-    doc = {**provenance({"input": str(src)}, {"gripper": gripper, "space": space, "state_keys": state_keys}), **doc}
+    cfg = from_cli(RelabelConfig, settings)
+    with _bar("relabel") as bar:
+        t = bar.add_task("demos", total=None)
+        doc = run(src, out, cfg, overwrite=overwrite, dry_run=dry_run, progress=lambda k, n: bar.update(t, completed=k, total=n))
+    doc = {**provenance({"input": str(src)}, as_dict(cfg)), **doc}
     if json_out:
         print_json(doc)
         return
@@ -112,38 +80,53 @@ def relabel(
     console.print(table)
 
 
-@handle_errors
-def convert(
-    src: Path = typer.Argument(..., help="robomimic HDF5 or LeRobot dataset folder."),
-    out: Path = typer.Argument(...),
-    to: str = typer.Option(..., "--to", help="lerobot|robomimic."),
-    repo_id: str = typer.Option(None, "--repo-id", help="LeRobot repo_id to record (default local/<OUT name>)."),
-    overwrite: bool = typer.Option(False, "--overwrite"),
-    json_out: bool = typer.Option(False, "--json"),
-):
+def _convert(src: Path, out: Path, *, overwrite=False, json_out=False, **settings):
     """Convert robomimic HDF5 <-> LeRobot v3.0 (observation.state, observation.environment_state, action)."""
-    from racecli.datasets.lerobot_io import lerobot_to_robomimic, robomimic_to_lerobot
-    from racecli.datasets.relabel import detect_format
-    from racecli.errors import InputError, UnknownNameError
-    from racecli.io.atomic import check_output
+    from racecli.config import as_dict, from_cli
+    from racecli.datasets.config import ConvertConfig
+    from racecli.datasets.lerobot_io import convert as run
 
-    if to not in ("lerobot", "robomimic"):
-        raise UnknownNameError("target format", to, ("lerobot", "robomimic"))
-    kind = detect_format(src)
-    if kind == to:
-        raise InputError(f"{src} is already a {to} dataset")
-    check_output(out, overwrite, (src,), kind="dir" if to == "lerobot" else "file")
-    if to == "lerobot":
-        with _bar("convert") as bar:
-            t = bar.add_task("episodes", total=None)
-            doc = robomimic_to_lerobot(src, out, repo_id, None, overwrite, progress=lambda k, n: bar.update(t, completed=k, total=n))
-    else:
-        doc = lerobot_to_robomimic(src, out, overwrite)
-    doc = {**provenance({"input": str(src)}, {"to": to}), **doc}
+    cfg = from_cli(ConvertConfig, settings)
+    with _bar("convert") as bar:
+        t = bar.add_task("episodes", total=None)
+        doc = run(src, out, cfg, overwrite=overwrite, progress=lambda k, n: bar.update(t, completed=k, total=n))
+    doc = {**provenance({"input": str(src)}, as_dict(cfg)), **doc}
     if json_out:
         print_json(doc)
         return
     console.print(f"converted {src} -> {out}: {doc['episodes']} episodes, {doc['frames']} frames", highlight=False)
+
+
+def _dataset_command(fn, config, src_help: str, out_help: str, extra: tuple = ()):
+    import inspect
+
+    from racecli.config import cli_parameters, with_signature
+
+    pos, kw = inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY
+    params = [
+        inspect.Parameter("src", pos, annotation=Path, default=typer.Argument(..., help=src_help)),
+        inspect.Parameter("out", pos, annotation=Path, default=typer.Argument(..., help=out_help)),
+        *cli_parameters(config),
+        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite", help="Replace a previous output.")),
+        *extra,
+        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json", help="Print JSON.")),
+    ]
+    return with_signature(handle_errors(fn), params)
+
+
+def _commands():
+    import inspect
+
+    from racecli.datasets.config import ConvertConfig, RelabelConfig
+
+    dry = inspect.Parameter("dry_run", inspect.Parameter.KEYWORD_ONLY, annotation=bool, default=typer.Option(
+        False, "--dry-run", help="Print what would change; write nothing."))
+    return (_dataset_command(_relabel, RelabelConfig, "robomimic HDF5 or LeRobot dataset folder.", "Output (same format).",
+                             (dry,)),
+            _dataset_command(_convert, ConvertConfig, "robomimic HDF5 or LeRobot dataset folder.", "Output (the other format)."))
+
+
+relabel, convert = _commands()
 
 
 @handle_errors

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from racecli.datasets.config import ConvertConfig, RelabelConfig
 from racecli.errors import DependencyError, FileFormatError, InputError
 from racecli.io.atomic import atomic_dir, check_output
 
@@ -216,7 +217,8 @@ def _is_gripper(name: str) -> bool:
     return "gripper" in n or "finger" in n
 
 
-def relabel_lerobot(in_dir, out_dir, gripper: str = "command", overwrite: bool = False, dry_run: bool = False) -> dict:
+def relabel_lerobot(in_dir, out_dir, cfg: RelabelConfig = RelabelConfig(), *, overwrite: bool = False,
+                    dry_run: bool = False) -> dict:
     """``action`` becomes the next frame's ``observation.state`` within each episode (last frame
     repeats), mapped by feature names; the original is kept as ``action_command``; stats recomputed;
     videos copied as files."""
@@ -224,11 +226,7 @@ def relabel_lerobot(in_dir, out_dir, gripper: str = "command", overwrite: bool =
     from lerobot.datasets.dataset_tools import modify_features
     from lerobot.datasets.utils import load_stats, write_stats
 
-    from racecli.datasets.relabel import GRIPPER_MODES
-    from racecli.errors import UnknownNameError
-
-    if gripper not in GRIPPER_MODES:
-        raise UnknownNameError("gripper mode", gripper, GRIPPER_MODES)
+    gripper = cfg.gripper
     in_dir, out_dir = Path(in_dir), Path(out_dir)
     if not dry_run:
         check_output(out_dir, overwrite, (in_dir,), kind="dir")
@@ -297,6 +295,19 @@ def relabel_lerobot(in_dir, out_dir, gripper: str = "command", overwrite: bool =
         stats["action_command"] = get_feature_stats(action, axis=(0,), keepdims=False)
         write_stats(stats, staged)
     return report
+
+
+def convert(src, out, cfg: ConvertConfig, *, overwrite: bool = False, progress=None) -> dict:
+    """robomimic HDF5 -> LeRobot v3.0 or back (``cfg.to``; default: the other format)."""
+    from racecli.datasets.relabel import detect_format
+
+    kind = detect_format(src)
+    to = cfg.to or ("lerobot" if kind == "robomimic" else "robomimic")
+    if kind == to:
+        raise InputError(f"{src} is already a {to} dataset")
+    if to == "lerobot":
+        return robomimic_to_lerobot(src, out, cfg.repo_id, None, overwrite, progress)
+    return lerobot_to_robomimic(src, out, overwrite)
 
 
 def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from racecli import interrupts
-from racecli.errors import FileFormatError, InputError, NonFiniteError, UnknownNameError
+from racecli.datasets.config import RelabelConfig
+from racecli.errors import FileFormatError, InputError, NonFiniteError
 from racecli.io.atomic import atomic_path, check_not_input, check_output, sha256_file
 
 GRIPPER_MODES = ("command", "state")
@@ -145,17 +146,32 @@ def _targets(demo, name: str, state_keys, gripper: str, where: str):
     return new, cmd
 
 
-def relabel_robomimic(in_path, out_path, state_keys=None, gripper: str = "command", space: str = "joint",
-                      overwrite: bool = False, dry_run: bool = False, progress=None) -> RelabelReport:
+def relabel(src, out, cfg: RelabelConfig, *, overwrite: bool = False, dry_run: bool = False, progress=None) -> dict:
+    """Relabel the dataset at ``src`` (robomimic HDF5 or LeRobot folder) into ``out`` (same format)."""
+    from racecli.errors import InputError
+
+    kind = detect_format(src)
+    if cfg.format != "auto" and kind != cfg.format:
+        raise InputError(f"--format {cfg.format}, but {src} is a {kind} dataset")
+    if kind == "lerobot":
+        if cfg.state_keys or cfg.space != "joint":
+            raise InputError("--state-keys and --space are for robomimic HDF5; a LeRobot dataset's targets are its "
+                             "observation.state")
+        from racecli.datasets.lerobot_io import relabel_lerobot
+
+        return {**relabel_lerobot(src, out, cfg, overwrite=overwrite, dry_run=dry_run), "format": "lerobot"}
+    return relabel_robomimic(src, out, cfg, overwrite=overwrite, dry_run=dry_run, progress=progress).as_dict()
+
+
+def relabel_robomimic(in_path, out_path, cfg: RelabelConfig = RelabelConfig(), *, overwrite: bool = False,
+                      dry_run: bool = False, progress=None) -> RelabelReport:
+    """Relabel a robomimic HDF5 (see the module docstring); ``progress(done, total)`` per demo."""
+    state_keys, gripper, space = cfg.state_keys or None, cfg.gripper, cfg.space
     import h5py
 
     from racecli import __version__
     from racecli.datasets.robomimic import demo_names, open_robomimic
 
-    if gripper not in GRIPPER_MODES:
-        raise UnknownNameError("gripper mode", gripper, GRIPPER_MODES)
-    if space not in SPACES:
-        raise UnknownNameError("space", space, SPACES)
     in_path = Path(in_path)
     keys = tuple(state_keys) if state_keys else DEFAULT_STATE_KEYS[space]
     options = {"state_keys": list(keys), "gripper": gripper, "space": space}

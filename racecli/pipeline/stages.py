@@ -7,6 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from racecli.config import stage_defaults
+from racecli.datasets.config import ConvertConfig, RelabelConfig
 from racecli.learn.config import FinetuneConfig
 from racecli.logs.config import EvalLogConfig, RetimeLogConfig
 from racecli.sim.config import EvalConfig
@@ -37,13 +38,6 @@ def _check_robot(o):
     _choice("robot", o["robot"], PROFILES)
 
 
-def _check_relabel(o):
-    from racecli.datasets.relabel import GRIPPER_MODES, SPACES
-
-    _choice("gripper mode", o["gripper"], GRIPPER_MODES)
-    _choice("space", o["space"], SPACES)
-
-
 def _check_demos(o):
     from racecli.sim.robosuite_env import check_task
 
@@ -57,21 +51,15 @@ def _demos(inp, out, o):
 
 
 def _relabel(inp, out, o):
-    from racecli.datasets.relabel import detect_format, relabel_robomimic
+    from racecli.datasets.relabel import relabel
 
-    if detect_format(inp["dataset"]) == "lerobot":
-        from racecli.datasets.lerobot_io import relabel_lerobot
-
-        return relabel_lerobot(inp["dataset"], out, o["gripper"], overwrite=True)
-    return relabel_robomimic(inp["dataset"], out, o["state_keys"] or None, o["gripper"], o["space"], overwrite=True).as_dict()
+    return relabel(inp["dataset"], out, config_of(STAGE_TYPES["relabel"], inp, o), overwrite=True)
 
 
 def _convert(inp, out, o):
-    from racecli.datasets.lerobot_io import lerobot_to_robomimic, robomimic_to_lerobot
+    from racecli.datasets.lerobot_io import convert
 
-    if o["to"] == "lerobot":
-        return robomimic_to_lerobot(inp["dataset"], out, o["repo_id"] or None, None, overwrite=True)
-    return lerobot_to_robomimic(inp["dataset"], out, overwrite=True)
+    return convert(inp["dataset"], out, config_of(STAGE_TYPES["convert"], inp, o), overwrite=True)
 
 
 def _retime_log(inp, out, o):
@@ -134,10 +122,8 @@ def _eval_sim(inp, out, o):
 
 STAGE_TYPES: dict[str, StageType] = {
     "demos": StageType("demos", (), {"task": "Lift", "n": 20, "seed": 0}, _demos, check=_check_demos),
-    "relabel": StageType("relabel", ("dataset",), {"gripper": "command", "space": "joint", "state_keys": []}, _relabel,
-                         check=_check_relabel),
-    "convert": StageType("convert", ("dataset",), {"to": "lerobot", "repo_id": ""}, _convert,
-                         check=lambda o: _choice("target format", o["to"], ("lerobot", "robomimic"))),
+    "relabel": StageType("relabel", ("dataset",), stage_defaults(RelabelConfig), _relabel, config=RelabelConfig),
+    "convert": StageType("convert", ("dataset",), stage_defaults(ConvertConfig), _convert, config=ConvertConfig),
     "retime_log": StageType("retime_log", ("log",), stage_defaults(RetimeLogConfig), _retime_log, config=RetimeLogConfig),
     "eval_log": StageType("eval_log", ("log",), stage_defaults(EvalLogConfig), _eval_log, config=EvalLogConfig),
     "report": StageType("report", ("results",), {"title": "race report"}, _report, many=("results",)),
