@@ -28,7 +28,9 @@ CONFIGS = [("racecli.sim.config", "EvalConfig", ("eval", "sim"), "eval_sim"),
            ("racecli.learn.config", "FinetuneConfig", ("finetune",), "finetune"),
            ("racecli.logs.config", "EvalLogConfig", ("eval", "log"), "eval_log"),
            ("racecli.datasets.config", "RelabelConfig", ("relabel",), "relabel"),
-           ("racecli.datasets.config", "ConvertConfig", ("convert",), "convert")]
+           ("racecli.datasets.config", "ConvertConfig", ("convert",), "convert"),
+           ("racecli.sim.demos_config", "DemosConfig", ("demos", "generate"), "demos"),
+           ("racecli.report.config", "ReportConfig", ("report",), "report")]
 
 
 @pytest.mark.parametrize("module,name,path,stage", CONFIGS)

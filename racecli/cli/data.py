@@ -18,39 +18,47 @@ def _bar(label: str):
                     console=console, transient=True, disable=not console.is_terminal)
 
 
-@demos_app.command("generate")
-@handle_errors
-def generate(
-    task: str = typer.Option("Lift", "--task", help="Lift or Stack."),
-    n: int = typer.Option(50, "--n", help="Successful demonstrations to keep."),
-    seed: int = typer.Option(0, "--seed"),
-    out: Path = typer.Option(..., "--out", help="Output robomimic HDF5."),
-    overwrite: bool = typer.Option(False, "--overwrite"),
-    json_out: bool = typer.Option(False, "--json"),
-):
+def _generate(*, out: Path, overwrite=False, json_out=False, **settings):
     """Run scripted closed-loop demonstrations (Panda, OSC_POSE deltas at 20 Hz) and keep the successes."""
-    from racecli.errors import InputError
+    from racecli.config import as_dict, from_cli
     from racecli.io.atomic import check_output
     from racecli.sim.demos import generate_demos
-    from racecli.sim.robosuite_env import check_task
+    from racecli.sim.demos_config import DemosConfig
 
-    check_task(task)
-    if n < 1 or n > 100_000:
-        raise InputError(f"--n must be a number of demonstrations in [1, 100000]; found {n}")
+    cfg = from_cli(DemosConfig, settings)
     check_output(out, overwrite)
-    with _bar(f"demos {task}") as bar:
-        t = bar.add_task("demos", total=n)
-        rep = generate_demos(task, n, seed, out, overwrite, progress=lambda k, a: bar.update(t, completed=k))
-    doc = {**provenance({}, {"task": task, "n": n, "seed": seed}), **rep.as_dict()}
+    with _bar(f"demos {cfg.task}") as bar:
+        t = bar.add_task("demos", total=cfg.n)
+        rep = generate_demos(out, cfg, overwrite=overwrite, progress=lambda k, a: bar.update(t, completed=k))
+    doc = {**provenance({}, as_dict(cfg)), **rep.as_dict()}
     if json_out:
         print_json(doc)
         return
-    table = Table(title=f"demos {task}")
+    table = Table(title=f"demos {cfg.task}")
     for c in ("kept", "attempts", "script success", "frames", "mean length", "seconds", "out"):
         table.add_column(c)
     table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames),
                   f"{rep.mean_length:.1f}", f"{rep.seconds:.1f}", rep.out)
     console.print(table)
+
+
+def _generate_command():
+    import inspect
+
+    from racecli.config import cli_parameters, with_signature
+    from racecli.sim.demos_config import DemosConfig
+
+    kw = inspect.Parameter.KEYWORD_ONLY
+    params = [
+        *cli_parameters(DemosConfig),
+        inspect.Parameter("out", kw, annotation=Path, default=typer.Option(..., "--out", help="Output robomimic HDF5.")),
+        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite")),
+        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json")),
+    ]
+    return with_signature(handle_errors(_generate), params)
+
+
+demos_app.command("generate")(_generate_command())
 
 
 def _relabel(src: Path, out: Path, *, overwrite=False, dry_run=False, json_out=False, **settings):
@@ -129,22 +137,18 @@ def _commands():
 relabel, convert = _commands()
 
 
-@handle_errors
-def report(
-    runs: list[Path] = typer.Argument(..., help="Run folders or result files (results.json, retime-log/eval-log JSON)."),
-    out: Path = typer.Option(..., "--out", help="Output HTML file."),
-    title: str = typer.Option("race report", "--title"),
-    markdown: Path = typer.Option(None, "--markdown", help="Also write a Markdown summary (for a PR)."),
-    overwrite: bool = typer.Option(False, "--overwrite"),
-    json_out: bool = typer.Option(False, "--json", help="Print the key rows as JSON (with schema_version and provenance)."),
-):
+def _report(runs: list[Path], *, out: Path, markdown=None, overwrite=False, json_out=False, **settings):
     """A self-contained HTML report with the paper's figures."""
+    from racecli.config import as_dict, from_cli
     from racecli.errors import InputError
     from racecli.io.atomic import check_output, write_text_atomic
     from racecli.report.build import KEY_HEADERS, _key_cells, build_html, key_rows, plain
     from racecli.report.build import markdown as to_markdown
+    from racecli.report.config import ReportConfig
     from racecli.report.inputs import collect
 
+    cfg = from_cli(ReportConfig, settings)
+    title = cfg.title
     check_output(out, overwrite, runs)
     if markdown is not None:
         check_output(markdown, overwrite, runs)
@@ -155,7 +159,7 @@ def report(
     if markdown is not None:
         write_text_atomic(markdown, to_markdown(inputs, title), overwrite, inputs=runs)
     if json_out:
-        print_json({**provenance({"runs": [str(r) for r in runs]}, {"title": title}), "report": str(out),
+        print_json({**provenance({"runs": [str(r) for r in runs]}, as_dict(cfg)), "report": str(out),
                     "rows": key_rows(inputs)})
         return
     table = Table(title=title)
@@ -165,3 +169,27 @@ def report(
         table.add_row(*_key_cells(r, plain))
     console.print(table)
     console.print(f"report: {out}", highlight=False)
+
+
+def _report_command():
+    import inspect
+
+    from racecli.config import cli_parameters, with_signature
+    from racecli.report.config import ReportConfig
+
+    kw = inspect.Parameter.KEYWORD_ONLY
+    params = [
+        inspect.Parameter("runs", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=list[Path], default=typer.Argument(
+            ..., help="Run folders or result files (results.json, retime-log/eval-log JSON).")),
+        *cli_parameters(ReportConfig),
+        inspect.Parameter("out", kw, annotation=Path, default=typer.Option(..., "--out", help="Output HTML file.")),
+        inspect.Parameter("markdown", kw, annotation=Path | None, default=typer.Option(
+            None, "--markdown", help="Also write a Markdown summary (for a PR).")),
+        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite")),
+        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(
+            False, "--json", help="Print the key rows as JSON (with schema_version and provenance).")),
+    ]
+    return with_signature(handle_errors(_report), params)
+
+
+report = _report_command()

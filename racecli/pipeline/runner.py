@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
-import math
 import re
 import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from racecli.config import check_value_type, stage_types
+from racecli.config import check_value_type, flag_of, stage_types
 from racecli.errors import FileFormatError, InputError, RaceError, UnknownNameError
 from racecli.pipeline.stages import STAGE_TYPES, config_of
 
@@ -42,29 +42,6 @@ STAGE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$")
 def _type_name(v) -> str:
     return {str: "a string", bool: "true/false", int: "an integer", float: "a number", list: "a list",
             dict: "a table"}.get(type(v), type(v).__name__)
-
-
-def _check_option(where: str, key: str, value, default):
-    """An option's value must have its default's type (ints are accepted for numbers)."""
-    if isinstance(default, bool):
-        ok = isinstance(value, bool)
-    elif isinstance(default, float):
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if ok and not math.isfinite(value):
-            raise FileFormatError(f"{where}: {key} must be a finite number; found {value!r}")
-        value = float(value) if ok else value
-    elif isinstance(default, int):
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif isinstance(default, list):
-        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
-        if ok and len(set(value)) != len(value):
-            raise FileFormatError(f"{where}: {key} lists a value twice: {value}")
-    else:
-        ok = isinstance(value, str)
-    if not ok:
-        want = "a list of strings" if isinstance(default, list) else _type_name(default)
-        raise FileFormatError(f"{where}: {key} must be {want} (like {default!r}); found {_type_name(value)} {value!r}")
-    return value
 
 
 def _relative_inside(where: str, key: str, value, base: Path) -> Path:
@@ -167,25 +144,14 @@ def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
             raise FileFormatError(f"{where}: unknown keys {unknown}; valid keys: {', '.join(sorted(STAGE_KEYS | set(spec.options)))}")
         inputs = {key: _resolve(v, produced, root, f"{where}: input {key!r}", key in spec.many) for key, v in ins.items()}
         try:
-            if spec.config is not None:
-                types = stage_types(spec.config)
-                opts = {k: check_value_type(where, k, v, types[k]) for k, v in opts.items()}
-                options = {**spec.options, **opts}
-                config_of(spec, inputs, options)  # every value checked by the command's own config
-            else:
-                opts = {k: _check_option(where, k, v, spec.options[k]) for k, v in opts.items()}
-                options = {**spec.options, **opts}
-                if spec.check is not None:
-                    spec.check(options)
+            types = stage_types(spec.config)
+            opts = {k: check_value_type(where, k, v, types[k]) for k, v in opts.items()}
+            options = {**spec.options, **opts}
+            config_of(spec, inputs, options)  # every value checked by the command's own config
         except RaceError as exc:
             msg = str(exc)
-            if spec.config is not None:  # a stage table names its keys, not the command's --flags
-                import dataclasses
-
-                from racecli.config import flag_of
-
-                for f in sorted(dataclasses.fields(spec.config), key=lambda f: -len(flag_of(f))):
-                    msg = msg.replace(flag_of(f), f.name)
+            for f in sorted(dataclasses.fields(spec.config), key=lambda f: -len(flag_of(f))):
+                msg = msg.replace(flag_of(f), f.name)  # a stage table names its keys, not the command's --flags
             raise FileFormatError(msg if msg.startswith(str(path)) else f"{where}: {msg}") from None
         for key, v in ins.items():
             for raw, p in zip(v if isinstance(v, list) else [v], _paths(inputs[key])):

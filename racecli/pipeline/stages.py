@@ -10,44 +10,32 @@ from racecli.config import stage_defaults
 from racecli.datasets.config import ConvertConfig, RelabelConfig
 from racecli.learn.config import FinetuneConfig
 from racecli.logs.config import EvalLogConfig, RetimeLogConfig
+from racecli.report.config import ReportConfig
 from racecli.sim.config import EvalConfig
+from racecli.sim.demos_config import DemosConfig
 
 
 @dataclass(frozen=True)
 class StageType:
+    """A stage a pipeline can name: its inputs, the command config its table holds, and what runs."""
+
     name: str
     inputs: tuple[str, ...]  # required input keys
-    options: dict  # option -> default
-    run: Callable
+    config: type  # the command's config class: the stage table is exactly its options (same names, defaults)
+    run: Callable  # run(inputs, out, options) -> summary dict
     optional: tuple[str, ...] = ()  # optional input keys
     many: tuple[str, ...] = ()  # input keys that take a list of paths
-    check: Callable | None = None  # check(options): raise a RaceError for bad values, before anything runs
-    config: type | None = None  # the command's config class: the stage table is exactly its options
 
-
-def _choice(kind, value, choices):
-    if value not in choices:
-        from racecli.errors import UnknownNameError
-
-        raise UnknownNameError(kind, value, choices)
-
-
-def _check_robot(o):
-    from racecli.robots.profiles import PROFILES
-
-    _choice("robot", o["robot"], PROFILES)
-
-
-def _check_demos(o):
-    from racecli.sim.robosuite_env import check_task
-
-    check_task(o["task"])
+    @property
+    def options(self) -> dict:
+        """option -> default, as a TOML table writes them."""
+        return stage_defaults(self.config)
 
 
 def _demos(inp, out, o):
     from racecli.sim.demos import generate_demos
 
-    return generate_demos(o["task"], int(o["n"]), int(o["seed"]), out, overwrite=True).as_dict()
+    return generate_demos(out, config_of(STAGE_TYPES["demos"], inp, o), overwrite=True).as_dict()
 
 
 def _relabel(inp, out, o):
@@ -94,7 +82,8 @@ def _report(inp, out, o):
     from racecli.report.inputs import collect
 
     inputs = collect(inp["results"] if isinstance(inp["results"], list) else [inp["results"]])
-    write_text_atomic(out, build_html(inputs, o["title"]), overwrite=True, inputs=inp["results"])
+    write_text_atomic(out, build_html(inputs, config_of(STAGE_TYPES["report"], inp, o).title), overwrite=True,
+                      inputs=inp["results"])
     return {"rows": len(key_rows(inputs))}
 
 
@@ -121,14 +110,12 @@ def _eval_sim(inp, out, o):
 
 
 STAGE_TYPES: dict[str, StageType] = {
-    "demos": StageType("demos", (), {"task": "Lift", "n": 20, "seed": 0}, _demos, check=_check_demos),
-    "relabel": StageType("relabel", ("dataset",), stage_defaults(RelabelConfig), _relabel, config=RelabelConfig),
-    "convert": StageType("convert", ("dataset",), stage_defaults(ConvertConfig), _convert, config=ConvertConfig),
-    "retime_log": StageType("retime_log", ("log",), stage_defaults(RetimeLogConfig), _retime_log, config=RetimeLogConfig),
-    "eval_log": StageType("eval_log", ("log",), stage_defaults(EvalLogConfig), _eval_log, config=EvalLogConfig),
-    "report": StageType("report", ("results",), {"title": "race report"}, _report, many=("results",)),
-    "finetune": StageType("finetune", ("dataset",), stage_defaults(FinetuneConfig), _finetune, optional=("from",),
-                          config=FinetuneConfig),
-    "eval_sim": StageType("eval_sim", ("dataset",), stage_defaults(EvalConfig), _eval_sim,
-                          optional=("policy", "command_policy"), config=EvalConfig),
+    "demos": StageType("demos", (), DemosConfig, _demos),
+    "relabel": StageType("relabel", ("dataset",), RelabelConfig, _relabel),
+    "convert": StageType("convert", ("dataset",), ConvertConfig, _convert),
+    "retime_log": StageType("retime_log", ("log",), RetimeLogConfig, _retime_log),
+    "eval_log": StageType("eval_log", ("log",), EvalLogConfig, _eval_log),
+    "report": StageType("report", ("results",), ReportConfig, _report, many=("results",)),
+    "finetune": StageType("finetune", ("dataset",), FinetuneConfig, _finetune, optional=("from",)),
+    "eval_sim": StageType("eval_sim", ("dataset",), EvalConfig, _eval_sim, optional=("policy", "command_policy")),
 }

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from racecli.errors import InputError, UnknownNameError
+from racecli.errors import InputError
 from racecli.io.atomic import atomic_path
+from racecli.sim.demos_config import DemosConfig
 
 OBS_KEYS = ("robot0_joint_pos", "robot0_joint_vel", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "robot0_gripper_qvel")
 
@@ -36,8 +37,12 @@ def _obs(o) -> dict:
     return d
 
 
-def generate_demos(task: str, n: int, seed: int, out: str | Path, overwrite: bool = False,
-                   max_attempts: int | None = None, progress=None) -> DemoReport:
+def generate_demos(out: str | Path, cfg: DemosConfig, *, overwrite: bool = False, max_attempts: int | None = None,
+                   progress=None) -> DemoReport:
+    """Run ``cfg.task``'s scripted demonstrator until ``cfg.n`` attempts succeeded (at most
+    ``max_attempts``, default 3n + 5) and write them to ``out`` (robomimic HDF5, atomically).
+    ``progress(kept, attempts)`` after each attempt."""
+    task, n, seed = cfg.task, cfg.n, cfg.seed
     import h5py
 
     from racecli import __version__
@@ -45,10 +50,6 @@ def generate_demos(task: str, n: int, seed: int, out: str | Path, overwrite: boo
     from racecli.sim.robosuite_env import env_args, env_kwargs, make_env, reset_env
     from racecli.sim.scripted import SCRIPTS
 
-    if task not in SCRIPTS:
-        raise UnknownNameError("task with a scripted demonstrator", task, SCRIPTS)
-    if n < 1:
-        raise InputError(f"--n must be >= 1; found {n}")
     max_attempts = max_attempts or 3 * n + 5
     kw = env_kwargs(task)
     env = make_env(task, kw)
