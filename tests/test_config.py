@@ -64,3 +64,11 @@ def test_eval_config_names_the_bad_option():
     assert cfg.methods == ("race",) and hash(cfg)  # frozen, hashable, tuples
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.episodes = 3
+
+
+def test_retime_defaults_come_from_its_config():
+    from racecli.robots.config import RetimeConfig
+
+    cli = _cli_defaults(("retime",))
+    for f in dataclasses.fields(RetimeConfig):
+        assert cli[f.name] == f.default, f.name

@@ -8,20 +8,12 @@ import typer
 from rich.table import Table
 
 from racecli.cli._common import (
-    JointsOpt,
-    LimitsOpt,
-    MarginOpt,
-    RobotOpt,
-    UrdfOpt,
     console,
     handle_errors,
-    load_robot,
     print_json,
     provenance,
 )
 
-MAX_HZ = 100_000.0
-MAX_GRIDPOINTS = 10_000
 MAX_SAMPLES = 10_000_000
 POSITION_TOLERANCE = 1e-3  # rad beyond a joint limit still accepted (rounding in logged states)
 
@@ -43,38 +35,24 @@ def check_joint_vectors(path, robot, c) -> None:
                              f"limits [{robot.limits.lower[j]:.4g}, {robot.limits.upper[j]:.4g}]")
 
 
-@handle_errors
-def retime(
-    chunk: Path = typer.Argument(..., help="CHUNK.json: {q0, qd0, dt, waypoints}."),
-    robot: str = RobotOpt,
-    urdf: str = UrdfOpt,
-    joints: str = JointsOpt,
-    limits: str = LimitsOpt,
-    margin: float = MarginOpt,
-    gridpoints: int = typer.Option(None, "--gridpoints", help="Number of gridpoints (default 3 per waypoint + 1)."),
-    solver: str = typer.Option("fast", "--solver", help="fast (compiled, default) | toppra (the reference)."),
-    json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
-    out: Path = typer.Option(None, "--out", help="Write the sampled plan to TRAJ.npz (arrays t, q, qd, qdd)."),
-    hz: float = typer.Option(1000.0, "--hz", help="Sampling rate of --out."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
-):
+def _retime(chunk: Path, *, out=None, overwrite=False, json_out=False, **settings):
     """Time-optimal retiming of one action chunk (TOPP-RA, velocity/acceleration/torque limits)."""
     import numpy as np
 
+    from racecli.config import from_cli
     from racecli.core import retime_chunk, verify_trajectory
     from racecli.errors import InputError
     from racecli.io.atomic import check_output
     from racecli.io.chunk_json import read_chunk_json
     from racecli.io.npz import write_trajectory_npz
+    from racecli.robots.config import RetimeConfig
 
+    cfg = from_cli(RetimeConfig, settings)
+    gridpoints, solver, hz, margin = cfg.gridpoints, cfg.solver, cfg.hz, cfg.margin
     if out is not None:
         check_output(out, overwrite, (chunk,))
-        if not (0 < hz <= MAX_HZ):
-            raise InputError(f"--hz must be a sampling rate in (0, {MAX_HZ:g}] Hz; found {hz}")
-    if gridpoints is not None and not (2 <= gridpoints <= MAX_GRIDPOINTS):
-        raise InputError(f"--gridpoints must be in [2, {MAX_GRIDPOINTS}]; found {gridpoints}")
     c = read_chunk_json(chunk)
-    rb = load_robot(robot, urdf, joints, limits, margin)
+    rb = cfg.robot_at(margin)
     check_joint_vectors(chunk, rb, c)
     res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, gridpoints, backend=solver)
     rep = verify_trajectory(rb, res)
@@ -105,3 +83,25 @@ def retime(
     if out is not None:
         table.add_row("trajectory", str(out))
     console.print(table)
+
+
+def _retime_command():
+    import inspect
+
+    from racecli.config import cli_parameters, with_signature
+    from racecli.robots.config import RetimeConfig
+
+    kw = inspect.Parameter.KEYWORD_ONLY
+    params = [
+        inspect.Parameter("chunk", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=Path, default=typer.Argument(
+            ..., help="CHUNK.json: {q0, qd0, dt, waypoints}.")),
+        *cli_parameters(RetimeConfig),
+        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json", help="Print the result as JSON.")),
+        inspect.Parameter("out", kw, annotation=Path | None, default=typer.Option(
+            None, "--out", help="Write the sampled plan to TRAJ.npz (arrays t, q, qd, qdd).")),
+        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite", help="Replace an existing --out.")),
+    ]
+    return with_signature(handle_errors(_retime), params)
+
+
+retime = _retime_command()

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from racecli.config import option
+from racecli.config import at_least, in_range, option, optional, validate
 
 
 @dataclass(frozen=True)
@@ -32,3 +32,20 @@ class RobotChoice:
         from racecli.robots import resolve_robot
 
         return resolve_robot(self.robot, self.urdf, self.joints, self.limits, margin)
+
+
+@dataclass(frozen=True)
+class RetimeConfig(RobotChoice):
+    """`race retime`: one chunk, time-optimally, on a robot at a margin."""
+
+    margin: float = option(0.9, "Safety margin scaling every limit (paper App. D.1).",
+                           check=in_range(0.0, 1.0, lo_open=True))
+    gridpoints: int | None = option(None, "Number of gridpoints (default 3 per waypoint + 1).",
+                                    check=optional(at_least(2, 10_000)))
+    solver: str = option("fast", "fast (compiled, default) | toppra (the reference).", choices="racecli.core.retime:BACKENDS",
+                         kind="solver")
+    hz: float = option(1000.0, "Sampling rate of --out.", unit="Hz", check=in_range(0.0, 100_000.0, lo_open=True))
+
+    def __post_init__(self):
+        validate(self)
+        self.check_robot()
