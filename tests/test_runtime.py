@@ -5,7 +5,7 @@ import pytest
 from conftest import HOME, smooth_chunk
 
 from racecli.errors import InputError, UnknownNameError
-from racecli.runtime.executors import Chunk, make_executor, parse_method
+from racecli.runtime.executors import DEFERRED, Chunk, make_executor, parse_method
 
 
 def test_parse_method():
@@ -151,8 +151,8 @@ def test_race_look_ahead_declines_an_uncontrollable_chunk_and_goes_on(robots):
     plan, t_h = ex.plan, ex.remaining(0.0)
     q_h, _, _ = plan.sample(np.array([t_h]))
     back = q_h[0] - np.outer(np.linspace(0.01, 0.3, 8), np.ones(7))  # reverses at once, at speed
-    ex.on_chunk(Chunk(back, np.zeros(8), t_h, t_h), q_h[0], np.zeros(7))
-    assert ex.last_deferred and ex.deferred == 1
+    assert ex.on_chunk(Chunk(back, np.zeros(8), t_h, t_h), q_h[0], np.zeros(7)) == DEFERRED
+    assert ex.deferred == 1
     assert ex.plan is plan and ex.chunk_id == 0
     s_next = float(plan.timing.evaluate(np.array([t_h + ex.remaining(t_h)]))[0][0])
     assert s_next == pytest.approx(9 * dt, abs=1e-9)  # asks again at the next waypoint

@@ -10,7 +10,7 @@ from racecli.core import retime_chunk, verify_trajectory
 from racecli.core.path import chunk_path, curvature_integral, shift_waypoints
 from racecli.core.smoothing import smooth_waypoints
 from racecli.errors import InputError, ShapeError
-from racecli.runtime.executors import Chunk, make_executor
+from racecli.runtime.executors import EXECUTED, Chunk, make_executor
 
 finite = st.floats(-2.0, 2.0, allow_nan=False)
 
@@ -105,8 +105,8 @@ def test_race_smoothing_spans_the_look_ahead_and_keeps_stale_waypoints(robots):
     q_ref, qd_ref, sd_ref = ex._reference(t_ready, None, None)
     chunk = Chunk(cands[0, :8], np.zeros(8), t_obs, t_ready, candidates=cands[:, :8], gripper_candidates=np.zeros((2, 8)),
                   lookahead=cands[0, 8:], lookahead_candidates=cands[:, 8:])
-    ex.on_chunk(chunk, None, None)
-    assert not ex.last_deferred and ex.plan.ok, ex.plan.reason
+    assert ex.on_chunk(chunk, None, None) == EXECUTED
+    assert ex.plan.ok, ex.plan.reason
     k, off = ex.selected, ex.plan_offset
     steps = ex._progress(t_obs, t_ready) / dt
     assert off == int(np.floor(steps + 1e-9)) >= 1

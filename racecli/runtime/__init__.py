@@ -1,5 +1,22 @@
 """The runtime a control loop uses: executors that turn timestamped chunks into setpoints."""
 
-from racecli.runtime.executors import EXECUTORS, Chunk, Setpoint, make_executor
+from racecli.runtime.executors import (
+    DEFERRED,
+    EXECUTED,
+    EXECUTORS,
+    METHODS,
+    ActionFF,
+    ActionFFAsync,
+    ActionFFInpaint,
+    Chunk,
+    Executor,
+    Method,
+    Race,
+    Setpoint,
+    StateFF,
+    make_executor,
+    parse_method,
+)
 
-__all__ = ["Chunk", "EXECUTORS", "Setpoint", "make_executor"]
+__all__ = ["DEFERRED", "EXECUTED", "EXECUTORS", "METHODS", "ActionFF", "ActionFFAsync", "ActionFFInpaint", "Chunk",
+           "Executor", "Method", "Race", "Setpoint", "StateFF", "make_executor", "parse_method"]

@@ -63,12 +63,26 @@ class Setpoint:
     chunk_id: int
 
 
+EXECUTED, DEFERRED = "executed", "deferred"  # what on_chunk did with a chunk
+
+
 class Executor:
-    """Base: a queue of timestamped waypoints executed at ``rate`` x the policy's nominal rate."""
+    """Base: a queue of timestamped waypoints executed at ``rate`` x the policy's nominal rate.
+
+    What an executor can do is declared, so that a control loop needs no method names:
+    ``uses_states`` (waypoints are joint states, not action commands), ``asynchronous`` (the next
+    chunk is inferred while this one runs), ``inpaints`` (the next chunk is sampled conditioned on
+    ``unexecuted(t_obs)``), ``retimes`` (each chunk is planned time-optimally: ``last_plan``),
+    ``wants_candidates`` (Best-of-N over several samples), ``lookahead`` (predicted states after the
+    chunk it plans through), ``control_hz`` (the rate its setpoints should be read at) and ``pace``
+    (the current speed-up over the policy's rate)."""
 
     uses_states = True
     asynchronous = False
-    last_deferred = False  # whether the last on_chunk declined its chunk (only RACE with look-ahead does)
+    inpaints = False
+    retimes = False
+    wants_candidates = False
+    lookahead = 0
 
     def __init__(self, dt: float, rate: float = 1.0):
         if rate <= 0:
@@ -87,13 +101,34 @@ class Executor:
     def step_dt(self) -> float:
         return self.dt / self.rate
 
-    def on_chunk(self, chunk: Chunk, q, qd) -> None:
+    @property
+    def control_hz(self) -> float:
+        """Setpoints change once per waypoint: read them at the execution rate."""
+        return round(self.rate / self.dt, 9)
+
+    @property
+    def pace(self) -> float:
+        return self.rate
+
+    @property
+    def last_plan(self):
+        """The RetimeResult of the running chunk (executors that retime), else None."""
+        return self.plans[-1][2] if self.plans else None
+
+    @property
+    def last_smoothing_shift(self) -> float | None:
+        """How far the last chunk was moved by denoising (rad), for executors that denoise."""
+        return None
+
+    def on_chunk(self, chunk: Chunk, q, qd) -> str:
+        """Take a chunk that is ready; returns EXECUTED, or DEFERRED when it was declined."""
         self.chunk_id += 1
         L = len(chunk.waypoints)
         n = int(np.floor((chunk.t_ready - chunk.t_obs) / self.step_dt() + 1e-9)) if self.asynchronous else 0
         self.offset = min(n, L - 1)
         self.chunk = chunk
         self.t_start = chunk.t_ready
+        return EXECUTED
 
     def remaining(self, t: float) -> float:
         if self.chunk is None:
@@ -149,13 +184,15 @@ class ActionFFInpaint(ActionFFAsync):
     the running one (diffusion inpainting, as RTC does; App. E.2): the control loop passes
     ``unexecuted(t_obs)`` to the sampler; execution is action-ff-async's."""
 
-    inpaint = True
+    inpaints = True
 
 
 class Race(Executor):
     """Desired states, each chunk retimed (TOPP-RA) from the reference state at take-over; the plan
     is sampled at the control rate. Optional Best-of-N over the chunk's candidates."""
 
+    retimes = True
+    control_hz = 100.0  # the plan is a continuous trajectory: sampled at this rate
     def __init__(self, dt: float, robot, asynchronous: bool = False, best_of: str | None = "smoothness",
                  use_topp: bool = True, gridpoints: int | None = None, lookahead: int = 0, smoothing: float = 0.0):
         from racecli.core.smoothing import check_strength
@@ -177,6 +214,18 @@ class Race(Executor):
         self.plan_offset = 0
         self.replan_at: float | None = None
         self.selected: int | None = None
+
+    @property
+    def wants_candidates(self) -> bool:
+        return self.best_of is not None
+
+    @property
+    def pace(self) -> float:
+        return self.plan.speedup if self.plan is not None and self.plan.ok else 1.0
+
+    @property
+    def last_smoothing_shift(self) -> float | None:
+        return self.smoothing_shift[-1] if self.smoothing_shift else None
 
     def _reference(self, t, q, qd):
         """(q, qd, path speed or None) of the reference at time t."""
@@ -277,7 +326,7 @@ class Race(Executor):
             cands, cands_ahead = smooth(cands, cands_ahead)
         return Chunk(wps, chunk.gripper, chunk.t_obs, chunk.t_ready, cands, chunk.gripper_candidates, ahead, cands_ahead)
 
-    def on_chunk(self, chunk: Chunk, q, qd) -> None:
+    def on_chunk(self, chunk: Chunk, q, qd) -> str:
         from racecli.core import best_of_n
         from racecli.core.retime import start_tangent
 
@@ -321,12 +370,10 @@ class Race(Executor):
         wait = self._deferral(t)
         # (a chunk that would be declined needs no fallback plan: none is searched for)
         plan = self._retime(self._with_lookahead(chunk, offset)[0], q_ref, qd_ref, sigma, fallback=wait is None)
-        self.last_deferred = False
         if not plan.ok and wait is not None:
             self.t_handover = wait
             self.deferred += 1
-            self.last_deferred = True
-            return
+            return DEFERRED
         self.chunk_id += 1
         if self.smoothing:
             w = sampled.candidates[self.selected] if self.selected is not None else sampled.waypoints
@@ -338,6 +385,7 @@ class Race(Executor):
         self.t_handover = self.plan.timing.time_at((L - offset) * self.dt)
         self.plans.append((self.chunk_id, t, self.plan))
         self.replan_at = t + self.dt if not self.plan.ok else None
+        return EXECUTED
 
     def _deferral(self, t: float) -> float | None:
         """With look-ahead, a new chunk that is not controllable from the running plan's state is
@@ -390,7 +438,37 @@ class Race(Executor):
         return sp
 
 
-EXECUTORS = ("action-ff", "state-ff", "action-ff-async", "action-ff-inpaint", "race", "race-async")
+@dataclass(frozen=True)
+class Method:
+    """A method a control loop (or `race eval sim`) can name: its executor and whether a rate
+    (``name@k``) may be given."""
+
+    name: str
+    make: object  # make(dt, rate, robot, best_of, use_topp, lookahead, smoothing) -> Executor
+    rated: bool  # name@k sets the speed-up; False: the method sets its own rate
+    description: str
+
+
+def _race(asynchronous: bool):
+    def make(dt, rate, robot, best_of, use_topp, lookahead, smoothing):
+        if robot is None:
+            raise InputError(f"{'race-async' if asynchronous else 'race'} needs a robot profile for retiming")
+        return Race(dt, robot, asynchronous=asynchronous, best_of=best_of, use_topp=use_topp, lookahead=lookahead,
+                    smoothing=smoothing)
+
+    return make
+
+
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("action-ff", lambda dt, k, *_: ActionFF(dt, k), True, "action commands at k x the rate"),
+    Method("state-ff", lambda dt, k, *_: StateFF(dt, k), True, "desired states at k x the rate"),
+    Method("action-ff-async", lambda dt, k, *_: ActionFFAsync(dt, k), True, "action-ff with asynchronous inference"),
+    Method("action-ff-inpaint", lambda dt, k, *_: ActionFFInpaint(dt, k), True,
+           "action-ff-async, the next chunk inpainted on the running one"),
+    Method("race", _race(False), False, "RACE: each chunk retimed, Best-of-N"),
+    Method("race-async", _race(True), False, "RACE with asynchronous inference"),
+)}
+EXECUTORS = tuple(METHODS)
 
 
 MAX_RATE = 16.0
@@ -406,8 +484,8 @@ def parse_method(spec: str) -> tuple[str, float]:
         k = float(rate.rstrip("x")) if rate else 1.0
     except ValueError:
         raise InputError(f"method {spec!r}: the rate after @ must be a number (e.g. state-ff@2)") from None
-    if name.startswith("race") and rate:
-        raise InputError(f"method {spec!r}: race sets its own rate; write 'race' or 'race-async'")
+    if not METHODS[name].rated and rate:
+        raise InputError(f"method {spec!r}: {name} sets its own rate; write {name!r}")
     if not 0 < k <= MAX_RATE:
         raise InputError(f"method {spec!r}: the rate after @ must be a speed-up in (0, {MAX_RATE:g}]; found {k:g}")
     return name, k
@@ -415,18 +493,10 @@ def parse_method(spec: str) -> tuple[str, float]:
 
 def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoothness", use_topp: bool = True,
                   lookahead: int = 0, smoothing: float = 0.0) -> Executor:
-    """``lookahead``: predicted states after the chunk that RACE retimes with it; ``smoothing``:
-    strength of the denoising applied to each chunk before it is ranked and retimed (see ``Race``)."""
+    """The executor of method ``spec`` (``name`` or ``name@k``, see ``METHODS``). ``robot``: the
+    planner's robot (RACE); ``best_of``: the Best-of-N objective (None: no search);
+    ``lookahead``: predicted states after the chunk that RACE retimes with it; ``smoothing``:
+    strength of the denoising applied to each chunk before it is ranked and retimed (see
+    ``Race``). Methods that do not retime ignore the last four."""
     name, k = parse_method(spec)
-    if name == "action-ff":
-        return ActionFF(dt, k)
-    if name == "action-ff-async":
-        return ActionFFAsync(dt, k)
-    if name == "action-ff-inpaint":
-        return ActionFFInpaint(dt, k)
-    if name == "state-ff":
-        return StateFF(dt, k)
-    if robot is None:
-        raise InputError(f"{name} needs a robot profile for retiming")
-    return Race(dt, robot, asynchronous=name == "race-async", best_of=best_of, use_topp=use_topp, lookahead=lookahead,
-                smoothing=smoothing)
+    return METHODS[name].make(dt, k, robot, best_of, use_topp, lookahead, smoothing)

@@ -12,7 +12,6 @@ import numpy as np
 
 from racecli.sim.robosuite_env import make_env, reset_env
 
-STATE_CONTROL_HZ = 100  # RACE samples its plan at this rate
 POLICY_DT = 0.05  # s between a policy's actions (robomimic's 20 Hz)
 KP = 1000.0  # joint position gains (fixed impedance, critically damped)
 
@@ -86,7 +85,6 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
     import time
 
     task, env_kwargs_base, robot, env_cache = world.task, world.env_kwargs, world.robot, world.envs
-    sampler = world.command_sampler if spec.startswith("action-ff") else world.sampler
     delay, n_candidates, horizon_s, dt = cfg.delay, cfg.n_candidates, cfg.horizon, POLICY_DT
     use_tts, use_topp, tts_objective = cfg.tts, cfg.topp, cfg.tts_objective
     lookahead, smoothing = cfg.lookahead, cfg.smoothing
@@ -97,19 +95,18 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         tm.setdefault(k, 0.0)
     from racecli.core import consistency as consistency_metric
     from racecli.core import smoothness as smoothness_metric
-    from racecli.runtime.executors import Chunk, make_executor, parse_method
+    from racecli.runtime.executors import DEFERRED, Chunk, make_executor
 
-    name, rate = parse_method(spec)
-    states = not name.startswith("action-ff")
-    hz = STATE_CONTROL_HZ if name.startswith("race") else 20.0 * rate
-    key = (name.startswith("race") or states, hz)
+    ex = make_executor(spec, dt, robot=robot, best_of=tts_objective if use_tts else None, use_topp=use_topp,
+                       lookahead=lookahead, smoothing=smoothing)
+    states = ex.uses_states
+    sampler = world.sampler if states else world.command_sampler
+    hz = ex.control_hz
+    key = (states, hz)
     if key not in env_cache:
         kw = joint_position_kwargs(env_kwargs_base, hz) if states else osc_kwargs(env_kwargs_base, hz)
         env_cache[key] = make_env(task, kw)
     env = env_cache[key]
-    ex = make_executor(spec, dt, robot=robot, best_of=tts_objective if use_tts else None, use_topp=use_topp,
-                       lookahead=lookahead if name.startswith("race") else 0,
-                       smoothing=smoothing if name.startswith("race") else 0.0)
     obs = reset_env(env, seed)
     sampler.reset()
     if getattr(sampler, "reseed", None):
@@ -129,13 +126,12 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         q = np.array(obs["robot0_joint_pos"])
         qd = np.array(obs["robot0_joint_vel"])
         if ex.wants_inference(t, pending is not None):
-            pace = rate if not name.startswith("race") else (ex.plan.speedup if getattr(ex, "plan", None) is not None and ex.plan.ok else 1.0)
-            t_prev = t - dt / max(pace, 1e-6)
+            t_prev = t - dt / max(ex.pace, 1e-6)
             prev = min(history, key=lambda p: abs(p[0] - t_prev))[1]
             sampler.set_history([prev, history[-1][1]])
-            n = n_candidates if (name.startswith("race") and use_tts and sampler.stochastic) else 1
+            n = n_candidates if (ex.wants_candidates and sampler.stochastic) else 1
             c0 = clock()
-            known = ex.unexecuted(t) if getattr(ex, "inpaint", False) else None
+            known = ex.unexecuted(t) if ex.inpaints else None
             # (n, horizon, dim); inpainting: the running chunk's rest fixed from the current step on
             raw = sampler.sample_chunks(None, n, known=known, known_at=sampler.n_obs - 1)
             tm["inference"] += clock() - c0
@@ -147,34 +143,34 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
             wps = acts[0, :, :nq] if states else acts[0]
             grip = acts[0, :, -1]
             cands = acts[:, :, :nq] if n > 1 else None
-            ahead = raw[:, start + T_a : start + T_a + lookahead, :nq] if (states and lookahead) else None
+            ahead = raw[:, start + T_a : start + T_a + ex.lookahead, :nq] if (states and ex.lookahead) else None
             pending = Chunk(wps, grip, t, t + delay, cands, acts[:, :, -1] if n > 1 else None,
                             ahead[0] if ahead is not None else None, ahead if (ahead is not None and n > 1) else None)
             if log is not None:
-                log.chunk(res.inference_calls - 1, t, t + delay, dt / (1 if name.startswith("race") else rate), q, qd,
+                log.chunk(res.inference_calls - 1, t, t + delay, ex.step_dt(), q, qd,
                           wps if states else np.zeros((T_a, nq)), gripper=grip, n_candidates=n)
         if pending is not None and t >= pending.t_ready - 1e-9:
             c0 = clock()
-            ex.on_chunk(pending, q, qd)
+            outcome = ex.on_chunk(pending, q, qd)
             tm["planning"] += clock() - c0
-            if ex.last_deferred:  # look-ahead: the running plan goes on
+            if outcome == DEFERRED:  # look-ahead: the running plan goes on
                 res.deferred += 1
             else:
                 chunk = ex.chunk
+                plan = ex.last_plan
                 if states:
-                    q_ref = ex.plans[-1][2].path.q0 if ex.plans else q
-                    qd_ref = ex.plans[-1][2].path.qd0 if ex.plans else qd
+                    q_ref = plan.path.q0 if plan is not None else q
+                    qd_ref = plan.path.qd0 if plan is not None else qd
                     res.smoothness.append(smoothness_metric(chunk.waypoints, q_ref, qd_ref, dt))
-                if name.startswith("race"):
-                    plan = ex.plans[-1][2]
+                if ex.retimes:
                     res.plans += 1
                     res.fallbacks += not plan.ok
                     res.controllability.append(plan.k0_size)
-                    if ex.smoothing_shift:
-                        res.smoothing_shift.append(ex.smoothing_shift[-1])
+                    if ex.last_smoothing_shift is not None:
+                        res.smoothing_shift.append(ex.last_smoothing_shift)
                     if log is not None:
                         log.plan(ex.chunk_id, t, plan, hz=50)
-                if prev_chunk is not None and name.endswith("async") and states:
+                if prev_chunk is not None and ex.asynchronous and states:
                     s_idx = int(np.floor((pending.t_obs - prev_chunk.t_ready) / dt + 1e-9))
                     s_idx = min(max(s_idx, 0), len(prev_chunk.waypoints))
                     overlap = min(len(chunk.waypoints), len(prev_chunk.waypoints) - s_idx)
