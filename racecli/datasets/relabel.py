@@ -8,7 +8,7 @@ Streamed demo by demo with h5py's native group copy; written atomically.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +39,7 @@ class RelabelReport:
     options: dict = field(default_factory=dict)
 
     def as_dict(self):
-        return dict(self.__dict__)
+        return asdict(self)
 
 
 

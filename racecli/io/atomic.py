@@ -230,8 +230,5 @@ def sha256_file(path: str | Path) -> str:
     """Streaming sha256 of a file (provenance of inputs)."""
     import hashlib
 
-    h = hashlib.sha256()
     with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()

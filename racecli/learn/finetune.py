@@ -14,7 +14,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from racecli.errors import DependencyError, FileFormatError, InputError, OutputExistsError
@@ -93,7 +93,7 @@ class FinetuneReport:
     policy: str
 
     def as_dict(self):
-        return dict(self.__dict__)
+        return asdict(self)
 
 
 def _imports():

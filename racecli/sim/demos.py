@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,7 @@ class DemoReport:
     out: str
 
     def as_dict(self):
-        return dict(self.__dict__)
+        return asdict(self)
 
 
 def _obs(o) -> dict:
