@@ -67,6 +67,8 @@ def test_report_sections_and_images(runs, tmp_path):
         assert im.size[0] > 300 and im.size[1] > 100
     assert "http://" not in page and "https://" not in page  # no external assets
     assert "| Lift | race |" in md.read_text() and "| Stack | state-ff@4x |" in md.read_text()
+    table = [line for line in md.read_text().splitlines() if line.startswith("|")]
+    assert len({line.count("|") for line in table}) == 1, table[:3]  # every row has the header's cells
     assert "SOD" in r.stdout and "report:" in r.stdout
     # deterministic: same input, same bytes except the date line
     out2 = tmp_path / "report2.html"

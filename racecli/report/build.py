@@ -81,7 +81,7 @@ def key_rows(inputs: ReportInputs) -> list[dict]:
     return rows
 
 
-KEY_HEADERS = ["source", "method", "delay s", "episodes", "SR", "SOD | speedup", "joint error", "fallback rate"]
+KEY_HEADERS = ["source", "method", "delay s", "episodes", "SR", "SOD / speedup", "joint error", "fallback rate"]
 
 
 def _key_cells(r, fmt=_fmt):
