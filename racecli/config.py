@@ -21,14 +21,19 @@ from racecli.errors import InputError, UnknownNameError
 _META = "race"
 
 
-def option(default: Any, help: str, *, flag: str | None = None, unit: str | None = None,
-           check: Callable[[Any], str | None] | None = None, choices: tuple | None = None, kind: str | None = None,
-           cli: bool = True, stage: bool = True) -> Any:
-    """A config field. ``check(value)`` returns what was expected (a phrase) when the value is bad;
-    ``choices``: the valid values (``kind`` names them in the error); ``cli``/``stage``: whether the `race` command / a pipeline stage
-    table sets it. ``flag`` defaults to ``--field-name``."""
-    meta = {"help": help, "flag": flag, "unit": unit, "check": check, "choices": choices, "kind": kind, "cli": cli,
-            "stage": stage}
+META_KEYS = {"flag": None, "unit": None, "check": None, "choices": None, "kind": None, "cli": True, "stage": True}
+
+
+def option(default: Any, help: str, **meta: Any) -> Any:
+    """A config field with its help text and, optionally: ``flag`` (default ``--field-name``; a
+    tuple for aliases), ``unit``, ``check`` (``check(value)`` returns what was expected, a phrase,
+    when the value is bad), ``choices`` (the valid values, or a "module:NAME" reference) named in
+    errors as ``kind``, and ``cli`` / ``stage`` (whether the `race` command / a pipeline stage
+    table sets it; both by default)."""
+    unknown = set(meta) - set(META_KEYS)
+    if unknown:
+        raise TypeError(f"option() got unknown keys {sorted(unknown)}; valid: {', '.join(META_KEYS)}")
+    meta = {**META_KEYS, **meta, "help": help}
     if isinstance(default, (list, dict, set)):
         raise TypeError("config defaults must be immutable (use a tuple)")
     return dataclasses.field(default=default, metadata={_META: meta})

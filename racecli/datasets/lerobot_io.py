@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -174,17 +175,35 @@ def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str
             for k, v in d.items():
                 if v.shape[1] != dims[k]:
                     raise FileFormatError(f"{in_path}: {name}/{k} has {v.shape[1]} dims; {names[0]} has {dims[k]}")
+        plan = _Conversion(str(in_path), tuple(names), keys, action_source, relabeled, features, fps, task,
+                           repo_id or f"local/{out_dir.name}")
         with atomic_dir(out_dir, overwrite, (in_path,), create=False) as staged:
-            frames = _write_lerobot(LeRobotDataset, src, names, keys, action_source, relabeled, features, fps, task,
-                                    repo_id or f"local/{out_dir.name}", staged, progress, in_path)
+            frames = _write_lerobot(LeRobotDataset, src, plan, staged, progress)
     finally:
         src.close()
     return {"episodes": len(names), "frames": frames, "features": list(features), "output": str(out_dir)}
 
 
-def _write_lerobot(LeRobotDataset, src, names, keys, action_source, relabeled, features, fps, task, repo_id, staged,
-                   progress, in_path) -> int:
+@dataclass(frozen=True)
+class _Conversion:
+    """What robomimic_to_lerobot checked and decided before writing anything."""
+
+    in_path: str
+    names: tuple  # demo groups, in order
+    keys: tuple  # arrays read per demo
+    action_source: str  # actions or actions_command
+    relabeled: bool  # also write action_command
+    features: dict
+    fps: int
+    task: str
+    repo_id: str
+
+
+def _write_lerobot(LeRobotDataset, src, plan: _Conversion, staged, progress) -> int:
     """Write the checked demos into a new LeRobot dataset at ``staged``; returns the frame count."""
+    names, keys, action_source, relabeled, features, fps, task, repo_id, in_path = (
+        plan.names, plan.keys, plan.action_source, plan.relabeled, plan.features, plan.fps, plan.task, plan.repo_id,
+        plan.in_path)
     ds = LeRobotDataset.create(repo_id, fps=fps, features=features, root=staged,
                                robot_type="panda", use_videos=False)
     frames = 0

@@ -210,8 +210,8 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
                 sr = best_of_n(robot, ch.candidates, js.q, js.qd, ch.dt, objective=best_of)
                 selected = sr.index
                 waypoints = ch.candidates[sr.index]
-            k0 = ch.discarded if ch.discarded is not None else discard_count(waypoints, js.q, ch.t_obs, T, ch.dt, discard)
-            waypoints = waypoints[min(k0, len(waypoints) - 1):]
+            n_stale = ch.discarded if ch.discarded is not None else discard_count(waypoints, js.q, ch.t_obs, T, ch.dt, discard)
+            waypoints = waypoints[min(n_stale, len(waypoints) - 1):]
             if smoothing:
                 waypoints = smooth_waypoints(waypoints, js.q, js.qd, ch.dt, smoothing)
             res = retime_chunk(robot, waypoints, js.q, js.qd, ch.dt)

@@ -77,18 +77,18 @@ def synthesize_run(
                     t_obs, obs_q, obs_qd = t, q.copy(), qd.copy()
                     t_next_ready = t + delay
                 if plan is not None:
-                    qdes, qddes, qdddes = (a[0] for a in plan.sample(np.array([t - plan_t0])))
+                    q_des, qd_des, qdd_des = (a[0] for a in plan.sample(np.array([t - plan_t0])))
                 else:
-                    qdes, qddes, qdddes = q.copy(), np.zeros(n), np.zeros(n)
-                log.joint_state(t, q, qd, q_des=qdes)
-                qdd = qdddes + kp * (qdes - q) + kd * (qddes - qd)
+                    q_des, qd_des, qdd_des = q.copy(), np.zeros(n), np.zeros(n)
+                log.joint_state(t, q, qd, q_des=q_des)
+                qdd = qdd_des + kp * (q_des - q) + kd * (qd_des - qd)
                 qd = qd + h * qdd
                 q = q + h * qd
                 t = round(t + h, 9)
                 done = np.linalg.norm(q - goal) < 5e-3 and np.linalg.norm(qd) < 0.05
                 if done or t - t_ep > 3 * demo_duration:
                     break
-            log.joint_state(t, q, qd, q_des=qdes)
+            log.joint_state(t, q, qd, q_des=q_des)
             log.episode(ep, "end", t, success=bool(done))
             t = round(t + 0.5, 9)
     return Path(path)
