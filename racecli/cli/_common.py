@@ -134,3 +134,37 @@ UrdfOpt = typer.Option(None, "--urdf", help="Your own robot's URDF (with --joint
 JointsOpt = typer.Option(None, "--joints", help="Comma-separated arm joints of the URDF (others are locked).")
 LimitsOpt = typer.Option(None, "--limits", help="Limits TOML: velocity/acceleration/effort arrays or {joint = value} tables.")
 MarginOpt = typer.Option(0.9, "--margin", help="Safety margin scaling every limit (paper App. D.1).")
+
+
+# ----------------------------------------------------------------- building commands from configs
+def arg(name: str, annotation, help: str):
+    """A positional argument for a command built with :func:`command`."""
+    import inspect
+
+    return inspect.Parameter(name, inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=annotation,
+                             default=typer.Argument(..., help=help))
+
+
+def opt(name: str, annotation, default, *decls: str, help: str | None = None):
+    """A keyword option for a command built with :func:`command`."""
+    import inspect
+
+    return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=annotation,
+                             default=typer.Option(default, *decls, help=help))
+
+
+def overwrite_opt():
+    return opt("overwrite", bool, False, "--overwrite", help="Replace a previous output (never an input).")
+
+
+def json_opt():
+    return opt("json_out", bool, False, "--json", help="Print JSON (with schema_version and provenance).")
+
+
+def command(fn, *params):
+    """``fn`` (keyword arguments) as a typer command whose options are ``params`` (lists are
+    flattened: ``cli_parameters(Config)`` gives a config's options), with :func:`handle_errors`."""
+    from racecli.config import with_signature
+
+    flat = [q for p in params for q in (p if isinstance(p, list) else [p])]
+    return with_signature(handle_errors(fn), flat)

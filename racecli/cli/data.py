@@ -8,7 +8,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from racecli.cli._common import console, handle_errors, print_json, provenance
+from racecli.cli._common import arg, command, console, json_opt, opt, overwrite_opt, print_json, provenance
 
 demos_app = typer.Typer(help="Scripted demonstrations in robosuite (robomimic-format HDF5).", no_args_is_help=True)
 
@@ -43,19 +43,11 @@ def _generate(*, out: Path, overwrite=False, json_out=False, **settings):
 
 
 def _generate_command():
-    import inspect
-
-    from racecli.config import cli_parameters, with_signature
+    from racecli.config import cli_parameters
     from racecli.sim.demos_config import DemosConfig
 
-    kw = inspect.Parameter.KEYWORD_ONLY
-    params = [
-        *cli_parameters(DemosConfig),
-        inspect.Parameter("out", kw, annotation=Path, default=typer.Option(..., "--out", help="Output robomimic HDF5.")),
-        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite")),
-        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json")),
-    ]
-    return with_signature(handle_errors(_generate), params)
+    return command(_generate, cli_parameters(DemosConfig), opt("out", Path, ..., "--out", help="Output robomimic HDF5."),
+                   overwrite_opt(), json_opt())
 
 
 demos_app.command("generate")(_generate_command())
@@ -105,33 +97,16 @@ def _convert(src: Path, out: Path, *, overwrite=False, json_out=False, **setting
     console.print(f"converted {src} -> {out}: {doc['episodes']} episodes, {doc['frames']} frames", highlight=False)
 
 
-def _dataset_command(fn, config, src_help: str, out_help: str, extra: tuple = ()):
-    import inspect
-
-    from racecli.config import cli_parameters, with_signature
-
-    pos, kw = inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY
-    params = [
-        inspect.Parameter("src", pos, annotation=Path, default=typer.Argument(..., help=src_help)),
-        inspect.Parameter("out", pos, annotation=Path, default=typer.Argument(..., help=out_help)),
-        *cli_parameters(config),
-        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite", help="Replace a previous output.")),
-        *extra,
-        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json", help="Print JSON.")),
-    ]
-    return with_signature(handle_errors(fn), params)
-
-
 def _commands():
-    import inspect
-
+    from racecli.config import cli_parameters
     from racecli.datasets.config import ConvertConfig, RelabelConfig
 
-    dry = inspect.Parameter("dry_run", inspect.Parameter.KEYWORD_ONLY, annotation=bool, default=typer.Option(
-        False, "--dry-run", help="Print what would change; write nothing."))
-    return (_dataset_command(_relabel, RelabelConfig, "robomimic HDF5 or LeRobot dataset folder.", "Output (same format).",
-                             (dry,)),
-            _dataset_command(_convert, ConvertConfig, "robomimic HDF5 or LeRobot dataset folder.", "Output (the other format)."))
+    src = arg("src", Path, "robomimic HDF5 or LeRobot dataset folder.")
+    dry = opt("dry_run", bool, False, "--dry-run", help="Print what would change; write nothing.")
+    return (command(_relabel, src, arg("out", Path, "Output (same format)."), cli_parameters(RelabelConfig),
+                    overwrite_opt(), dry, json_opt()),
+            command(_convert, src, arg("out", Path, "Output (the other format)."), cli_parameters(ConvertConfig),
+                    overwrite_opt(), json_opt()))
 
 
 relabel, convert = _commands()
@@ -172,24 +147,13 @@ def _report(runs: list[Path], *, out: Path, markdown=None, overwrite=False, json
 
 
 def _report_command():
-    import inspect
-
-    from racecli.config import cli_parameters, with_signature
+    from racecli.config import cli_parameters
     from racecli.report.config import ReportConfig
 
-    kw = inspect.Parameter.KEYWORD_ONLY
-    params = [
-        inspect.Parameter("runs", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=list[Path], default=typer.Argument(
-            ..., help="Run folders or result files (results.json, retime-log/eval-log JSON).")),
-        *cli_parameters(ReportConfig),
-        inspect.Parameter("out", kw, annotation=Path, default=typer.Option(..., "--out", help="Output HTML file.")),
-        inspect.Parameter("markdown", kw, annotation=Path | None, default=typer.Option(
-            None, "--markdown", help="Also write a Markdown summary (for a PR).")),
-        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite")),
-        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(
-            False, "--json", help="Print the key rows as JSON (with schema_version and provenance).")),
-    ]
-    return with_signature(handle_errors(_report), params)
+    return command(_report, arg("runs", list[Path], "Run folders or result files (results.json, retime-log/eval-log JSON)."),
+                   cli_parameters(ReportConfig), opt("out", Path, ..., "--out", help="Output HTML file."),
+                   opt("markdown", Path | None, None, "--markdown", help="Also write a Markdown summary (for a PR)."),
+                   overwrite_opt(), json_opt())
 
 
 report = _report_command()

@@ -4,11 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from racecli.cli._common import console, handle_errors, print_json, provenance
+from racecli.cli._common import (
+    arg,
+    command,
+    console,
+    json_opt,
+    opt,
+    overwrite_opt,
+    print_json,
+    provenance,
+)
 
 
 def _finetune(dataset: Path, *, out: Path, from_ckpt=None, resume=False, overwrite=False, json_out=False, **settings):
@@ -47,25 +55,14 @@ def _finetune(dataset: Path, *, out: Path, from_ckpt=None, resume=False, overwri
 
 
 def _finetune_command():
-    import inspect
-
-    from racecli.config import cli_parameters, with_signature
+    from racecli.config import cli_parameters
     from racecli.learn.config import FinetuneConfig
 
-    kw = inspect.Parameter.KEYWORD_ONLY
-    params = [
-        inspect.Parameter("dataset", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=Path, default=typer.Argument(
-            ..., help="LeRobot dataset folder or robomimic HDF5 (converted on the fly).")),
-        *cli_parameters(FinetuneConfig),
-        inspect.Parameter("out", kw, annotation=Path, default=typer.Option(..., "--out", help="Output folder (a lerobot checkpoint).")),
-        inspect.Parameter("from_ckpt", kw, annotation=Path | None, default=typer.Option(
-            None, "--from", help="A lerobot checkpoint to fine-tune.")),
-        inspect.Parameter("resume", kw, annotation=bool, default=typer.Option(
-            False, "--resume", help="Continue from the latest checkpoint in --out.")),
-        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite")),
-        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json")),
-    ]
-    return with_signature(handle_errors(_finetune), params)
+    return command(_finetune, arg("dataset", Path, "LeRobot dataset folder or robomimic HDF5 (converted on the fly)."),
+                   cli_parameters(FinetuneConfig), opt("out", Path, ..., "--out", help="Output folder (a lerobot checkpoint)."),
+                   opt("from_ckpt", Path | None, None, "--from", help="A lerobot checkpoint to fine-tune."),
+                   opt("resume", bool, False, "--resume", help="Continue from the latest checkpoint in --out."),
+                   overwrite_opt(), json_opt())
 
 
 finetune = _finetune_command()

@@ -9,8 +9,12 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from racecli.cli._common import (
+    arg,
+    command,
     console,
-    handle_errors,
+    json_opt,
+    opt,
+    overwrite_opt,
     print_json,
     provenance,
 )
@@ -108,24 +112,14 @@ def _retime_many(logs, cfg, out, overwrite, json_out):
 
 
 def _retime_log_command():
-    import inspect
-
-    from racecli.config import cli_parameters, with_signature
+    from racecli.config import cli_parameters
     from racecli.logs.config import RetimeLogConfig
 
-    kw = inspect.Parameter.KEYWORD_ONLY
-    params = [
-        inspect.Parameter("logs", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=list[Path], default=typer.Argument(
-            ..., help="Run log(s) (race MCAP, or ROS 2 MCAP with JointState/JointTrajectory).")),
-        *cli_parameters(RetimeLogConfig),
-        inspect.Parameter("out", kw, annotation=Path | None, default=typer.Option(
-            None, "--out", help="Write OUT.mcap: input channels plus the retimed /race/plan (several logs: a folder, "
-            "one output per input).")),
-        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite", help="Replace an existing --out.")),
-        inspect.Parameter("detail", kw, annotation=bool, default=typer.Option(False, "--detail", help="Per-chunk rows.")),
-        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json", help="Print JSON.")),
-    ]
-    return with_signature(handle_errors(_retime_log), params)
+    return command(_retime_log, arg("logs", list[Path], "Run log(s) (race MCAP, or ROS 2 MCAP with JointState/JointTrajectory)."),
+                   cli_parameters(RetimeLogConfig),
+                   opt("out", Path | None, None, "--out", help="Write OUT.mcap: input channels plus the retimed /race/plan "
+                       "(several logs: a folder, one output per input)."),
+                   overwrite_opt(), opt("detail", bool, False, "--detail", help="Per-chunk rows."), json_opt())
 
 
 retime_log_cmd = _retime_log_command()
@@ -155,19 +149,10 @@ def _eval_log(log: Path, *, json_out=False, **settings):
 
 
 def _eval_log_command():
-    import inspect
-
-    from racecli.config import cli_parameters, with_signature
+    from racecli.config import cli_parameters
     from racecli.logs.config import EvalLogConfig
 
-    params = [
-        inspect.Parameter("log", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=Path, default=typer.Argument(
-            ..., help="Run log (race MCAP or ROS 2 MCAP).")),
-        *cli_parameters(EvalLogConfig),
-        inspect.Parameter("json_out", inspect.Parameter.KEYWORD_ONLY, annotation=bool, default=typer.Option(
-            False, "--json", help="Print JSON.")),
-    ]
-    return with_signature(handle_errors(_eval_log), params)
+    return command(_eval_log, arg("log", Path, "Run log (race MCAP or ROS 2 MCAP)."), cli_parameters(EvalLogConfig), json_opt())
 
 
 eval_app.command("log")(_eval_log_command())
@@ -236,23 +221,14 @@ def _eval_sim(*, delay_steps=None, out=None, resume=None, overwrite=False, json_
 
 
 def _eval_sim_command():
-    import inspect
-
-    from racecli.config import cli_parameters, with_signature
+    from racecli.config import cli_parameters
     from racecli.sim.config import EvalConfig
 
-    kw = inspect.Parameter.KEYWORD_ONLY
-    extras = [
-        inspect.Parameter("delay_steps", kw, annotation=int | None, default=typer.Option(
-            None, "--delay-steps", help="Inference delay in policy steps (App. E.6); sets --delay.")),
-        inspect.Parameter("out", kw, annotation=Path | None, default=typer.Option(
-            None, "--out", help="RUN_DIR: results.json, episodes.csv, episodes/*.json, logs/*.mcap.")),
-        inspect.Parameter("resume", kw, annotation=Path | None, default=typer.Option(
-            None, "--resume", help="RUN_DIR of an interrupted run: run only its missing episodes.")),
-        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite")),
-        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json")),
-    ]
-    return with_signature(handle_errors(_eval_sim), cli_parameters(EvalConfig) + extras)
+    return command(_eval_sim, cli_parameters(EvalConfig),
+                   opt("delay_steps", int | None, None, "--delay-steps", help="Inference delay in policy steps (App. E.6); sets --delay."),
+                   opt("out", Path | None, None, "--out", help="RUN_DIR: results.json, episodes.csv, episodes/*.json, logs/*.mcap."),
+                   opt("resume", Path | None, None, "--resume", help="RUN_DIR of an interrupted run: run only its missing episodes."),
+                   overwrite_opt(), json_opt())
 
 
 eval_app.command("sim")(_eval_sim_command())

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
 from rich.table import Table
 
 from racecli.cli._common import (
+    arg,
+    command,
     console,
-    handle_errors,
+    json_opt,
+    opt,
+    overwrite_opt,
     print_json,
     provenance,
 )
@@ -86,22 +89,12 @@ def _retime(chunk: Path, *, out=None, overwrite=False, json_out=False, **setting
 
 
 def _retime_command():
-    import inspect
-
-    from racecli.config import cli_parameters, with_signature
+    from racecli.config import cli_parameters
     from racecli.robots.config import RetimeConfig
 
-    kw = inspect.Parameter.KEYWORD_ONLY
-    params = [
-        inspect.Parameter("chunk", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=Path, default=typer.Argument(
-            ..., help="CHUNK.json: {q0, qd0, dt, waypoints}.")),
-        *cli_parameters(RetimeConfig),
-        inspect.Parameter("json_out", kw, annotation=bool, default=typer.Option(False, "--json", help="Print the result as JSON.")),
-        inspect.Parameter("out", kw, annotation=Path | None, default=typer.Option(
-            None, "--out", help="Write the sampled plan to TRAJ.npz (arrays t, q, qd, qdd).")),
-        inspect.Parameter("overwrite", kw, annotation=bool, default=typer.Option(False, "--overwrite", help="Replace an existing --out.")),
-    ]
-    return with_signature(handle_errors(_retime), params)
+    return command(_retime, arg("chunk", Path, "CHUNK.json: {q0, qd0, dt, waypoints}."), cli_parameters(RetimeConfig),
+                   json_opt(), opt("out", Path | None, None, "--out", help="Write the sampled plan to TRAJ.npz (arrays t, q, qd, qdd)."),
+                   overwrite_opt())
 
 
 retime = _retime_command()
