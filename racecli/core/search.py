@@ -33,7 +33,7 @@ def smoothness_score(waypoints, q0, qd0, dt: float, end_index: int | None = None
     return float(s_end / integral) if integral > 0 else float("inf")
 
 
-def _stacked(candidates, q0, qd0, dt: float, nq: int | None) -> np.ndarray:
+def stacked_chunks(candidates, q0, qd0, dt: float, nq: int | None) -> np.ndarray:
     """Y (N, L+2, n) = [q0; w; qd0] per candidate, after checking shapes and values."""
     from racecli.core.path import validate_chunk
     from racecli.errors import check_finite
@@ -56,7 +56,7 @@ def smoothness_scores(candidates, q0, qd0, dt: float, end_index: int | None = No
     [q0; w; qd0] for a given (L, dt, end_index), applied to all candidates and joints together."""
     from racecli.core.fast.spline_maps import curvature_form
 
-    Y = _stacked(candidates, q0, qd0, dt, nq)
+    Y = stacked_chunks(candidates, q0, qd0, dt, nq)
     L = Y.shape[1] - 2
     e = L - 1 if end_index is None else int(end_index)
     if not (0 <= e < L):
@@ -106,46 +106,14 @@ def best_of_n(
     if objective == "smoothness":
         scores = smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)
         return SearchResult(int(np.argmax(scores)), scores, objective)
-    from racecli.core.retime import _fast_chain
+    from racecli.core.retime import default_gridpoints
+    from racecli.core.solvers import solver_for
 
-    chain = _fast_chain(robot, backend)
-    if chain is not None:
-        scores = _batched_scores(robot, chain, c, q0, tangent, dt, objective, gridpoints, x0)
-    else:
-        scores = _profile_scores(robot, c, q0, tangent, dt, objective, gridpoints, x0)
+    stacked_chunks(c, q0, tangent, dt, robot.nq)  # the candidates' shapes and values
+    G = default_gridpoints(c.shape[1]) if gridpoints is None else int(gridpoints)
+    scores = solver_for(robot, backend).scores(c, q0, tangent, dt, objective, G, x0)
     if np.all(scores == -np.inf):
         index = int(np.argmax(smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)))
     else:
         index = int(np.argmax(scores))
     return SearchResult(index, scores, objective)
-
-
-def _profile_scores(robot, c, q0, tangent, dt, objective, gridpoints, x0: float) -> np.ndarray:
-    """The batched scores' quantities from toppra, one candidate at a time (the reference)."""
-    from racecli.core.retime import ProfileError, default_gridpoints, time_optimal_profile
-
-    _stacked(c, q0, tangent, dt, robot.nq)  # the same input checks
-    L = c.shape[1]
-    G = default_gridpoints(L) if gridpoints is None else int(gridpoints)
-    grid = np.linspace(0.0, L * float(dt), G)
-    scores = np.full(c.shape[0], -np.inf)
-    for k, w in enumerate(c):
-        try:
-            K, timing = time_optimal_profile(robot, chunk_path(w, q0, tangent, dt, nq=robot.nq), grid, x0, backend="toppra")
-        except ProfileError:
-            continue
-        scores[k] = K[0, 1] - K[0, 0] if objective == "controllability" else -timing.duration
-    return scores
-
-
-def _batched_scores(robot, chain, c, q0, qd0, dt, objective, gridpoints, x0: float):
-    from racecli.core.fast.backend import fast_batch
-    from racecli.core.retime import default_gridpoints
-
-    Y = _stacked(c, q0, qd0, dt, robot.nq)
-    L = Y.shape[1] - 2
-    G = default_gridpoints(L) if gridpoints is None else int(gridpoints)
-    k0, status, duration = fast_batch(robot, chain, Y, L, float(dt), G, x0, with_forward=objective == "duration")
-    if objective == "controllability":
-        return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)
-    return np.where((status == 0) & np.isfinite(duration), -duration, -np.inf)
