@@ -110,3 +110,14 @@ def test_debug_env_shows_traceback(tmp_path, monkeypatch):
     monkeypatch.setenv("RACE_DEBUG", "1")
     r = runner.invoke(app, ["robots", "show", "kuka"])
     assert r.exit_code != 0 and r.exception is not None and type(r.exception).__name__ == "UnknownRobotError"
+
+
+def test_public_api_names_resolve():
+    """Every name of racecli.__all__ resolves (imported on first use), the runtime and the log
+    writer among them."""
+    import racecli
+
+    assert set(racecli.__all__) == {"SCHEMA_VERSION", "__version__", *racecli._LAZY}
+    for name in racecli.__all__:
+        assert getattr(racecli, name) is not None
+    assert {"make_executor", "RaceLogWriter", "RetimeResult", "SearchResult", "METHODS"} <= set(racecli.__all__)
