@@ -10,5 +10,7 @@ $BIN/race retime sample_data/chunk_panda.json --robot panda --out out/demo/traj.
 echo "== the default pipeline: relabel the Lift demos, convert to LeRobot, retime the logged run, metrics, report"
 $BIN/race run pipelines/lift_quick.toml
 echo "== key table"
-$BIN/race report "$OUT/retime_log.json" "$OUT/eval_log.json" --out "$OUT/report.html" --title "race: Lift quick pipeline" --overwrite
+# (the pipeline's own report is $OUT/report.html; this copy only prints the table, so that a rerun
+# of the pipeline finds its report unchanged and skips the stage)
+$BIN/race report "$OUT/retime_log.json" "$OUT/eval_log.json" --out out/demo/key_table.html --title "race: Lift quick pipeline" --overwrite
 echo "report: $OUT/report.html (open it in a browser; it is self-contained)"
