@@ -59,10 +59,10 @@ def main():
         path = chunk_path(w, q0, qd0, dt, robot.nq)
         grid = np.linspace(0, path.s_end, G)
         reps = a.reps if G <= 50 else max(50, a.reps // 2)
-        t_tp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, backend="toppra"), reps)
-        t_fp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, backend="fast"), reps)
-        t_tr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, G, backend="toppra"), max(20, reps // 4))
-        t_fr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, G, backend="fast"), reps)
+        t_tp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra"), reps)
+        t_fp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, solver="fast"), reps)
+        t_tr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, G, solver="toppra"), max(20, reps // 4))
+        t_fr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, G, solver="fast"), reps)
         print(f"{L:>3} {G:>4} | {t_tp:>14.0f} {t_fp:>12.0f} {t_tp / t_fp:>5.0f}x | {t_tr:>13.0f} {t_fr:>11.0f} {t_tr / t_fr:>5.0f}x")
         rows.append((L, G, t_tp, t_fp, t_tr, t_fr))
     print()
@@ -84,7 +84,7 @@ def main():
             for c in cands:
                 p = chunk_path(c, q0, qd0, dt, robot.nq)
                 try:
-                    R.time_optimal_profile(robot, p, grid, 1.0, backend="toppra")
+                    R.time_optimal_profile(robot, p, grid, 1.0, solver="toppra")
                 except R.ProfileError:
                     pass
 
@@ -118,7 +118,7 @@ def lxgxn_table(reps):
                 def toppra_loop():
                     for p in paths:
                         try:
-                            R.time_optimal_profile(robot, p, grid, 1.0, backend="toppra")
+                            R.time_optimal_profile(robot, p, grid, 1.0, solver="toppra")
                         except R.ProfileError:
                             pass
 

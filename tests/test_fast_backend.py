@@ -90,9 +90,9 @@ def test_fast_and_toppra_backends_give_the_same_plan(robots):
     r = robots("panda")
     for seed in range(20):
         w, q0, qd0, dt = smooth_chunk(np.random.default_rng(seed), "panda", L=16)
-        a = retime_chunk(r, w, q0, qd0, dt, backend="fast")
-        b = retime_chunk(r, w, q0, qd0, dt, backend="toppra")
+        a = retime_chunk(r, w, q0, qd0, dt, solver="fast")
+        b = retime_chunk(r, w, q0, qd0, dt, solver="toppra")
         assert a.status == b.status
         assert a.duration == pytest.approx(b.duration, rel=1e-5)
     with pytest.raises(Exception, match="toppra"):
-        retime_chunk(r, w, q0, qd0, dt, backend="cuda")
+        retime_chunk(r, w, q0, qd0, dt, solver="cuda")

@@ -22,9 +22,9 @@ def test_reproduces_toppra_duration_with_point_terminal_velocity(robots):
             traj = inst.compute_trajectory(1.0, sd_end)
             if traj is None:  # not controllable for this terminal velocity: ours must say so too
                 with pytest.raises(R.ProfileError):
-                    R.time_optimal_profile(robot, path, grid, 1.0, (sd_end**2, sd_end**2), backend="toppra")
+                    R.time_optimal_profile(robot, path, grid, 1.0, (sd_end**2, sd_end**2), solver="toppra")
                 continue
-            _, timing = R.time_optimal_profile(robot, path, grid, 1.0, (sd_end**2, sd_end**2), backend="toppra")
+            _, timing = R.time_optimal_profile(robot, path, grid, 1.0, (sd_end**2, sd_end**2), solver="toppra")
             assert abs(timing.duration - traj.duration) <= 1e-6 * traj.duration
             np.testing.assert_allclose(timing.sd, inst.problem_data.sd_vec, rtol=1e-9, atol=1e-12)
 

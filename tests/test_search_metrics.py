@@ -72,7 +72,7 @@ def test_controllability_and_duration_objectives(robots):
     for w_ in cands:
         path = chunk_path(w_, q0, qd0, dt, robot.nq)
         try:
-            K, timing = R.time_optimal_profile(robot, path, grid, 1.0, backend="toppra")
+            K, timing = R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra")
             ref_k0.append(K[0, 1] - K[0, 0])
             ref_dur.append(-timing.duration)
         except R.ProfileError:
@@ -81,8 +81,8 @@ def test_controllability_and_duration_objectives(robots):
     fc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", gridpoints=G)
     fd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", gridpoints=G)
     for backend in ("fast", "toppra"):
-        fc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", gridpoints=G, backend=backend)
-        fd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", gridpoints=G, backend=backend)
+        fc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", gridpoints=G, solver=backend)
+        fd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", gridpoints=G, solver=backend)
         np.testing.assert_allclose(fc.scores, ref_k0, rtol=1e-6)
         np.testing.assert_allclose(fd.scores, ref_dur, rtol=1e-6)
     np.testing.assert_allclose(fd.scores, ref_dur, rtol=1e-6)
@@ -103,7 +103,7 @@ def test_best_of_n_choice_does_not_depend_on_the_solver(robots, objective):
         w, q0, qd0, dt = smooth_chunk(rng, "panda", L=8, misalign=0.2 if k % 3 == 0 else 0.0)
         cands = np.stack([w + 0.02 * rng.normal(size=w.shape).cumsum(axis=0) for _ in range(4)])
         a = best_of_n(robot, cands, q0, qd0, dt, objective=objective)
-        b = best_of_n(robot, cands, q0, qd0, dt, objective=objective, backend="toppra")
+        b = best_of_n(robot, cands, q0, qd0, dt, objective=objective, solver="toppra")
         if a.index != b.index:
             differ.append((k, a.scores, b.scores))
     assert not differ, differ[:2]

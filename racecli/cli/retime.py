@@ -57,7 +57,7 @@ def _retime(chunk: Path, *, out=None, overwrite=False, json_out=False, **setting
     c = read_chunk_json(chunk)
     rb = cfg.robot_at(margin)
     check_joint_vectors(chunk, rb, c)
-    res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, gridpoints, backend=solver)
+    res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, gridpoints, solver=solver)
     rep = verify_trajectory(rb, res)
     summary = {**res.summary(), "max_limit_ratio": rep.max_ratio}
     prov = provenance({"chunk": str(chunk)}, {"robot": rb.name, "margin": margin, "gridpoints": res.gridpoints})

@@ -43,26 +43,26 @@ FINAL_SAMPLES_PER_SEGMENT = 16  # the check a plan must pass before it is return
 
 # ---------------------------------------------------------------------------- checking
 def dense_ratios(robot, path: ChunkPath, timing: Timing, samples_per_segment: int = SAMPLES_PER_SEGMENT,
-                 backend: str = "fast") -> LimitRatios:
+                 solver: str = "fast") -> LimitRatios:
     """Max |qd|/v, |qdd|/a, |tau|/tau over samples inside every segment (margin-scaled limits)."""
-    return solver_for(robot, backend).dense_ratios(path, timing, samples_per_segment)
+    return solver_for(robot, solver).dense_ratios(path, timing, samples_per_segment)
 
 
 def time_optimal_profile(robot, path: ChunkPath, grid: np.ndarray, x0: float, terminal=(0.0, 1.0), scale=(1.0, 1.0, 1.0),
-                         backend: str = "fast"):
+                         solver: str = "fast"):
     """TOPP-RA on ``grid`` (uniform) from ``sdot_0^2 = x0`` into the terminal set ``sdot_N^2 in terminal``.
 
     Returns (K, Timing); raises ProfileError when the path or the start state is not controllable."""
-    return solver_for(robot, backend).profile(path, grid, x0, terminal, scale)
+    return solver_for(robot, solver).profile(path, grid, x0, terminal, scale)
 
 
-def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal timing", backend: str = "fast") -> RetimeResult:
+def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal timing", solver: str = "fast") -> RetimeResult:
     """The chunk at the policy's own rate (sdot = 1): what a fallback executes."""
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
     timing = _nominal_timing(path)
     return RetimeResult(
         status=STATUS_FALLBACK, reason=reason, duration=timing.duration, nominal_duration=path.s_end,
-        k0=(np.nan, np.nan), path=path, timing=timing, ratios=dense_ratios(robot, path, timing, backend=backend),
+        k0=(np.nan, np.nan), path=path, timing=timing, ratios=dense_ratios(robot, path, timing, solver=solver),
         solver_scale=(1.0, 1.0, 1.0), gridpoints=len(path.knots),
     )
 
@@ -107,12 +107,12 @@ REFINE_ABOVE = 1.02  # an overshoot larger than this is a discretisation effect:
 
 
 # ---------------------------------------------------------------------------- main entry
-def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = None, backend: str = "fast",
+def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = None, solver: str = "fast",
                  start_speed: float | None = None, fallback: bool = True) -> RetimeResult:
     """Time-optimal plan for one chunk; never returns None and never raises for an infeasible chunk
     (that is a ``fallback`` result with a reason). Bad input raises a RaceError.
 
-    ``backend``: ``fast`` (compiled; the default, used when the robot is a serial revolute chain
+    ``solver``: ``fast`` (compiled; the default, used when the robot is a serial revolute chain
     whose compiled RNEA matches pinocchio) or ``toppra`` (the reference: toppra's Seidel solver).
 
     ``start_speed`` (see ``start_tangent``): start at this path speed instead of sdot_0 = 1. When
@@ -123,20 +123,20 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
     (no slowed entry; status ``fallback`` with the nominal timing and the reason): for a caller
     that will not run it (a look-ahead executor declining the chunk). Never execute such a
     result."""
-    solver_for(robot, backend)  # validates the name
+    solver_for(robot, solver)  # validates the name
     if start_speed is not None:
         tangent, x0 = start_tangent(qd0, start_speed)
         paper_rule = abs(x0 - 1.0) < 1e-12  # sigma = 1 is the paper's start
         # (otherwise no slowed entry here: a fallback from the path speed is replaced by the paper's rule below)
-        res = _retime(robot, waypoints, q0, tangent, dt, gridpoints, backend, x0, slow_entry=paper_rule and fallback)
+        res = _retime(robot, waypoints, q0, tangent, dt, gridpoints, solver, x0, slow_entry=paper_rule and fallback)
         if res.ok or paper_rule:
             return res
-        again = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None, slow_entry=fallback)
+        again = _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, None, slow_entry=fallback)
         return replace(again, reason=f"from path speed {float(start_speed):.3g}: {res.reason}; " + (again.reason or "planned at sdot_0 = 1"))
-    return _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, None, slow_entry=fallback)
+    return _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, None, slow_entry=fallback)
 
 
-def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None, slow_entry: bool = True) -> RetimeResult:
+def _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, x0: float | None, slow_entry: bool = True) -> RetimeResult:
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
     L = path.n_waypoints
     nominal = path.s_end
@@ -149,7 +149,7 @@ def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None
 
     def result(status, reason, timing, k0=(np.nan, np.nan), ratios=None, scale=(1.0, 1.0, 1.0)):
         if ratios is None:
-            ratios = dense_ratios(robot, path, timing, backend=backend)
+            ratios = dense_ratios(robot, path, timing, solver=solver)
         return RetimeResult(
             status=status,
             reason=reason,
@@ -179,7 +179,7 @@ def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None
             grid = np.linspace(0.0, nominal, 2 * len(grid) - 1)
             refine = False
         try:
-            K, timing = time_optimal_profile(robot, path, grid, x0, (0.0, 1.0), tuple(scale), backend)
+            K, timing = time_optimal_profile(robot, path, grid, x0, (0.0, 1.0), tuple(scale), solver)
         except ProfileError as exc:
             k0 = exc.k0
             reason = str(exc)
@@ -187,14 +187,14 @@ def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None
                 reason += " (limits tightened to certify between gridpoints)"
             break
         k0 = (K[0, 0], K[0, 1])
-        ratios = dense_ratios(robot, path, timing, backend=backend)
+        ratios = dense_ratios(robot, path, timing, solver=solver)
         if ratios.max <= 1.0 + CERTIFY_TOLERANCE:  # passed the coarse check: confirm densely
-            ratios = dense_ratios(robot, path, timing, FINAL_SAMPLES_PER_SEGMENT, backend=backend)
+            ratios = dense_ratios(robot, path, timing, FINAL_SAMPLES_PER_SEGMENT, solver=solver)
         over = ratios.as_array()
         if np.all(over <= 1.0 + CERTIFY_TOLERANCE):
             # (the nominal timing runs at sdot = 1: only where that keeps the start velocity)
             if timing.duration > nominal and (abs(x0 - 1.0) < 1e-12 or speed0 <= AT_REST_VELOCITY):
-                nominal_ratios = dense_ratios(robot, path, nominal_timing, FINAL_SAMPLES_PER_SEGMENT, backend=backend)
+                nominal_ratios = dense_ratios(robot, path, nominal_timing, FINAL_SAMPLES_PER_SEGMENT, solver=solver)
                 if nominal_ratios.max <= 1.0 + CERTIFY_TOLERANCE:
                     return result(
                         STATUS_OK,
@@ -215,10 +215,10 @@ def _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, x0: float | None
     fallback = result(STATUS_FALLBACK, reason, nominal_timing, k0, None, scale)
     if not slow_entry:
         return fallback
-    return _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, backend, fallback, x0)
+    return _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, solver, fallback, x0)
 
 
-def _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, backend, fallback: RetimeResult, x0: float) -> RetimeResult:
+def _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, solver, fallback: RetimeResult, x0: float) -> RetimeResult:
     """A fallback whose nominal timing exceeds the limits is no safe fallback. When only the start
     state is the problem (the path is controllable, but sdot_0^2 = x0 is above K0), the chunk is
     entered at the top of K0 instead: a plan certified along the whole path whose one departure
@@ -230,7 +230,7 @@ def _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, backend, fallback: 
         return fallback
     entry = hi * (1.0 - 1e-6)
     for _ in range(4):  # certifying between gridpoints may tighten the limits, and so shrink K0: follow it
-        slowed = _retime(robot, waypoints, q0, qd0, dt, gridpoints, backend, entry, slow_entry=False)
+        slowed = _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, entry, slow_entry=False)
         if slowed.ok:
             break
         top = slowed.k0[1]

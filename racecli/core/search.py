@@ -77,7 +77,7 @@ def best_of_n(
     objective: str = "smoothness",
     end_index: int | None = None,
     gridpoints: int | None = None,
-    backend: str = "fast",
+    solver: str = "fast",
     start_speed: float | None = None,
 ) -> SearchResult:
     """Pick the candidate chunk with the best objective (ties: the lowest index).
@@ -90,7 +90,7 @@ def best_of_n(
     The two retiming objectives score every candidate's TOPP-RA profile on the default grid (K0
     and the profile's duration; the chosen candidate is then retimed and certified by the caller as
     usual), the same quantities whatever the solver, so the solver never changes the choice: the
-    fast backend solves all N in one compiled call, ``backend="toppra"`` one toppra problem each.
+    fast solver solves all N in one compiled call, ``solver="toppra"`` one toppra problem each.
     When no candidate is feasible, the smoothest one is chosen.
 
     ``start_speed``: the path speed at the start (``retime_chunk``'s); the candidates' paths then
@@ -111,7 +111,7 @@ def best_of_n(
 
     stacked_chunks(c, q0, tangent, dt, robot.nq)  # the candidates' shapes and values
     G = default_gridpoints(c.shape[1]) if gridpoints is None else int(gridpoints)
-    scores = solver_for(robot, backend).scores(c, q0, tangent, dt, objective, G, x0)
+    scores = solver_for(robot, solver).scores(c, q0, tangent, dt, objective, G, x0)
     if np.all(scores == -np.inf):
         index = int(np.argmax(smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)))
     else:
