@@ -2,20 +2,26 @@
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from racecli.core.fast.spline_maps import spline_maps
 from racecli.core.fast.topp import backward, forward
 
+# per Robot object, for as long as it lives (nothing is attached to the robot itself)
+_CHAINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_LIMITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_NOT_A_CHAIN = object()
+
 
 def chain_for(robot):
     """The robot's compiled RNEA (built and validated once per Robot), or None."""
-    chain = getattr(robot, "_fast_chain", "unset")
-    if chain == "unset":
+    chain = _CHAINS.get(robot, _NOT_A_CHAIN)
+    if chain is _NOT_A_CHAIN:
         from racecli.core.fast.rnea import compile_rnea
 
-        chain = compile_rnea(robot.model)
-        robot._fast_chain = chain
+        chain = _CHAINS[robot] = compile_rnea(robot.model)
     return chain
 
 
@@ -87,19 +93,17 @@ def fast_batch(robot, chain, Ys: np.ndarray, L: int, dt: float, G: int, x0: floa
     return k0, status, duration
 
 
-_LIMITS: dict = {}
-
-
 def _limits(robot, scale):
-    key = (id(robot), tuple(scale))
-    v = _LIMITS.get(key)
-    if v is None or v[0] is not robot:
-        lims = tuple(np.ascontiguousarray(x * f, dtype=float) for x, f in
-                     zip((robot.velocity_limit, robot.acceleration_limit, robot.effort_limit), scale))
-        if len(_LIMITS) > 64:
-            _LIMITS.clear()
-        v = _LIMITS[key] = (robot, lims)
-    return v[1]
+    """The robot's (velocity, acceleration, effort) limits times ``scale``, as contiguous arrays."""
+    per_robot = _LIMITS.setdefault(robot, {})
+    key = tuple(float(f) for f in scale)
+    lims = per_robot.get(key)
+    if lims is None:
+        if len(per_robot) > 64:  # the certification loop's tightened scales: a bounded few
+            per_robot.clear()
+        lims = per_robot[key] = tuple(np.ascontiguousarray(x * f, dtype=float) for x, f in
+                                      zip((robot.velocity_limit, robot.acceleration_limit, robot.effort_limit), key))
+    return lims
 
 
 _DELTAS: dict = {}
