@@ -25,7 +25,8 @@ class Stage:
     type: str
     inputs: dict  # key -> path or list of paths (resolved)
     out: Path
-    options: dict
+    options: dict  # the table's options with the defaults (what the skip check hashes)
+    config: object  # the command config they make, with the stage's inputs (what runs)
 
 
 @dataclass
@@ -139,15 +140,16 @@ def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
         if missing or extra:
             raise FileFormatError(f"{where}: inputs must be {list(spec.inputs)} (optional {list(spec.optional)}); missing {missing}, unknown {extra}")
         opts = {k: v for k, v in st.items() if k not in STAGE_KEYS}
-        unknown = [k for k in opts if k not in spec.options]
+        defaults = spec.options
+        unknown = [k for k in opts if k not in defaults]
         if unknown:
-            raise FileFormatError(f"{where}: unknown keys {unknown}; valid keys: {', '.join(sorted(STAGE_KEYS | set(spec.options)))}")
+            raise FileFormatError(f"{where}: unknown keys {unknown}; valid keys: {', '.join(sorted(STAGE_KEYS | set(defaults)))}")
         inputs = {key: _resolve(v, produced, root, f"{where}: input {key!r}", key in spec.many) for key, v in ins.items()}
         try:
             types = stage_types(spec.config)
             opts = {k: check_value_type(where, k, v, types[k]) for k, v in opts.items()}
-            options = {**spec.options, **opts}
-            config_of(spec, inputs, options)  # every value checked by the command's own config
+            options = {**defaults, **opts}
+            config = config_of(spec, inputs, options)  # every value checked by the command's own config
         except RaceError as exc:
             msg = str(exc)
             for f in sorted(dataclasses.fields(spec.config), key=lambda f: -len(flag_of(f))):
@@ -165,7 +167,7 @@ def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
             if a == b or a in b.parents or b in a.parents:
                 raise FileFormatError(f"{where}: out {st['out']!r} collides with the output of stage {other!r} ({o}); "
                                       "every stage writes its own output")
-        pipe.stages.append(Stage(name, typ, inputs, out, options))
+        pipe.stages.append(Stage(name, typ, inputs, out, options, config))
         produced[name] = out
     from racecli.io.atomic import check_not_input
 
@@ -267,7 +269,7 @@ def run_pipeline(pipe: Pipeline, force: set[str] | None = None, on_stage=None) -
             results.append({"stage": st.name, "status": "skipped", "out": str(st.out)})
             continue
         t0 = time.perf_counter()
-        summary = STAGE_TYPES[st.type].run(st.inputs, st.out, st.options)
+        summary = STAGE_TYPES[st.type].run(st.inputs, st.out, st.config)
         el = time.perf_counter() - t0
         write_text_atomic(_stamp_path(pipe, st), json.dumps({"key": stage_key(st), "output": output_key(st.out), "seconds": el,
                                                             "summary": summary}, default=str, indent=1), overwrite=True)

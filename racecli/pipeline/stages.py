@@ -22,7 +22,7 @@ class StageType:
     name: str
     inputs: tuple[str, ...]  # required input keys
     config: type  # the command's config class: the stage table is exactly its options (same names, defaults)
-    run: Callable  # run(inputs, out, options) -> summary dict
+    run: Callable  # run(inputs, out, config) -> summary dict
     optional: tuple[str, ...] = ()  # optional input keys
     many: tuple[str, ...] = ()  # input keys that take a list of paths
 
@@ -32,65 +32,64 @@ class StageType:
         return stage_defaults(self.config)
 
 
-def _demos(inp, out, o):
+def _demos(inp, out, cfg):
     from racecli.sim.demos import generate_demos
 
-    return generate_demos(out, config_of(STAGE_TYPES["demos"], inp, o), overwrite=True).as_dict()
+    return generate_demos(out, cfg, overwrite=True).as_dict()
 
 
-def _relabel(inp, out, o):
+def _relabel(inp, out, cfg):
     from racecli.datasets.relabel import relabel
 
-    return relabel(inp["dataset"], out, config_of(STAGE_TYPES["relabel"], inp, o), overwrite=True)
+    return relabel(inp["dataset"], out, cfg, overwrite=True)
 
 
-def _convert(inp, out, o):
+def _convert(inp, out, cfg):
     from racecli.datasets.lerobot_io import convert
 
-    return convert(inp["dataset"], out, config_of(STAGE_TYPES["convert"], inp, o), overwrite=True)
+    return convert(inp["dataset"], out, cfg, overwrite=True)
 
 
-def _retime_log(inp, out, o):
+def _write_log_doc(out, log, cfg, body: dict) -> dict:
+    """A log stage's JSON: provenance (the log, the config) and ``body``, strict JSON, atomically."""
     from racecli.cli._common import json_safe, provenance
     from racecli.config import as_dict
     from racecli.io.atomic import write_text_atomic
+
+    doc = {**provenance({"log": str(log)}, as_dict(cfg)), **body}
+    write_text_atomic(out, json.dumps(json_safe(doc), indent=1, allow_nan=False, default=float), overwrite=True, inputs=[log])
+    return doc
+
+
+def _retime_log(inp, out, cfg):
     from racecli.logs.retime_log import retime_log
 
-    cfg = config_of(STAGE_TYPES["retime_log"], inp, o)
-    rep = retime_log(inp["log"], cfg)
-    doc = {**provenance({"log": str(inp["log"])}, as_dict(cfg)), **rep.as_dict(detail=True)}
-    write_text_atomic(out, json.dumps(json_safe(doc), indent=1, allow_nan=False, default=float), overwrite=True, inputs=[inp["log"]])
+    doc = _write_log_doc(out, inp["log"], cfg, retime_log(inp["log"], cfg).as_dict(detail=True))
     return {s["setting"]: s["total_speedup"] for s in doc["settings"]}
 
 
-def _eval_log(inp, out, o):
-    from racecli.cli._common import json_safe, provenance
-    from racecli.config import as_dict
-    from racecli.io.atomic import write_text_atomic
+def _eval_log(inp, out, cfg):
     from racecli.logs.eval_log import eval_log
 
-    cfg = config_of(STAGE_TYPES["eval_log"], inp, o)
     m = eval_log(inp["log"], cfg)
-    doc = {**provenance({"log": str(inp["log"])}, as_dict(cfg)), "metrics": m.as_dict()}
-    write_text_atomic(out, json.dumps(json_safe(doc), indent=1, allow_nan=False, default=float), overwrite=True, inputs=[inp["log"]])
+    _write_log_doc(out, inp["log"], cfg, {"metrics": m.as_dict()})
     return {"joint_error": m.joint_error, "success_rate": m.success_rate}
 
 
-def _report(inp, out, o):
+def _report(inp, out, cfg):
     from racecli.io.atomic import write_text_atomic
     from racecli.report.build import build_html, key_rows
     from racecli.report.inputs import collect
 
     inputs = collect(inp["results"] if isinstance(inp["results"], list) else [inp["results"]])
-    write_text_atomic(out, build_html(inputs, config_of(STAGE_TYPES["report"], inp, o).title), overwrite=True,
-                      inputs=inp["results"])
+    write_text_atomic(out, build_html(inputs, cfg.title), overwrite=True, inputs=inp["results"])
     return {"rows": len(key_rows(inputs))}
 
 
-def _finetune(inp, out, o):
+def _finetune(inp, out, cfg):
     from racecli.learn.finetune import finetune
 
-    rep = finetune(inp["dataset"], out, config_of(STAGE_TYPES["finetune"], {}, o), from_ckpt=inp.get("from"), overwrite=True)
+    rep = finetune(inp["dataset"], out, cfg, from_ckpt=inp.get("from"), overwrite=True)
     return rep.as_dict()
 
 
@@ -102,10 +101,10 @@ def config_of(stage_type: StageType, inputs: dict, options: dict):
     return stage_type.config(**options, **{k: v for k, v in inputs.items() if k in fields})
 
 
-def _eval_sim(inp, out, o):
+def _eval_sim(inp, out, cfg):
     from racecli.sim.evaluate import evaluate
 
-    doc = evaluate(config_of(STAGE_TYPES["eval_sim"], inp, o), out, overwrite=True)
+    doc = evaluate(cfg, out, overwrite=True)
     return {p["method"] + "@" + str(p["rate"]): p["sr"] for p in doc["points"]}
 
 
