@@ -65,14 +65,10 @@ def retime_logs(logs: list[Path], cfg: RetimeLogConfig, out_dir: Path | None = N
         check_not_input(out_dir, logs, what="--out folder")
         if not out_dir.parent.is_dir():
             raise InputError(f"output folder {out_dir.parent} does not exist")
-        for out in outs:
-            if out.exists() and not overwrite:
-                from racecli.errors import OutputExistsError
-
-                raise OutputExistsError(out)
+        if out_dir.is_dir():  # a new folder holds no previous output
+            for out in outs:
+                check_output(out, overwrite, tuple(logs))
         out_dir.mkdir(exist_ok=True)
-        for out in outs:
-            check_output(out, overwrite, tuple(logs))
     settings = cfg.settings()
     jobs = [(k, LogJob(cfg, str(log), str(out) if out else None, overwrite)) for k, (log, out) in enumerate(zip(logs, outs))]
     results: dict = {}
