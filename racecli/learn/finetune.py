@@ -19,6 +19,7 @@ from pathlib import Path
 
 from racecli.errors import DependencyError, FileFormatError, InputError, OutputExistsError
 from racecli.learn.config import FinetuneConfig
+from racecli.learn.dataset_view import check_training_data
 
 CKPT_DIR = "checkpoints"
 TRAINING_STATE = "training_state.pt"
@@ -46,39 +47,6 @@ def load_training_state(path: Path) -> dict:
     if not isinstance(state, dict) or not isinstance(state.get("step"), int) or "optimizer" not in state:
         raise FileFormatError(f"--resume: {path} holds no training state (expected step and optimizer)")
     return state
-
-
-def _check_training_data(path: Path, target: str) -> None:
-    """The dataset can be trained on: a readable robomimic file or LeRobot folder with the targets."""
-    from racecli.datasets.relabel import detect_format
-
-    if detect_format(path) == "robomimic":
-        from racecli.datasets.robomimic import demo_names, open_robomimic
-
-        f = open_robomimic(path)
-        try:
-            names = demo_names(f)
-            if not names:
-                raise FileFormatError(f"{path}: no demo_K groups under data")
-            first = f["data"][names[0]]
-            relabeled = "actions_command" in first
-            has_env = "obs" in first and "object" in first["obs"]
-        finally:
-            f.close()
-        if not has_env:
-            raise FileFormatError(f"{path}: needs obs/object (environment state) for Diffusion/ACT without images")
-        if target == "state" and not relabeled:
-            from racecli.learn.dataset_view import _relabeled_hint
-
-            raise FileFormatError(f"{path} has no desired-state targets (no actions_command); {_relabeled_hint(path)}")
-    else:
-        from racecli.datasets.lerobot_io import check_info
-
-        feats = check_info(path)["features"]
-        if target == "state" and "action_command" not in feats:
-            from racecli.learn.dataset_view import _relabeled_hint
-
-            raise FileFormatError(f"{path}: no desired-state targets (no action_command feature); {_relabeled_hint(path)}")
 
 
 @dataclass(frozen=True)
@@ -201,7 +169,7 @@ def finetune(dataset, out, settings: FinetuneConfig, *, from_ckpt=None, resume: 
             raise OutputExistsError(out)
     elif resume:
         raise InputError(f"--resume: {out} does not exist (nothing to resume)")
-    _check_training_data(Path(dataset), target)
+    check_training_data(dataset, target)
     _imports()
     import torch
 
