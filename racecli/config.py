@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import types
 import typing
 from collections.abc import Callable
 from typing import Any
@@ -136,7 +137,7 @@ def stage_types(cls) -> dict:
 def check_value_type(where: str, key: str, value, tp):
     """A TOML value against a field type: str, int, float, bool, tuple[str, ...], X | None."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", typing.Union)) and type(None) in args:
+    if origin in (typing.Union, types.UnionType) and type(None) in args:
         tp = next(a for a in args if a is not type(None))
         origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin is tuple:

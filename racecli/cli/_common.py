@@ -129,8 +129,6 @@ def load_robot(robot: str | None, urdf: str | None, joints: str | None, limits: 
     return resolve_robot(robot, urdf, joints, limits, margin)
 
 
-RobotOpt = typer.Option(None, "--robot", "-r", help="Robot profile (see `race robots`).")
-UrdfOpt = typer.Option(None, "--urdf", help="Your own robot's URDF (with --joints and --limits).")
 JointsOpt = typer.Option(None, "--joints", help="Comma-separated arm joints of the URDF (others are locked).")
 LimitsOpt = typer.Option(None, "--limits", help="Limits TOML: velocity/acceleration/effort arrays or {joint = value} tables.")
 MarginOpt = typer.Option(0.9, "--margin", help="Safety margin scaling every limit (paper App. D.1).")

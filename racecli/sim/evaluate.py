@@ -215,7 +215,8 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
         check_checkpoint(cfg.command_policy, "--command-policy")
     Robot.load(cfg.robot, margin=DEFAULT_MARGIN if cfg.margin is None else cfg.margin, limits_toml=cfg.limits)
     dataset = demos_of(cfg)
-    check_not_input(out_dir, [*inputs_given, dataset], what="--out")
+    if cfg.dataset is None:  # inferred from the policy: not checked above
+        check_not_input(out_dir, [dataset], what="--out")
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out {out_dir} is a file; expected a run folder")
     if not resume and not out_dir.parent.is_dir():
