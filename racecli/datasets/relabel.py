@@ -64,17 +64,21 @@ def _read(group, key: str, where: str = "") -> np.ndarray:
     import h5py
 
     name = f"{where}{group.name}/{key}"
+
+    def damaged(exc: Exception) -> FileFormatError:
+        return FileFormatError(f"{name} cannot be read (damaged file?): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
+
     try:
         kind = group.get(key, getclass=True)
     except (OSError, KeyError, RuntimeError, ValueError) as exc:
-        raise FileFormatError(f"{name} cannot be read (damaged file?): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        raise damaged(exc) from None
     if kind is not h5py.Dataset:
         found = "a group" if kind is h5py.Group else ("nothing" if kind is None else "a link or other object")
         raise FileFormatError(f"{name} must be a numeric array (an HDF5 dataset); found {found}")
     try:
         ds = h5py.h5d.open(group.id, key.encode())
     except (OSError, KeyError, RuntimeError) as exc:
-        raise FileFormatError(f"{name} cannot be read (damaged file?): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        raise damaged(exc) from None
     dtype = ds.dtype
     if dtype.kind not in "fiub":
         raise FileFormatError(f"{name} must hold numbers; found dtype {dtype}")
@@ -83,7 +87,7 @@ def _read(group, key: str, where: str = "") -> np.ndarray:
         try:
             ds.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
         except (OSError, RuntimeError) as exc:
-            raise FileFormatError(f"{name} cannot be read (damaged file?): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+            raise damaged(exc) from None
     return out
 
 
@@ -100,6 +104,8 @@ def _replace_actions(group, new: np.ndarray) -> None:
 
 def _targets(demo, name: str, state_keys, gripper: str, where: str):
     """(new actions (T, d), command actions (T, c))."""
+    import h5py
+
     if "actions" not in demo:
         raise FileFormatError(f"{where}: {name} has no 'actions'; keys: {', '.join(sorted(demo.keys()))}")
     cmd = _read(demo, "actions", where + ":")
@@ -113,8 +119,6 @@ def _targets(demo, name: str, state_keys, gripper: str, where: str):
     if src not in demo:
         raise FileFormatError(f"{where}: {name} has neither next_obs nor obs")
     g_src = demo[src]
-    import h5py
-
     if not isinstance(g_src, h5py.Group):
         raise FileFormatError(f"{where}: {name}/{src} must be a group of observation arrays; found a dataset")
     keys = list(state_keys) + ([GRIPPER_STATE_KEY] if gripper == "state" else [])
@@ -166,12 +170,12 @@ def relabel(src, out, cfg: RelabelConfig, *, overwrite: bool = False, dry_run: b
 def relabel_robomimic(in_path, out_path, cfg: RelabelConfig = RelabelConfig(), *, overwrite: bool = False,
                       dry_run: bool = False, progress=None) -> RelabelReport:
     """Relabel a robomimic HDF5 (see the module docstring); ``progress(done, total)`` per demo."""
-    state_keys, gripper, space = cfg.state_keys or None, cfg.gripper, cfg.space
     import h5py
 
     from racecli import __version__
     from racecli.datasets.robomimic import demo_names, open_robomimic
 
+    state_keys, gripper, space = cfg.state_keys or None, cfg.gripper, cfg.space
     in_path = Path(in_path)
     keys = tuple(state_keys) if state_keys else DEFAULT_STATE_KEYS[space]
     options = {"state_keys": list(keys), "gripper": gripper, "space": space}
