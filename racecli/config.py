@@ -164,7 +164,7 @@ def check_value_type(where: str, key: str, value, tp):
 
 
 # ------------------------------------------------------------------------------- the CLI side
-def cli_parameters(cls, exclude: tuple = ()) -> list[inspect.Parameter]:
+def cli_parameters(cls) -> list[inspect.Parameter]:
     """typer parameters (keyword-only) for the CLI fields of ``cls``: one ``--flag`` each with the
     field's default and help; booleans get ``--x/--no-x``; tuples of strings are comma-separated."""
     import typer
@@ -173,7 +173,7 @@ def cli_parameters(cls, exclude: tuple = ()) -> list[inspect.Parameter]:
     params = []
     for f in dataclasses.fields(cls):
         m = meta(f)
-        if not m.get("cli", True) or f.name in exclude:
+        if not m["cli"]:
             continue
         tp = hints[f.name]
         default = f.default
@@ -189,14 +189,12 @@ def cli_parameters(cls, exclude: tuple = ()) -> list[inspect.Parameter]:
     return params
 
 
-def from_cli(cls, values: dict, **fixed):
-    """Build ``cls`` from the CLI's values (comma-separated tuples split) and ``fixed`` extras."""
+def from_cli(cls, values: dict):
+    """Build ``cls`` from the CLI's values (comma-separated tuples split)."""
     hints = typing.get_type_hints(cls)
     kw = {}
     for f in dataclasses.fields(cls):
-        if f.name in fixed:
-            kw[f.name] = fixed[f.name]
-        elif f.name in values:
+        if f.name in values:
             v = values[f.name]
             if typing.get_origin(hints[f.name]) is tuple and isinstance(v, str):
                 v = tuple(x.strip() for x in v.split(",") if x.strip())
