@@ -40,3 +40,44 @@ def test_retime_log_matches_the_stored_figures(name):
     got = json.loads(r.stdout)
     diffs = _close({k: want[k] for k in want if k != "argv"}, {k: got[k] for k in want if k != "argv"})
     assert not diffs, diffs[:5]
+
+
+# `race eval sim`: 2 seeded Lift episodes of 3 methods with the session's tiny policy (trained with
+# fixed seeds), against the figures stored in tests/data. RACE_UPDATE_GOLDEN=1 rewrites the file.
+EVAL_ARGV = ["--task", "Lift", "--methods", "state-ff@1,state-ff@2,race", "--episodes", "2", "--horizon", "1.0",
+             "--n-candidates", "3", "--seed", "3", "--no-logs"]
+EVAL_KEYS = ("sr", "sod", "episodes", "mean_time", "joint_error", "controllability", "fallback_rate",
+             "inference_calls", "method", "rate")
+
+
+def _cpu_capability() -> str:
+    import torch
+
+    return str(torch.backends.cpu.get_cpu_capability())
+
+
+def test_eval_sim_matches_the_stored_figures(tiny_policy, tmp_path):
+    import csv
+    import os
+
+    raw, pol = tiny_policy
+    out = tmp_path / "run"
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), *EVAL_ARGV, "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((out / "results.json").read_text())
+    got = {"points": [{k: p.get(k) for k in EVAL_KEYS} for p in doc["points"]],
+           "episodes": list(csv.DictReader((out / "episodes.csv").open()))}
+    path = DATA / "eval_sim_lift.json"
+    if os.environ.get("RACE_UPDATE_GOLDEN") == "1":
+        path.write_text(json.dumps({"argv": EVAL_ARGV, "cpu_capability": _cpu_capability(), **got}, indent=1) + "\n")
+        pytest.skip("stored figures rewritten")
+    want = json.loads(path.read_text())
+    assert want["argv"] == EVAL_ARGV
+    assert [(p["method"], p["rate"], p["episodes"]) for p in got["points"]] == \
+        [(p["method"], p["rate"], p["episodes"]) for p in want["points"]]
+    if want["cpu_capability"] != _cpu_capability():
+        # other vector kernels train a slightly different tiny policy: the run's shape is compared, not its digits
+        assert [row["method"] for row in got["episodes"]] == [row["method"] for row in want["episodes"]]
+        return
+    diffs = _close({k: want[k] for k in ("points", "episodes")}, got)
+    assert not diffs, diffs[:5]
