@@ -25,7 +25,11 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 from conftest import smooth_chunk  # noqa: E402
 
-from racecli.core import best_of_n, retime_chunk  # noqa: E402
+from racecli.core import (  # noqa: E402
+    RetimeSettings,  # noqa: E402
+    best_of_n,
+    retime_chunk,
+)
 from racecli.core import retime as R  # noqa: E402
 from racecli.core.path import chunk_path  # noqa: E402
 from racecli.core.smoothing import smooth_waypoints  # noqa: E402
@@ -61,8 +65,8 @@ def main():
         reps = a.reps if G <= 50 else max(50, a.reps // 2)
         t_tp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra"), reps)
         t_fp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, solver="fast"), reps)
-        t_tr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, G, solver="toppra"), max(20, reps // 4))
-        t_fr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, G, solver="fast"), reps)
+        t_tr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("toppra", G)), max(20, reps // 4))
+        t_fr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("fast", G)), reps)
         print(f"{L:>3} {G:>4} | {t_tp:>14.0f} {t_fp:>12.0f} {t_tp / t_fp:>5.0f}x | {t_tr:>13.0f} {t_fr:>11.0f} {t_tr / t_fr:>5.0f}x")
         rows.append((L, G, t_tp, t_fp, t_tr, t_fr))
     print()
@@ -90,9 +94,9 @@ def main():
 
         reps_t = max(10, a.reps // 10)
         t_tk = median_us(toppra_k0, reps_t)
-        t_fk = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "controllability", gridpoints=50), a.reps)
+        t_fk = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "controllability", RetimeSettings(gridpoints=50)), a.reps)
         t_td = median_us(toppra_duration, reps_t)
-        t_fd = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", gridpoints=50), a.reps)
+        t_fd = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(gridpoints=50)), a.reps)
         t_s = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt), a.reps)
         t_dn = median_us(lambda: smooth_waypoints(cands, q0, qd0, dt, 1.0), a.reps)  # core.smoothing, all N at once
         print(f"{N:>3} | {t_tk:>10.0f} {t_fk:>8.0f} {t_tk / t_fk:>4.0f}x | {t_td:>10.0f} {t_fd:>8.0f} {t_td / t_fd:>4.0f}x | {t_s:>6.0f} | "
@@ -130,7 +134,7 @@ def lxgxn_table(reps):
                             pass
                 else:
                     def fast():
-                        best_of_n(robot, cands, q0, qd0, dt, "duration", gridpoints=G)
+                        best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(gridpoints=G))
                 t_t = median_us(toppra_loop, max(10, reps // (5 * N)))
                 t_f = median_us(fast, reps)
                 print(f"{L:>3} {G:>4} {N:>3} | {t_t:>9.0f} {t_f:>8.0f} {t_t / t_f:>4.0f}x")

@@ -5,8 +5,8 @@ import pinocchio as pin
 import pytest
 from conftest import smooth_chunk
 
+from racecli.core import RetimeSettings, retime_chunk, verify_trajectory
 from racecli.core import retime as R
-from racecli.core import retime_chunk, verify_trajectory
 from racecli.core.fast.backend import chain_for, fast_controllable_sets, fast_forward, fast_problem
 from racecli.core.fast.spline_maps import curvature_form, spline_maps
 from racecli.core.path import chunk_path, curvature_integral
@@ -63,7 +63,7 @@ def test_agreement_with_toppra_on_2000_random_chunks(robots):
                 # toppra's Seidel LP fails at stage 0 when every stage-0 row has a = 0 (at-rest start);
                 # the fast set is right there: the plan it gives passes the independent verifier
                 toppra_stage0_nan += 1
-                res = retime_chunk(r, w, q0, qd0, dt, gridpoints=G)
+                res = retime_chunk(r, w, q0, qd0, dt, RetimeSettings(gridpoints=G))
                 assert not res.ok or verify_trajectory(r, res).max_ratio <= 1 + 1e-3
                 continue
             assert ref_bad == bad, (name, seed)
@@ -90,9 +90,9 @@ def test_fast_and_toppra_backends_give_the_same_plan(robots):
     r = robots("panda")
     for seed in range(20):
         w, q0, qd0, dt = smooth_chunk(np.random.default_rng(seed), "panda", L=16)
-        a = retime_chunk(r, w, q0, qd0, dt, solver="fast")
-        b = retime_chunk(r, w, q0, qd0, dt, solver="toppra")
+        a = retime_chunk(r, w, q0, qd0, dt, RetimeSettings("fast"))
+        b = retime_chunk(r, w, q0, qd0, dt, RetimeSettings("toppra"))
         assert a.status == b.status
         assert a.duration == pytest.approx(b.duration, rel=1e-5)
     with pytest.raises(Exception, match="toppra"):
-        retime_chunk(r, w, q0, qd0, dt, solver="cuda")
+        retime_chunk(r, w, q0, qd0, dt, RetimeSettings("cuda"))

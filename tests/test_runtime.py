@@ -5,7 +5,7 @@ import pytest
 from conftest import HOME, smooth_chunk
 
 from racecli.errors import InputError, UnknownNameError
-from racecli.runtime.executors import DEFERRED, Chunk, make_executor, parse_method
+from racecli.runtime.executors import DEFERRED, PolicyChunk, make_executor, parse_method
 
 
 def test_parse_method():
@@ -20,7 +20,7 @@ def test_parse_method():
 def test_state_ff_runs_waypoints_k_times_faster():
     w = np.arange(8.0)[:, None] * np.ones((1, 3))
     ex = make_executor("state-ff@2", dt=0.05)
-    ex.on_chunk(Chunk(w, np.ones(8), 0.0, 0.0), w[0], np.zeros(3))
+    ex.on_chunk(PolicyChunk(w, np.ones(8), 0.0, 0.0), w[0], np.zeros(3))
     assert ex.setpoint(0.0, None, None).index == 0
     assert ex.setpoint(0.026, None, None).index == 1  # 25 ms per waypoint at 2x
     assert ex.setpoint(0.19, None, None).index == 7
@@ -31,7 +31,7 @@ def test_state_ff_runs_waypoints_k_times_faster():
 def test_async_discards_stale_actions():
     w = np.arange(8.0)[:, None]
     ex = make_executor("action-ff-async@1", dt=0.05)
-    ex.on_chunk(Chunk(w, None, t_obs=0.0, t_ready=0.1), w[0], None)
+    ex.on_chunk(PolicyChunk(w, None, t_obs=0.0, t_ready=0.1), w[0], None)
     assert ex.setpoint(0.1, None, None).index == 2  # 0.1 s of delay at 20 Hz: two actions passed
     assert ex.wants_inference(0.1, False) and not ex.wants_inference(0.1, True)
 
@@ -40,7 +40,7 @@ def test_race_plan_starts_at_reference_and_continues_smoothly(robots):
     robot = robots("panda")
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(0), "panda", L=8)
     ex = make_executor("race", dt=dt, robot=robot)
-    ex.on_chunk(Chunk(w, np.zeros(8), 0.0, 0.0), q0, qd0)
+    ex.on_chunk(PolicyChunk(w, np.zeros(8), 0.0, 0.0), q0, qd0)
     assert ex.plan.ok and ex.plan.duration < 8 * dt
     sp = ex.setpoint(0.0, q0, qd0)
     np.testing.assert_allclose(sp.q, q0, atol=1e-9)
@@ -50,7 +50,7 @@ def test_race_plan_starts_at_reference_and_continues_smoothly(robots):
     ref = ex.setpoint(t, None, None)
     w2 = ref.q + (w - w[0]) * 0.5
     lagging_q = ref.q - 0.05
-    ex.on_chunk(Chunk(w2, np.zeros(8), t, t), lagging_q, np.zeros(7))
+    ex.on_chunk(PolicyChunk(w2, np.zeros(8), t, t), lagging_q, np.zeros(7))
     np.testing.assert_allclose(ex.plan.path.q0, ref.q, atol=1e-9)
     np.testing.assert_allclose(ex.plan.path.qd0, ref.qd, atol=1e-9)
 
@@ -62,7 +62,7 @@ def test_race_async_counts_stale_waypoints_by_the_running_plans_progress(robots)
     robot = robots("panda")
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(7), "panda", L=8)
     ex = make_executor("race-async", dt=dt, robot=robot)
-    ex.on_chunk(Chunk(w, np.zeros(8), 0.0, 0.1), q0, qd0)
+    ex.on_chunk(PolicyChunk(w, np.zeros(8), 0.0, 0.1), q0, qd0)
     assert ex.plan_offset == 0
     plan = ex.plan
     assert plan.ok and plan.speedup > 1.5
@@ -71,7 +71,7 @@ def test_race_async_counts_stale_waypoints_by_the_running_plans_progress(robots)
     progress = float(s[1] - s[0])
     assert ex._progress(t_obs, t_ready) == pytest.approx(progress)
     q_ref = ex.setpoint(t_ready, None, None).q
-    ex.on_chunk(Chunk(q_ref + (w - w[0]) * 0.3, np.zeros(8), t_obs, t_ready), None, None)
+    ex.on_chunk(PolicyChunk(q_ref + (w - w[0]) * 0.3, np.zeros(8), t_obs, t_ready), None, None)
     assert ex.plan_offset == int(np.floor(progress / dt + 1e-9)) > int(np.floor(0.1 / dt))
 
 
@@ -80,7 +80,7 @@ def test_race_fallback_replans_after_next_waypoint(robots):
     q0 = HOME["panda"]
     w = q0 + np.linspace(0.05, 0.4, 8)[:, None] * np.ones((1, 7))
     ex = make_executor("race", dt=0.05, robot=robot)
-    ex.on_chunk(Chunk(w, np.zeros(8), 0.0, 0.0), q0, robot.velocity_limit * 2)  # far too fast: uncontrollable
+    ex.on_chunk(PolicyChunk(w, np.zeros(8), 0.0, 0.0), q0, robot.velocity_limit * 2)  # far too fast: uncontrollable
     assert not ex.plan.ok
     assert not ex.wants_inference(0.049, False) and ex.wants_inference(0.05, False)
 
@@ -90,7 +90,7 @@ def test_race_async_best_of_n_picks_the_smooth_candidate(robots):
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(2), "panda", L=8)
     jag = w + 0.05 * np.sin(np.arange(8) * 2.0)[:, None]
     ex = make_executor("race-async", dt=dt, robot=robot)
-    ex.on_chunk(Chunk(jag, np.zeros(8), 0.0, 0.0, candidates=np.stack([jag, w]), gripper_candidates=np.zeros((2, 8))), q0, qd0)
+    ex.on_chunk(PolicyChunk(jag, np.zeros(8), 0.0, 0.0, candidates=np.stack([jag, w]), gripper_candidates=np.zeros((2, 8))), q0, qd0)
     assert ex.selected == 1
     np.testing.assert_allclose(ex.chunk.waypoints, w)
 
@@ -101,7 +101,7 @@ def test_synchronous_race_hands_over_at_the_plan_end_with_its_velocity(robots):
     robot = robots("panda")
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(3), "panda", L=8)
     ex = make_executor("race", dt=dt, robot=robot)
-    ex.on_chunk(Chunk(w, np.zeros(8), 0.0, 0.0), q0, qd0)
+    ex.on_chunk(PolicyChunk(w, np.zeros(8), 0.0, 0.0), q0, qd0)
     first = ex.plan
     assert first.ok
     t_end = first.duration
@@ -110,7 +110,7 @@ def test_synchronous_race_hands_over_at_the_plan_end_with_its_velocity(robots):
     tick = t_end + 0.004  # the control loop's next tick
     assert ex.wants_inference(tick, False)
     w2 = q_end[0] + (w - q0)
-    ex.on_chunk(Chunk(w2, np.zeros(8), tick, tick), q_end[0], np.zeros(7))
+    ex.on_chunk(PolicyChunk(w2, np.zeros(8), tick, tick), q_end[0], np.zeros(7))
     assert ex.t_start == pytest.approx(t_end)
     np.testing.assert_allclose(ex.plan.path.q0, q_end[0], atol=1e-9)
     np.testing.assert_allclose(ex.plan.path.qd0, qd_end[0], atol=1e-9)
@@ -126,7 +126,7 @@ def test_race_look_ahead_hands_over_at_the_chunks_last_waypoint(robots):
     robot = robots("panda")
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(4), "panda", L=15, speed=0.2, wiggle=0.02)
     ex = make_executor("race", dt=dt, robot=robot, lookahead=7)
-    ex.on_chunk(Chunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, qd0)
+    ex.on_chunk(PolicyChunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, qd0)
     plan = ex.plan
     assert plan.ok and plan.path.n_waypoints == 15
     t_h = ex.remaining(0.0)
@@ -136,7 +136,7 @@ def test_race_look_ahead_hands_over_at_the_chunks_last_waypoint(robots):
     assert sd_h[0] > 1.0  # not slowed to the nominal pace at the hand-over
     q_h, qd_h, _ = plan.sample(np.array([t_h]))
     # the next chunk continues the path (the policy's prediction was right)
-    ex.on_chunk(Chunk(w[8:15], np.zeros(7), t_h, t_h), q_h[0], qd_h[0])
+    ex.on_chunk(PolicyChunk(w[8:15], np.zeros(7), t_h, t_h), q_h[0], qd_h[0])
     assert ex.plan.ok, ex.plan.reason
     assert ex.plan.timing.sd[0] == pytest.approx(sd_h[0])
     _, qd_new, _ = ex.plan.sample(np.array([0.0]))
@@ -147,11 +147,11 @@ def test_race_look_ahead_declines_an_uncontrollable_chunk_and_goes_on(robots):
     robot = robots("panda")
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(4), "panda", L=15, speed=0.2, wiggle=0.02)
     ex = make_executor("race", dt=dt, robot=robot, lookahead=7)
-    ex.on_chunk(Chunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, qd0)
+    ex.on_chunk(PolicyChunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, qd0)
     plan, t_h = ex.plan, ex.remaining(0.0)
     q_h, _, _ = plan.sample(np.array([t_h]))
     back = q_h[0] - np.outer(np.linspace(0.01, 0.3, 8), np.ones(7))  # reverses at once, at speed
-    assert ex.on_chunk(Chunk(back, np.zeros(8), t_h, t_h), q_h[0], np.zeros(7)) == DEFERRED
+    assert ex.on_chunk(PolicyChunk(back, np.zeros(8), t_h, t_h), q_h[0], np.zeros(7)) == DEFERRED
     assert ex.deferred == 1
     assert ex.plan is plan and ex.chunk_id == 0
     s_next = float(plan.timing.evaluate(np.array([t_h + ex.remaining(t_h)]))[0][0])
@@ -169,5 +169,5 @@ def test_race_keeps_a_bounded_plan_history(robots):
     w, q0, qd0, dt = smooth_chunk(np.random.default_rng(8), "panda", L=4)
     ex = make_executor("race", dt=dt, robot=robot)
     for k in range(PLAN_HISTORY + 20):
-        ex.on_chunk(Chunk(w, np.zeros(4), float(k), float(k)), q0, qd0)
+        ex.on_chunk(PolicyChunk(w, np.zeros(4), float(k), float(k)), q0, qd0)
     assert len(ex.plans) == PLAN_HISTORY and ex.plans[-1][2] is ex.plan and ex.chunk_id == PLAN_HISTORY + 19

@@ -5,18 +5,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from racecli.core import (
+    RetimeSettings,
     best_of_n,
     chunk_error,
     consistency,
     controllability,
     joint_error,
     smoothness,
-    smoothness_score,
     speedup_over_demo,
     success_rate,
 )
 from racecli.core import retime as R
 from racecli.core.path import chunk_path, curvature_integral
+from racecli.core.search import SearchResult, smoothness_scores
 from racecli.errors import InputError, ShapeError, UnknownNameError
 
 
@@ -42,12 +43,12 @@ def test_smoothness_prefers_the_smooth_candidate_and_end_index_matters(robots):
     assert r.index == 1 and r.scores.shape == (2,) and r.scores[1] > r.scores[0]
     # up to waypoint 6 the candidates are identical: the spline is global, so they still differ
     # there, but far less than over the whole chunk, and s_end changes the scores
-    r6 = best_of_n(robot, cands, q0, qd0, dt, end_index=6)
+    r6 = SearchResult(int(np.argmax(s6 := smoothness_scores(cands, q0, qd0, dt, 6))), s6, "smoothness")
     gap_full = r.scores[1] / r.scores[0]
     gap_6 = r6.scores[1] / r6.scores[0]
     assert 1.0 < gap_6 < gap_full
     assert not np.allclose(r6.scores, r.scores)
-    assert smoothness(w, q0, qd0, dt) == pytest.approx(100 * smoothness_score(w, q0, qd0, dt))
+    assert smoothness(w, q0, qd0, dt) == pytest.approx(r.scores[1])  # one function, one scale: Best-of-N ranks by it
 
 
 def test_straight_unaccelerated_path_has_infinite_smoothness():
@@ -55,7 +56,7 @@ def test_straight_unaccelerated_path_has_infinite_smoothness():
     v = np.array([0.1, -0.2, 0.3])
     w = q0 + v * 0.05 * np.arange(1, 9)[:, None]
     # natural end + clamped start reproduce a straight line exactly
-    assert smoothness_score(w, q0, v, 0.05) > 1e12
+    assert smoothness(w, q0, v, 0.05) > 1e14
 
 
 def test_controllability_and_duration_objectives(robots):
@@ -78,11 +79,11 @@ def test_controllability_and_duration_objectives(robots):
         except R.ProfileError:
             ref_k0.append(-np.inf)
             ref_dur.append(-np.inf)
-    fc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", gridpoints=G)
-    fd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", gridpoints=G)
+    fc = best_of_n(robot, cands, q0, qd0, dt, "controllability", RetimeSettings(gridpoints=G))
+    fd = best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(gridpoints=G))
     for backend in ("fast", "toppra"):
-        fc = best_of_n(robot, cands, q0, qd0, dt, objective="controllability", gridpoints=G, solver=backend)
-        fd = best_of_n(robot, cands, q0, qd0, dt, objective="duration", gridpoints=G, solver=backend)
+        fc = best_of_n(robot, cands, q0, qd0, dt, "controllability", RetimeSettings(backend, G))
+        fd = best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(backend, G))
         np.testing.assert_allclose(fc.scores, ref_k0, rtol=1e-6)
         np.testing.assert_allclose(fd.scores, ref_dur, rtol=1e-6)
     np.testing.assert_allclose(fd.scores, ref_dur, rtol=1e-6)
@@ -103,14 +104,14 @@ def test_best_of_n_choice_does_not_depend_on_the_solver(robots, objective):
         w, q0, qd0, dt = smooth_chunk(rng, "panda", L=8, misalign=0.2 if k % 3 == 0 else 0.0)
         cands = np.stack([w + 0.02 * rng.normal(size=w.shape).cumsum(axis=0) for _ in range(4)])
         a = best_of_n(robot, cands, q0, qd0, dt, objective=objective)
-        b = best_of_n(robot, cands, q0, qd0, dt, objective=objective, solver="toppra")
+        b = best_of_n(robot, cands, q0, qd0, dt, objective, RetimeSettings("toppra"))
         if a.index != b.index:
             differ.append((k, a.scores, b.scores))
     assert not differ, differ[:2]
     with pytest.raises(ShapeError):
         best_of_n(robot, cands[:, :, :3], q0, qd0, dt)
     with pytest.raises(InputError, match="end_index"):
-        best_of_n(robot, cands, q0, qd0, dt, end_index=16)
+        smoothness_scores(cands, q0, qd0, dt, end_index=16)
 
 
 def test_joint_and_chunk_error():
@@ -147,5 +148,5 @@ def test_batched_smoothness_equals_per_candidate(robots):
     cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) for _ in range(6)])
     for e in (None, 5):
         batch = smoothness_scores(cands, q0, qd0, dt, e)
-        single = [smoothness_score(c, q0, qd0, dt, e) for c in cands]
+        single = [smoothness(c, q0, qd0, dt, e) for c in cands]
         np.testing.assert_allclose(batch, single, rtol=1e-9)

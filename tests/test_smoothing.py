@@ -10,7 +10,7 @@ from racecli.core import retime_chunk, verify_trajectory
 from racecli.core.path import chunk_path, curvature_integral, shift_waypoints
 from racecli.core.smoothing import smooth_waypoints
 from racecli.errors import InputError, ShapeError
-from racecli.runtime.executors import EXECUTED, Chunk, make_executor
+from racecli.runtime.executors import EXECUTED, PolicyChunk, make_executor
 
 finite = st.floats(-2.0, 2.0, allow_nan=False)
 
@@ -73,9 +73,9 @@ def test_race_with_smoothing_plans_a_faster_certified_path_near_the_sampled_chun
     w, q0, qd0, dt = smooth_chunk(rng, "panda", L=8, speed=0.4, wiggle=0.01)
     noisy = w + rng.normal(0, 0.004, w.shape)
     raw = make_executor("race", dt=dt, robot=robot)
-    raw.on_chunk(Chunk(noisy, np.zeros(8), 0.0, 0.0), q0, qd0)
+    raw.on_chunk(PolicyChunk(noisy, np.zeros(8), 0.0, 0.0), q0, qd0)
     sm = make_executor("race", dt=dt, robot=robot, smoothing=3.0)
-    sm.on_chunk(Chunk(noisy, np.zeros(8), 0.0, 0.0), q0, qd0)
+    sm.on_chunk(PolicyChunk(noisy, np.zeros(8), 0.0, 0.0), q0, qd0)
     assert sm.plan.ok
     assert sm.plan.duration < 0.8 * raw.plan.duration
     assert verify_trajectory(robot, sm.plan).max_ratio <= 1 + 1e-3
@@ -96,14 +96,14 @@ def test_race_smoothing_spans_the_look_ahead_and_keeps_stale_waypoints(robots):
     motion = lambda tt: q0 + v * tt[:, None] + 0.5 * acc * tt[:, None] ** 2  # noqa: E731  (the demonstrated motion)
     ex = make_executor("race-async", dt=dt, robot=robot, lookahead=7, smoothing=1.0)
     w = motion(dt * np.arange(1, 16))
-    ex.on_chunk(Chunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, v)
+    ex.on_chunk(PolicyChunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, v)
     first = ex.plan
     # the next chunk was inferred from the observation at 0.05 s and arrives at 0.15 s
     t_obs, t_ready = 0.05, 0.15
     s_obs = float(first.timing.evaluate(np.array([t_obs]))[0][0])
     cands = motion(s_obs + dt * np.arange(1, 16)) + rng.normal(0, 0.001, (2, 15, 7))
     q_ref, qd_ref, sd_ref = ex._reference(t_ready, None, None)
-    chunk = Chunk(cands[0, :8], np.zeros(8), t_obs, t_ready, candidates=cands[:, :8], gripper_candidates=np.zeros((2, 8)),
+    chunk = PolicyChunk(cands[0, :8], np.zeros(8), t_obs, t_ready, candidates=cands[:, :8], gripper_candidates=np.zeros((2, 8)),
                   lookahead=cands[0, 8:], lookahead_candidates=cands[:, 8:])
     assert ex.on_chunk(chunk, None, None) == EXECUTED
     assert ex.plan.ok, ex.plan.reason

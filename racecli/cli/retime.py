@@ -43,7 +43,7 @@ def _retime(chunk: Path, *, out=None, overwrite=False, json_out=False, **setting
     import numpy as np
 
     from racecli.config import from_cli
-    from racecli.core import retime_chunk, verify_trajectory
+    from racecli.core import RetimeSettings, retime_chunk, verify_trajectory
     from racecli.errors import InputError
     from racecli.io.atomic import check_output
     from racecli.io.chunk_json import read_chunk_json
@@ -57,7 +57,7 @@ def _retime(chunk: Path, *, out=None, overwrite=False, json_out=False, **setting
     c = read_chunk_json(chunk)
     rb = cfg.robot_at(margin)
     check_joint_vectors(chunk, rb, c)
-    res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, gridpoints, solver=solver)
+    res = retime_chunk(rb, c.waypoints, c.q0, c.qd0, c.dt, RetimeSettings(solver, gridpoints))
     rep = verify_trajectory(rb, res)
     summary = {**res.summary(), "max_limit_ratio": rep.max_ratio}
     prov = provenance({"chunk": str(chunk)}, {"robot": rb.name, "margin": margin, "gridpoints": res.gridpoints})

@@ -42,10 +42,22 @@ def chunk_error(q_exec, q_des, chunk_index) -> np.ndarray:
 
 
 def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> float:
-    """Paper eq. 2 times 100 (the paper's scaling)."""
-    from racecli.core.search import smoothness_score
+    """Paper eq. 2, reported x 100 as in the paper's tables: 100 s_end / integral_0^s_end ||q''(s)||^2 ds
+    on the chunk's spline (through the current state ``q0`` (n,) rad with the current velocity
+    ``qd0`` (n,) rad/s as boundary condition; ``waypoints`` (L, n) rad, ``dt`` s apart). Higher is
+    smoother; a straight, unaccelerated path is +inf. ``end_index``: the waypoint (0-based) taken
+    as s_end; default the last. Best-of-N's ``smoothness`` objective ranks by exactly this."""
+    from racecli.core.path import chunk_path, curvature_integral
+    from racecli.core.search import SMOOTHNESS_SCALE
 
-    return 100.0 * smoothness_score(waypoints, q0, qd0, dt, end_index)
+    path = chunk_path(waypoints, q0, qd0, dt)
+    L = path.n_waypoints
+    e = L - 1 if end_index is None else int(end_index)
+    if not (0 <= e < L):
+        raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
+    s_end = float(path.knots[e + 1])
+    integral = curvature_integral(path, s_end)
+    return float(SMOOTHNESS_SCALE * s_end / integral) if integral > 0 else float("inf")
 
 
 def controllability(k0) -> float:

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from racecli.errors import InputError, ShapeError, check_finite
 
@@ -25,7 +24,9 @@ class ChunkPath:
     knots: np.ndarray  # (L+1,)
 
     @cached_property
-    def spline(self) -> CubicSpline:
+    def spline(self):  # scipy.interpolate.CubicSpline (imported on first use: 0.3 s)
+        from scipy.interpolate import CubicSpline
+
         pts = np.vstack([self.q0[None, :], self.waypoints])
         return CubicSpline(self.knots, pts, axis=0, bc_type=((1, self.qd0), (2, np.zeros_like(self.q0))))
 
@@ -106,5 +107,7 @@ def shift_waypoints(waypoints, fraction: float) -> np.ndarray:
     if f == 0.0:
         return w[..., :-1, :].copy()
     L = w.shape[-2]
+    from scipy.interpolate import CubicSpline
+
     sp = CubicSpline(np.arange(L, dtype=float), w, axis=-2, bc_type="natural")
     return sp(np.arange(L - 1, dtype=float) + f)

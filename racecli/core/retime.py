@@ -18,19 +18,27 @@ velocity; the result always says why.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
 from racecli.core.path import ChunkPath, chunk_path
 from racecli.core.plans import STATUS_FALLBACK, STATUS_OK, LimitRatios, ProfileError, RetimeResult, Timing
-from racecli.core.solvers import SOLVERS, _instance, controllable_sets, forward_pass, solver_for
+from racecli.core.solvers import (
+    DEFAULT_SETTINGS,
+    RetimeSettings,
+    _instance,
+    controllable_sets,
+    default_gridpoints,
+    forward_pass,
+    solver_for,
+)
 
-__all__ = [  # (the plan types and the toppra helpers are re-exported for existing imports)
-    "AT_REST_VELOCITY", "BACKENDS", "STATUS_FALLBACK", "STATUS_OK", "LimitRatios", "ProfileError", "RetimeResult",
+__all__ = [  # (the plan types, the settings and the toppra helpers are re-exported for existing imports)
+    "AT_REST_VELOCITY", "STATUS_FALLBACK", "STATUS_OK", "LimitRatios", "ProfileError", "RetimeResult", "RetimeSettings",
     "Timing", "_instance", "controllable_sets", "default_gridpoints", "dense_ratios", "forward_pass", "nominal_plan",
     "retime_chunk", "start_tangent", "start_x0", "time_optimal_profile",
 ]
-BACKENDS = SOLVERS
 
 AT_REST_VELOCITY = 1e-6  # rad/s: below this (inf-norm) the start is treated as at rest (sdot_0 = 0)
 HOLD_MOTION = 1e-4  # rad: waypoints all within this of q0 (and at rest-ish) -> hold
@@ -98,22 +106,19 @@ def start_tangent(qd0, start_speed: float | None) -> tuple[np.ndarray, float]:
     return qd0 / sigma, sigma * sigma
 
 
-def default_gridpoints(n_waypoints: int) -> int:
-    return max(3 * n_waypoints + 1, 41)
-
-
 MAX_GRIDPOINTS = 401
 REFINE_ABOVE = 1.02  # an overshoot larger than this is a discretisation effect: refine the grid first
 
 
 # ---------------------------------------------------------------------------- main entry
-def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = None, solver: str = "fast",
+def retime_chunk(robot, waypoints, q0, qd0, dt: float, settings: RetimeSettings = DEFAULT_SETTINGS, *,
                  start_speed: float | None = None, fallback: bool = True) -> RetimeResult:
     """Time-optimal plan for one chunk; never returns None and never raises for an infeasible chunk
     (that is a ``fallback`` result with a reason). Bad input raises a RaceError.
 
-    ``solver``: ``fast`` (compiled; the default, used when the robot is a serial revolute chain
-    whose compiled RNEA matches pinocchio) or ``toppra`` (the reference: toppra's Seidel solver).
+    ``waypoints`` (L, n) rad: the chunk's desired joint states, ``dt`` s apart, after the current
+    state ``q0`` (n,) rad with velocity ``qd0`` (n,) rad/s. ``settings``: the solver and the grid
+    (``RetimeSettings``: ``fast``, the compiled default, or ``toppra``, the reference).
 
     ``start_speed`` (see ``start_tangent``): start at this path speed instead of sdot_0 = 1. When
     that plan falls back, the chunk is planned again with the paper's rule (a fallback then never
@@ -123,28 +128,27 @@ def retime_chunk(robot, waypoints, q0, qd0, dt: float, gridpoints: int | None = 
     (no slowed entry; status ``fallback`` with the nominal timing and the reason): for a caller
     that will not run it (a look-ahead executor declining the chunk). Never execute such a
     result."""
-    solver_for(robot, solver)  # validates the name
+    if not isinstance(settings, RetimeSettings):
+        from racecli.errors import InputError
+
+        raise InputError(f"settings must be a RetimeSettings; found {type(settings).__name__}")
     if start_speed is not None:
         tangent, x0 = start_tangent(qd0, start_speed)
         paper_rule = abs(x0 - 1.0) < 1e-12  # sigma = 1 is the paper's start
         # (otherwise no slowed entry here: a fallback from the path speed is replaced by the paper's rule below)
-        res = _retime(robot, waypoints, q0, tangent, dt, gridpoints, solver, x0, slow_entry=paper_rule and fallback)
+        res = _retime(robot, waypoints, q0, tangent, dt, settings, x0, slow_entry=paper_rule and fallback)
         if res.ok or paper_rule:
             return res
-        again = _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, None, slow_entry=fallback)
+        again = _retime(robot, waypoints, q0, qd0, dt, settings, None, slow_entry=fallback)
         return replace(again, reason=f"from path speed {float(start_speed):.3g}: {res.reason}; " + (again.reason or "planned at sdot_0 = 1"))
-    return _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, None, slow_entry=fallback)
+    return _retime(robot, waypoints, q0, qd0, dt, settings, None, slow_entry=fallback)
 
 
-def _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, x0: float | None, slow_entry: bool = True) -> RetimeResult:
+def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float | None, slow_entry: bool = True) -> RetimeResult:
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
-    L = path.n_waypoints
     nominal = path.s_end
-    G = default_gridpoints(L) if gridpoints is None else int(gridpoints)
-    if G < 2:
-        from racecli.errors import InputError
-
-        raise InputError(f"gridpoints must be >= 2; found {G}")
+    G = settings.grid_size(path.n_waypoints)
+    solver = settings.solver
     nominal_timing = _nominal_timing(path)
 
     def result(status, reason, timing, k0=(np.nan, np.nan), ratios=None, scale=(1.0, 1.0, 1.0)):
@@ -215,10 +219,11 @@ def _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, x0: float | None,
     fallback = result(STATUS_FALLBACK, reason, nominal_timing, k0, None, scale)
     if not slow_entry:
         return fallback
-    return _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, solver, fallback, x0)
+    return _slowed_entry(robot, (waypoints, q0, qd0, dt), settings, fallback, x0)
 
 
-def _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, solver, fallback: RetimeResult, x0: float) -> RetimeResult:
+def _slowed_entry(robot, chunk: tuple[Any, Any, Any, float], settings: RetimeSettings, fallback: RetimeResult,
+                  x0: float) -> RetimeResult:
     """A fallback whose nominal timing exceeds the limits is no safe fallback. When only the start
     state is the problem (the path is controllable, but sdot_0^2 = x0 is above K0), the chunk is
     entered at the top of K0 instead: a plan certified along the whole path whose one departure
@@ -230,7 +235,8 @@ def _slowed_entry(robot, waypoints, q0, qd0, dt, gridpoints, solver, fallback: R
         return fallback
     entry = hi * (1.0 - 1e-6)
     for _ in range(4):  # certifying between gridpoints may tighten the limits, and so shrink K0: follow it
-        slowed = _retime(robot, waypoints, q0, qd0, dt, gridpoints, solver, entry, slow_entry=False)
+        waypoints, q0, qd0, dt = chunk
+        slowed = _retime(robot, waypoints, q0, qd0, dt, settings, entry, slow_entry=False)
         if slowed.ok:
             break
         top = slowed.k0[1]

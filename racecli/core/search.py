@@ -6,10 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from racecli.core.path import chunk_path, curvature_integral
+from racecli.core.solvers import DEFAULT_SETTINGS, RetimeSettings
 from racecli.errors import InputError, ShapeError, UnknownNameError
 
 OBJECTIVES = ("smoothness", "controllability", "duration")
+SMOOTHNESS_SCALE = 100.0  # eq. 2 is reported x 100, as in the paper's tables
 
 
 @dataclass(frozen=True)
@@ -17,20 +18,6 @@ class SearchResult:
     index: int
     scores: np.ndarray  # higher is better for every objective
     objective: str
-
-
-def smoothness_score(waypoints, q0, qd0, dt: float, end_index: int | None = None, nq: int | None = None) -> float:
-    """Paper eq. 2: J = s_end / integral_0^s_end ||q''(s)||^2 ds on the chunk's spline
-    (through the current state, current velocity as boundary condition). ``end_index`` is the
-    waypoint index (0-based) taken as s_end; default the last. A straight, unaccelerated path is +inf."""
-    path = chunk_path(waypoints, q0, qd0, dt, nq=nq)
-    L = path.n_waypoints
-    e = L - 1 if end_index is None else int(end_index)
-    if not (0 <= e < L):
-        raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
-    s_end = float(path.knots[e + 1])
-    integral = curvature_integral(path, s_end)
-    return float(s_end / integral) if integral > 0 else float("inf")
 
 
 def stacked_chunks(candidates, q0, qd0, dt: float, nq: int | None) -> np.ndarray:
@@ -52,8 +39,9 @@ def stacked_chunks(candidates, q0, qd0, dt: float, nq: int | None) -> np.ndarray
 
 
 def smoothness_scores(candidates, q0, qd0, dt: float, end_index: int | None = None, nq: int | None = None) -> np.ndarray:
-    """Eq. 2 for N candidates at once: the curvature integral is a fixed quadratic form of
-    [q0; w; qd0] for a given (L, dt, end_index), applied to all candidates and joints together."""
+    """``smoothness`` (eq. 2 x 100) of N candidates (N, L, n) at once: the curvature integral is a
+    fixed quadratic form of [q0; w; qd0] for a given (L, dt, end_index), applied to all candidates
+    and joints together."""
     from racecli.core.fast.spline_maps import curvature_form
 
     Y = stacked_chunks(candidates, q0, qd0, dt, nq)
@@ -65,32 +53,25 @@ def smoothness_scores(candidates, q0, qd0, dt: float, end_index: int | None = No
     integral = np.einsum("akj,kl,alj->a", Y, Q, Y)
     s_end = (e + 1) * float(dt)
     with np.errstate(divide="ignore"):
-        return np.where(integral > 0, s_end / np.maximum(integral, 1e-300), np.inf)
+        return np.where(integral > 0, SMOOTHNESS_SCALE * s_end / np.maximum(integral, 1e-300), np.inf)
 
 
-def best_of_n(
-    robot,
-    candidates,
-    q0,
-    qd0,
-    dt: float,
-    objective: str = "smoothness",
-    end_index: int | None = None,
-    gridpoints: int | None = None,
-    solver: str = "fast",
-    start_speed: float | None = None,
-) -> SearchResult:
+def best_of_n(robot, candidates, q0, qd0, dt: float, objective: str = "smoothness",
+              settings: RetimeSettings = DEFAULT_SETTINGS, *, start_speed: float | None = None) -> SearchResult:
     """Pick the candidate chunk with the best objective (ties: the lowest index).
+
+    ``candidates`` (N, L, n) rad: N sampled chunks from the same state ``q0`` (n,) rad, ``qd0`` (n,)
+    rad/s, waypoints ``dt`` s apart.
 
     - ``smoothness``: paper eq. 2 (cheap, no retiming);
     - ``controllability``: size of the initial controllable set K0, candidates whose start state is
       not controllable ranked last;
     - ``duration``: shortest time-optimal duration, infeasible candidates ranked last.
 
-    The two retiming objectives score every candidate's TOPP-RA profile on the default grid (K0
+    The two retiming objectives score every candidate's TOPP-RA profile on the ``settings``' grid (K0
     and the profile's duration; the chosen candidate is then retimed and certified by the caller as
     usual), the same quantities whatever the solver, so the solver never changes the choice: the
-    fast solver solves all N in one compiled call, ``solver="toppra"`` one toppra problem each.
+    fast solver solves all N in one compiled call, the toppra solver one toppra problem each.
     When no candidate is feasible, the smoothest one is chosen.
 
     ``start_speed``: the path speed at the start (``retime_chunk``'s); the candidates' paths then
@@ -104,16 +85,15 @@ def best_of_n(
 
     tangent, x0 = start_tangent(qd0, start_speed)  # the candidates' paths start with this q'(0)
     if objective == "smoothness":
-        scores = smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)
+        scores = smoothness_scores(c, q0, tangent, dt, nq=robot.nq)
         return SearchResult(int(np.argmax(scores)), scores, objective)
-    from racecli.core.retime import default_gridpoints
     from racecli.core.solvers import solver_for
 
     stacked_chunks(c, q0, tangent, dt, robot.nq)  # the candidates' shapes and values
-    G = default_gridpoints(c.shape[1]) if gridpoints is None else int(gridpoints)
-    scores = solver_for(robot, solver).scores(c, q0, tangent, dt, objective, G, x0)
+    G = settings.grid_size(c.shape[1])
+    scores = solver_for(robot, settings.solver).scores(c, q0, tangent, dt, objective, G, x0)
     if np.all(scores == -np.inf):
-        index = int(np.argmax(smoothness_scores(c, q0, tangent, dt, end_index, nq=robot.nq)))
+        index = int(np.argmax(smoothness_scores(c, q0, tangent, dt, nq=robot.nq)))
     else:
         index = int(np.argmax(scores))
     return SearchResult(index, scores, objective)

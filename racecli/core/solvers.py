@@ -11,6 +11,7 @@ check of a time law between gridpoints, and batched Best-of-N ``scores``; the ce
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -19,6 +20,41 @@ from racecli.core.path import ChunkPath
 from racecli.core.plans import LimitRatios, ProfileError, Timing
 
 SOLVERS = ("fast", "toppra")
+MIN_DEFAULT_GRIDPOINTS = 41
+
+
+def default_gridpoints(n_waypoints: int) -> int:
+    """The grid a chunk of ``n_waypoints`` is solved on by default: 3 per waypoint + 1, at least 41."""
+    return max(3 * n_waypoints + 1, MIN_DEFAULT_GRIDPOINTS)
+
+
+@dataclass(frozen=True)
+class RetimeSettings:
+    """How a chunk is retimed: which solver, on how many gridpoints.
+
+    ``solver``: ``fast`` (compiled; the robot must be a serial revolute chain, else the toppra
+    solver gives the same plans) or ``toppra`` (the reference: toppra's Seidel solver).
+    ``gridpoints``: points of the TOPP-RA grid, >= 2; None: ``default_gridpoints(L)``."""
+
+    solver: str = "fast"
+    gridpoints: int | None = None
+
+    def __post_init__(self):
+        if self.solver not in SOLVERS:
+            from racecli.errors import UnknownNameError
+
+            raise UnknownNameError("solver", self.solver, SOLVERS)
+        g = self.gridpoints
+        if g is not None and (isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 2):
+            from racecli.errors import InputError
+
+            raise InputError(f"gridpoints must be an integer >= 2 (or None for the default); found {g!r}")
+
+    def grid_size(self, n_waypoints: int) -> int:
+        return default_gridpoints(n_waypoints) if self.gridpoints is None else int(self.gridpoints)
+
+
+DEFAULT_SETTINGS = RetimeSettings()
 
 
 class Solver(Protocol):

@@ -15,14 +15,14 @@ DT_RANGE = (1e-4, 10.0)  # seconds between waypoints: 10 kHz to 0.1 Hz
 
 
 @dataclass(frozen=True)
-class Chunk:
+class RetimeProblem:
     q0: np.ndarray
     qd0: np.ndarray
     dt: float
     waypoints: np.ndarray
 
 
-def read_chunk_json(path: str | Path) -> Chunk:
+def read_chunk_json(path: str | Path) -> RetimeProblem:
     path = Path(path)
     if path.is_dir():
         raise InputError(f"chunk {path} is a folder; expected a CHUNK.json file")
@@ -57,4 +57,4 @@ def read_chunk_json(path: str | Path) -> Chunk:
         raise ShapeError(f"{path}: q0 and qd0 must be flat lists; found shapes {q0.shape} and {qd0.shape}")
     if w.ndim != 2 or w.shape[0] == 0:
         raise ShapeError(f"{path}: waypoints must be a non-empty list of joint vectors; found shape {w.shape}")
-    return Chunk(q0=q0, qd0=qd0, dt=float(dt), waypoints=w)
+    return RetimeProblem(q0=q0, qd0=qd0, dt=float(dt), waypoints=w)

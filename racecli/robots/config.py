@@ -42,7 +42,7 @@ class RetimeConfig(RobotChoice):
                            check=in_range(0.0, 1.0, lo_open=True))
     gridpoints: int | None = option(None, "Number of gridpoints (default 3 per waypoint + 1).",
                                     check=optional(at_least(2, 10_000)))
-    solver: str = option("fast", "fast (compiled, default) | toppra (the reference).", choices="racecli.core.retime:BACKENDS",
+    solver: str = option("fast", "fast (compiled, default) | toppra (the reference).", choices="racecli.core.solvers:SOLVERS",
                          kind="solver")
     hz: float = option(1000.0, "Sampling rate of --out.", unit="Hz", check=in_range(0.0, 100_000.0, lo_open=True))
 

@@ -8,9 +8,9 @@ from racecli.runtime.executors import (
     ActionFF,
     ActionFFAsync,
     ActionFFInpaint,
-    Chunk,
     Executor,
     Method,
+    PolicyChunk,
     Race,
     Setpoint,
     StateFF,
@@ -18,5 +18,5 @@ from racecli.runtime.executors import (
     parse_method,
 )
 
-__all__ = ["DEFERRED", "EXECUTED", "EXECUTORS", "METHODS", "ActionFF", "ActionFFAsync", "ActionFFInpaint", "Chunk",
+__all__ = ["DEFERRED", "EXECUTED", "EXECUTORS", "METHODS", "ActionFF", "ActionFFAsync", "ActionFFInpaint", "PolicyChunk",
            "Executor", "Method", "Race", "Setpoint", "StateFF", "make_executor", "parse_method"]

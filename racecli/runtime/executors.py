@@ -5,7 +5,7 @@ An executor knows nothing of a simulator. The control loop gives it chunks with 
 joint state, and asks for the setpoint at any control time:
 
     ex = make_executor("race", robot=robot, dt=0.05)
-    ex.on_chunk(Chunk(waypoints, gripper, t_obs, t_ready), q, qd)
+    ex.on_chunk(PolicyChunk(waypoints, gripper, t_obs, t_ready), q, qd)
     sp = ex.setpoint(t, q, qd)          # sp.q (joint target), sp.qd (feed-forward), sp.gripper
     if ex.wants_inference(t): ...       # when the next chunk should be requested
 
@@ -36,13 +36,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from racecli.core.solvers import DEFAULT_SETTINGS, RetimeSettings
 from racecli.errors import InputError, UnknownNameError
 
 PLAN_HISTORY = 256  # plans an executor keeps (about a minute of chunks at 4 per second)
 
 
 @dataclass(frozen=True)
-class Chunk:
+class PolicyChunk:
+    """One chunk as the policy gave it: the waypoints to execute (and, for Best-of-N, every sampled
+    candidate), observed at ``t_obs`` and ready at ``t_ready`` (s); what an executor's ``on_chunk``
+    takes. (``core.path.ChunkPath`` is the spline one of its waypoint sets is planned on.)"""
+
     waypoints: np.ndarray  # (L, n) desired joint states, or (L, a) action commands for action-ff
     gripper: np.ndarray | None  # (L,) gripper command per waypoint
     t_obs: float
@@ -89,7 +94,7 @@ class Executor:
             raise InputError(f"rate must be positive; found {rate}")
         self.dt = float(dt)
         self.rate = float(rate)
-        self.chunk: Chunk | None = None
+        self.chunk: PolicyChunk | None = None
         self.chunk_id = -1
         self.t_start = 0.0
         self.offset = 0  # discarded leading waypoints
@@ -120,7 +125,7 @@ class Executor:
         """How far the last chunk was moved by denoising (rad), for executors that denoise."""
         return None
 
-    def on_chunk(self, chunk: Chunk, q, qd) -> str:
+    def on_chunk(self, chunk: PolicyChunk, q, qd) -> str:
         """Take a chunk that is ready; returns EXECUTED, or DEFERRED when it was declined."""
         self.chunk_id += 1
         L = len(chunk.waypoints)
@@ -194,7 +199,7 @@ class Race(Executor):
     retimes = True
     control_hz = 100.0  # the plan is a continuous trajectory: sampled at this rate
     def __init__(self, dt: float, robot, asynchronous: bool = False, best_of: str | None = "smoothness",
-                 use_topp: bool = True, gridpoints: int | None = None, lookahead: int = 0, smoothing: float = 0.0):
+                 use_topp: bool = True, settings: RetimeSettings = DEFAULT_SETTINGS, lookahead: int = 0, smoothing: float = 0.0):
         from racecli.core.smoothing import check_strength
 
         super().__init__(dt, 1.0)
@@ -209,7 +214,7 @@ class Race(Executor):
         self.asynchronous = asynchronous
         self.best_of = best_of
         self.use_topp = use_topp
-        self.gridpoints = gridpoints
+        self.settings = settings  # the solver and grid every chunk is retimed with
         self.plan = None
         self.plan_offset = 0
         self.replan_at: float | None = None
@@ -261,10 +266,10 @@ class Race(Executor):
 
         if not self.use_topp:
             return nominal_plan(self.robot, waypoints, q_ref, qd_ref, self.dt, "w/o TOPP: nominal rate")
-        return retime_chunk(self.robot, waypoints, q_ref, qd_ref, self.dt, self.gridpoints, start_speed=start_speed,
+        return retime_chunk(self.robot, waypoints, q_ref, qd_ref, self.dt, self.settings, start_speed=start_speed,
                             fallback=fallback)
 
-    def _with_lookahead(self, chunk: Chunk, offset: int):
+    def _with_lookahead(self, chunk: PolicyChunk, offset: int):
         """(waypoints to retime, candidates to rank): the chunk from ``offset`` on, followed by up
         to ``lookahead`` predicted states."""
         M = self.lookahead
@@ -278,7 +283,7 @@ class Race(Executor):
         return wps, cands
 
     @staticmethod
-    def _shifted(chunk: Chunk, fraction: float) -> Chunk:
+    def _shifted(chunk: PolicyChunk, fraction: float) -> PolicyChunk:
         """The chunk (and its look-ahead, candidates alike) advanced by ``fraction`` of a step
         (``core.path.shift_waypoints``); it keeps its length when a look-ahead follows it, else
         loses its last waypoint. The gripper command is the nearest waypoint's."""
@@ -302,9 +307,9 @@ class Race(Executor):
             grips = np.asarray(grips)[:, near] if grips is not None else None
         if not use_ahead:  # (candidates without their look-ahead: a look-ahead a fraction out of step is dropped)
             ahead, cands_ahead = None, None
-        return Chunk(wps, grip, chunk.t_obs, chunk.t_ready, cands, grips, ahead, cands_ahead)
+        return PolicyChunk(wps, grip, chunk.t_obs, chunk.t_ready, cands, grips, ahead, cands_ahead)
 
-    def _smoothed(self, chunk: Chunk, offset: int, q_ref, tangent) -> Chunk:
+    def _smoothed(self, chunk: PolicyChunk, offset: int, q_ref, tangent) -> PolicyChunk:
         """The chunk with its waypoints from ``offset`` on and its look-ahead smoothed as one
         sequence (``core.smoothing``), the candidates alike; the stale waypoints are kept."""
         from racecli.core.smoothing import smooth_waypoints
@@ -324,9 +329,9 @@ class Race(Executor):
         cands, cands_ahead = chunk.candidates, chunk.lookahead_candidates
         if cands is not None:
             cands, cands_ahead = smooth(cands, cands_ahead)
-        return Chunk(wps, chunk.gripper, chunk.t_obs, chunk.t_ready, cands, chunk.gripper_candidates, ahead, cands_ahead)
+        return PolicyChunk(wps, chunk.gripper, chunk.t_obs, chunk.t_ready, cands, chunk.gripper_candidates, ahead, cands_ahead)
 
-    def on_chunk(self, chunk: Chunk, q, qd) -> str:
+    def on_chunk(self, chunk: PolicyChunk, q, qd) -> str:
         from racecli.core import best_of_n
         from racecli.core.retime import start_tangent
 
@@ -358,14 +363,14 @@ class Race(Executor):
                 cands = self._with_lookahead(chunk, offset)[1]
             else:
                 cands = np.asarray(chunk.candidates)
-            sr = best_of_n(self.robot, cands, q_ref, qd_ref, self.dt, objective=self.best_of, gridpoints=self.gridpoints,
+            sr = best_of_n(self.robot, cands, q_ref, qd_ref, self.dt, self.best_of, self.settings,
                            start_speed=sigma)
             self.selected = sr.index
             i = sr.index
             wps = chunk.candidates[i]
             grip = chunk.gripper_candidates[i] if chunk.gripper_candidates is not None else chunk.gripper
             la = chunk.lookahead_candidates[i] if chunk.lookahead_candidates is not None else chunk.lookahead
-            chunk = Chunk(wps, grip, chunk.t_obs, chunk.t_ready, chunk.candidates, chunk.gripper_candidates, la,
+            chunk = PolicyChunk(wps, grip, chunk.t_obs, chunk.t_ready, chunk.candidates, chunk.gripper_candidates, la,
                           chunk.lookahead_candidates)
         wait = self._deferral(t)
         # (a chunk that would be declined needs no fallback plan: none is searched for)

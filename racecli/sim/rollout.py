@@ -95,7 +95,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         tm.setdefault(k, 0.0)
     from racecli.core import consistency as consistency_metric
     from racecli.core import smoothness as smoothness_metric
-    from racecli.runtime.executors import DEFERRED, Chunk, make_executor
+    from racecli.runtime.executors import DEFERRED, PolicyChunk, make_executor
 
     ex = make_executor(spec, dt, robot=robot, best_of=tts_objective if use_tts else None, use_topp=use_topp,
                        lookahead=lookahead, smoothing=smoothing)
@@ -115,8 +115,8 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
     t = 0.0
     res = EpisodeResult(spec, episode, seed, False, horizon_s)
     history = [(0.0, policy_obs(obs))]
-    pending: Chunk | None = None
-    prev_chunk: Chunk | None = None
+    pending: PolicyChunk | None = None
+    prev_chunk: PolicyChunk | None = None
     kd = 2.0 * np.sqrt(KP)
     T_a = None
     if log is not None:
@@ -144,7 +144,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
             grip = acts[0, :, -1]
             cands = acts[:, :, :nq] if n > 1 else None
             ahead = raw[:, start + T_a : start + T_a + ex.lookahead, :nq] if (states and ex.lookahead) else None
-            pending = Chunk(wps, grip, t, t + delay, cands, acts[:, :, -1] if n > 1 else None,
+            pending = PolicyChunk(wps, grip, t, t + delay, cands, acts[:, :, -1] if n > 1 else None,
                             ahead[0] if ahead is not None else None, ahead if (ahead is not None and n > 1) else None)
             if log is not None:
                 log.chunk(res.inference_calls - 1, t, t + delay, ex.step_dt(), q, qd,
