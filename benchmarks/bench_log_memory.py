@@ -20,7 +20,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 def generate(path: Path, gb: float) -> dict:
     import numpy as np
 
-    from racecli.io.race_log import RaceLogWriter
+    from racecli.io.race_log import ChunkEvent, RaceLogWriter
     from racecli.robots import Robot
 
     robot = Robot.load("panda")
@@ -41,7 +41,7 @@ def generate(path: Path, gb: float) -> dict:
                 n += 1
             tt = t + dt * np.arange(1, 17)[:, None]
             w = home + amp * np.sin(0.5 * tt)
-            log.chunk(cid, t - 0.1, t, dt, q, qd, w, candidates=w[None] + rng.normal(0, 1e-3, (8, 16, 7)), n_candidates=8)
+            log.chunk(ChunkEvent(cid, t - 0.1, t, dt, q, qd, w, candidates=w[None] + rng.normal(0, 1e-3, (8, 16, 7)), n_candidates=8))
             cid += 1
             if cid % 200 == 0 and path.with_name(f".{path.name}.partial").stat().st_size > target:
                 break

@@ -158,6 +158,7 @@ def truncated(src_fn, name, keep):
 
 def log_with(d, name="bad.mcap", **chunk_over):
     """A small race log with one chunk whose fields are overridden."""
+    from racecli.io.log_schema import ChunkEvent
     from racecli.io.race_log import RaceLogWriter
     from racecli.robots import Robot
 
@@ -169,7 +170,7 @@ def log_with(d, name="bad.mcap", **chunk_over):
         w = q + 0.01 * np.arange(1, 9)[:, None]
         args = dict(id=0, t_obs=0.0, t_ready=0.05, dt=0.05, q_obs=q, qd_obs=np.zeros(7), waypoints=w)
         args.update(chunk_over)
-        log.chunk(**args)
+        log.chunk(ChunkEvent(**args))
 
 
 P_HEAD = '[pipeline]\nname = "p"\nout_dir = "out"\n'

@@ -49,7 +49,7 @@ def smooth_chunk(rng, robot_name, L=16, dt=0.05, speed=0.3, accel=0.5, wiggle=0.
 
 
 def assert_one_line_error(result, *needles):
-    """A CLI failure the brief's way: exit code 2, one line on stderr naming what went wrong, no traceback."""
+    """A CLI failure as race reports one: exit code 2, one line on stderr naming what went wrong, no traceback."""
     assert result.exit_code == 2, (result.exit_code, result.output)
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr

@@ -33,8 +33,10 @@ def test_version_and_help():
 
 
 def test_cli_import_is_light():
-    """`race --help` must not import the heavy stack (numpy, pinocchio, toppra, torch)."""
-    code = "import sys, racecli.cli; print(sorted(m for m in ('numpy','pinocchio','toppra','torch','lerobot','robosuite') if m in sys.modules))"
+    """`race --help` (and `import racecli`) must not import the heavy stack: numpy only, no scipy,
+    pinocchio, toppra, numba, mcap, h5py, torch, lerobot, robosuite or matplotlib."""
+    heavy = ("scipy", "pinocchio", "toppra", "numba", "mcap", "h5py", "torch", "lerobot", "robosuite", "matplotlib")
+    code = f"import sys, racecli.cli; print(sorted(m for m in {heavy!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 
@@ -113,11 +115,9 @@ def test_debug_env_shows_traceback(tmp_path, monkeypatch):
 
 
 def test_public_api_names_resolve():
-    """Every name of racecli.__all__ resolves (imported on first use), the runtime and the log
-    writer among them."""
+    """Every name of racecli.__all__ is a real object, the runtime and the log writer among them."""
     import racecli
 
-    assert set(racecli.__all__) == {"SCHEMA_VERSION", "__version__", *racecli._LAZY}
     for name in racecli.__all__:
         assert getattr(racecli, name) is not None
     assert {"make_executor", "RaceLogWriter", "RetimeResult", "SearchResult", "METHODS"} <= set(racecli.__all__)

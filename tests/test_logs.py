@@ -12,8 +12,8 @@ from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from racecli.cli import app
-from racecli.io.race_log import SCHEMAS, RaceLogWriter
-from racecli.logs.synthetic import synthesize_run
+from racecli.io.race_log import SCHEMAS, ChunkEvent, RaceLogWriter
+from racecli.logs.synthetic import SyntheticRun, synthesize_run
 
 runner = CliRunner()
 
@@ -21,7 +21,7 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def run_log(tmp_path_factory, robots):
     p = tmp_path_factory.mktemp("logs") / "run.mcap"
-    synthesize_run(p, robots("panda"), HOME["panda"], episodes=1, demo_duration=2.0, seed=1)
+    synthesize_run(p, robots("panda"), HOME["panda"], SyntheticRun(episodes=1, demo_duration=2.0, seed=1))
     return p
 
 
@@ -140,9 +140,9 @@ def test_bad_logs(tmp_path, robots):
     out = tmp_path / "never.mcap"
     w = np.tile(HOME["panda"], (4, 1))
     q = HOME["panda"]
-    wrong = _write(tmp_path, "wrong.mcap", lambda log: (log.joint_state(0, q, 0 * q), log.chunk(0, 0, 0.1, 0.05, q, 0 * q, w[:, :6])), robots)
+    wrong = _write(tmp_path, "wrong.mcap", lambda log: (log.joint_state(0, q, 0 * q), log.chunk(ChunkEvent(0, 0, 0.1, 0.05, q, 0 * q, w[:, :6]))), robots)
     _bad(["retime-log", str(wrong), "--robot", "panda"], out, "(L, 7)")
-    early = _write(tmp_path, "early.mcap", lambda log: (log.chunk(0, 0, 0.0, 0.05, q, 0 * q, w), log.joint_state(0.5, q, 0 * q)), robots)
+    early = _write(tmp_path, "early.mcap", lambda log: (log.chunk(ChunkEvent(0, 0, 0.0, 0.05, q, 0 * q, w)), log.joint_state(0.5, q, 0 * q)), robots)
     _bad(["retime-log", str(early), "--robot", "panda"], out, "before any joint state")
 
     def disorder(log):
@@ -298,7 +298,7 @@ def fleet(tmp_path_factory, robots):
     paths = []
     for k in range(3):
         p = d / f"run{k}.mcap"
-        synthesize_run(p, robots("panda"), HOME["panda"], episodes=1, demo_duration=1.5, seed=10 + k)
+        synthesize_run(p, robots("panda"), HOME["panda"], SyntheticRun(episodes=1, demo_duration=1.5, seed=10 + k))
         paths.append(p)
     return paths
 
@@ -354,8 +354,8 @@ def test_retime_several_logs_on_ray(fleet, tmp_path):
 def test_retime_log_what_if_smoothing(tmp_path, robots):
     """--smoothing denoises each logged chunk before retiming: on a log of jagged chunks the plans
     get faster; the setting is recorded; the multi-log path gives the same figures."""
-    p = synthesize_run(tmp_path / "jagged.mcap", robots("panda"), HOME["panda"], episodes=1, demo_duration=1.5,
-                       noise=0.006, seed=3)
+    p = synthesize_run(tmp_path / "jagged.mcap", robots("panda"), HOME["panda"], SyntheticRun(episodes=1, demo_duration=1.5,
+                       noise=0.006, seed=3))
 
     def one(*extra):
         r = runner.invoke(app, ["retime-log", str(p), "--robot", "panda", "--json", *extra])
@@ -371,3 +371,29 @@ def test_retime_log_what_if_smoothing(tmp_path, robots):
     assert many["settings"][0]["total_speedup"] == pytest.approx(b["total_speedup"])
     assert_one_line_error(runner.invoke(app, ["retime-log", str(p), "--robot", "panda", "--smoothing", "-2"]),
                           "--smoothing", "-2")
+
+
+def test_log_format_doc_is_the_schema_model():
+    """docs/log-format.md's channel table is generated from io.log_schema, the model the writer's
+    JSON Schemas and the reader's checks come from."""
+    from racecli.io.log_schema import MESSAGES, markdown_table
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "log-format.md").read_text()
+    assert markdown_table() in doc
+    for topic, m in MESSAGES.items():
+        assert SCHEMAS[topic] == m.json_schema()
+
+
+def test_reader_checks_each_field_against_the_model(tmp_path, robots):
+    """A chunk message with a field of the wrong type is refused by name, with what was expected."""
+    from racecli.errors import FileFormatError
+    from racecli.io.log_reader import LogReader
+
+    path = tmp_path / "bad.mcap"
+    q = np.zeros(7)
+    with RaceLogWriter(path, "panda", robots("panda").joint_names, handle_sigint=False) as log:
+        log.joint_state(0.0, q, q)
+        log.write("/race/chunk", 0.1, {"id": 0, "t_obs": 0.0, "t_ready": 0.1, "dt": "fast", "q_obs": [0.0] * 7,
+                                       "qd_obs": [0.0] * 7, "waypoints": [[0.0] * 7], "n_candidates": 1})
+    with pytest.raises(FileFormatError, match=r"dt must be a number > 0; found fast"):
+        list(LogReader(path, robots("panda").joint_names).events())

@@ -4,14 +4,14 @@ counted, a job's own error fails the run with one line."""
 import pytest
 
 from racecli.errors import JobsFailedError, UnknownNameError
-from racecli.parallel import run_jobs
+from racecli.parallel import WorkerPool, run_jobs
 
 JOBS = [(k, float(k * k)) for k in range(8)]
 
 
 def _collect(**kw):
     out = {}
-    stats = run_jobs("math:sqrt", JOBS, on_result=lambda k, v: out.__setitem__(k, v), **kw)
+    stats = run_jobs("math:sqrt", JOBS, on_result=lambda k, v: out.__setitem__(k, v), pool=WorkerPool(**kw))
     return out, stats
 
 
@@ -25,7 +25,7 @@ def test_local_serial_and_pool_give_the_same_results():
 def _crashing(marker, **kw):
     out = {}
     jobs = [(k, (str(marker), v)) for k, v in JOBS]
-    stats = run_jobs("jobs:crash_once", jobs, on_result=lambda k, v: out.__setitem__(k, v), **kw)
+    stats = run_jobs("jobs:crash_once", jobs, on_result=lambda k, v: out.__setitem__(k, v), pool=WorkerPool(**kw))
     return out, stats
 
 
@@ -38,11 +38,11 @@ def test_a_killed_worker_is_replaced_and_counted(tmp_path):
 
 def test_job_errors_and_bad_options():
     with pytest.raises(JobsFailedError, match="job 1 failed: ValueError"):
-        run_jobs("math:sqrt", [(0, 1.0), (1, -1.0)], workers=2)
+        run_jobs("math:sqrt", [(0, 1.0), (1, -1.0)], pool=WorkerPool(workers=2))
     with pytest.raises(UnknownNameError, match="local, ray"):
-        run_jobs("math:sqrt", JOBS, backend="slurm")
+        WorkerPool(backend="slurm")
     with pytest.raises(Exception, match="--workers"):
-        run_jobs("math:sqrt", JOBS, workers=0)
+        WorkerPool(workers=0)
 
 
 def test_ray_backend_same_results_and_retry(tmp_path, monkeypatch):

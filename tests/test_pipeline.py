@@ -13,10 +13,10 @@ runner = CliRunner()
 
 @pytest.fixture
 def tiny(tmp_path, robots, monkeypatch):
-    from racecli.logs.synthetic import synthesize_run
+    from racecli.logs.synthetic import SyntheticRun, synthesize_run
 
     monkeypatch.chdir(tmp_path)
-    synthesize_run(tmp_path / "run.mcap", robots("panda"), HOME["panda"], episodes=1, demo_duration=1.5, seed=2)
+    synthesize_run(tmp_path / "run.mcap", robots("panda"), HOME["panda"], SyntheticRun(episodes=1, demo_duration=1.5, seed=2))
     (tmp_path / "p.toml").write_text("""
 [pipeline]
 name = "tiny"

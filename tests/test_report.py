@@ -67,8 +67,10 @@ def test_report_sections_and_images(runs, tmp_path):
         assert im.size[0] > 300 and im.size[1] > 100
     assert "http://" not in page and "https://" not in page  # no external assets
     assert "| Lift | race |" in md.read_text() and "| Stack | state-ff@4x |" in md.read_text()
-    table = [line for line in md.read_text().splitlines() if line.startswith("|")]
-    assert len({line.count("|") for line in table}) == 1, table[:3]  # every row has the header's cells
+    tables = [[line for line in block.splitlines() if line.startswith("|")] for block in md.read_text().split("\n\n")]
+    for table in filter(None, tables):
+        assert len({line.count("|") for line in table}) == 1, table[:3]  # every row has its header's cells
+    assert "| input or setting | value |" in md.read_text()  # each run's inputs and settings
     assert "SOD" in r.stdout and "report:" in r.stdout
     # deterministic: same input, same bytes except the date line
     out2 = tmp_path / "report2.html"
@@ -150,3 +152,44 @@ def test_report_renders_in_headless_chromium(runs, tmp_path):
     # the page is not blank: plenty of non-white pixels
     gray = im.convert("L").resize((130, 300))
     assert sum(1 for v in gray.tobytes() if v < 200) > 500
+
+
+def _thirty_points():
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    pts = []
+    for delay in (0.0, 0.1):
+        for m, rates in (("state-ff", (1, 2, 4)), ("action-ff", (1, 2, 4)), ("action-ff-async", (1, 2))):
+            pts += [{"method": m, "rate": float(r), "delay": delay, "sr": rng.uniform(0.2, 1), "sr_se": 0.05,
+                     "sod": rng.uniform(0.5, 1.5), "joint_error": 0.05, "chunk_error": list(rng.uniform(0, 0.1, 8)),
+                     "smoothness": 1.0, "controllability": 0.5, "consistency": -0.1} for r in rates]
+        for v in ("", "smoothing 1", "smoothing 3, look-ahead 7", "w/o TTS", "N=32", "duration", "smoothing 0.3"):
+            pts.append({"method": "race-async" if delay else "race", "rate": 1.0, "delay": delay, "variant": v,
+                        "sr": rng.uniform(0.8, 1), "sr_se": 0.03, "sod": rng.uniform(1, 2.5), "joint_error": 0.005,
+                        "smoothness": 2.0, "controllability": 0.7, "consistency": -0.05})
+    return pts
+
+
+def test_figures_stay_readable_with_thirty_points():
+    """Fig. 4 as the paper draws it: a panel per task and delay setting, a legend instead of text on
+    the plot; no two rendered texts of any figure overlap."""
+    from racecli.report import figures
+
+    pts = _thirty_points()
+    assert len(pts) == 30
+    fig = figures.speed_vs_success_figure({"Lift": pts, "Stack": pts, "average over tasks": pts})
+    assert len(fig.axes) == 6  # 3 rows (tasks, average) x 2 delay settings
+    assert [ax.get_title() for ax in fig.axes[:2]] == ["Lift, no delay", "Lift, 0.1 s inference delay"]
+    assert all(not ax.texts for ax in fig.axes)  # no labels written on the plots
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "race [smoothing 3, look-ahead 7]" in legend and "state-ff@4x" in legend
+    for f in (fig, figures.joint_errors_figure(pts), figures.quality_metrics_figure(pts)):
+        assert figures.text_overlaps(f) == []
+    # the check itself fails on overlapping labels
+    import matplotlib.pyplot as plt
+
+    bad, ax = plt.subplots()
+    ax.text(0.5, 0.5, "one label")
+    ax.text(0.5, 0.5, "another label")
+    assert figures.text_overlaps(bad)

@@ -112,7 +112,7 @@ def _commands():
 relabel, convert = _commands()
 
 
-def _report(runs: list[Path], *, out: Path, markdown=None, overwrite=False, json_out=False, **settings):
+def _report(runs: list[Path], *, out: Path | None = None, markdown=None, overwrite=False, json_out=False, **settings):
     """A self-contained HTML report with the paper's figures."""
     from racecli.config import as_dict, from_cli
     from racecli.errors import InputError
@@ -124,17 +124,22 @@ def _report(runs: list[Path], *, out: Path, markdown=None, overwrite=False, json
 
     cfg = from_cli(ReportConfig, settings)
     title = cfg.title
-    check_output(out, overwrite, runs)
+    if out is None and markdown is None:
+        raise InputError("no output: give --out REPORT.html, --markdown SUMMARY.md, or both")
+    if out is not None:
+        check_output(out, overwrite, runs)
     if markdown is not None:
         check_output(markdown, overwrite, runs)
-        if Path(markdown).resolve() == Path(out).resolve():
+        if out is not None and Path(markdown).resolve() == Path(out).resolve():
             raise InputError(f"--markdown {markdown} is the same file as --out; give two different outputs")
     inputs = collect(runs)
-    write_text_atomic(out, build_html(inputs, title), overwrite, inputs=runs)
+    if out is not None:
+        write_text_atomic(out, build_html(inputs, title), overwrite, inputs=runs)
     if markdown is not None:
         write_text_atomic(markdown, to_markdown(inputs, title), overwrite, inputs=runs)
     if json_out:
-        print_json({**provenance({"runs": [str(r) for r in runs]}, as_dict(cfg)), "report": str(out),
+        print_json({**provenance({"runs": [str(r) for r in runs]}, as_dict(cfg)),
+                    "report": None if out is None else str(out), "markdown": None if markdown is None else str(markdown),
                     "rows": key_rows(inputs)})
         return
     table = Table(title=title)
@@ -143,7 +148,9 @@ def _report(runs: list[Path], *, out: Path, markdown=None, overwrite=False, json
     for r in key_rows(inputs):
         table.add_row(*_key_cells(r, plain))
     console.print(table)
-    console.print(f"report: {out}", highlight=False)
+    for what, path in (("report", out), ("summary", markdown)):
+        if path is not None:
+            console.print(f"{what}: {path}", highlight=False)
 
 
 def _report_command():
@@ -151,8 +158,8 @@ def _report_command():
     from racecli.report.config import ReportConfig
 
     return command(_report, arg("runs", list[Path], "Run folders or result files (results.json, retime-log/eval-log JSON)."),
-                   cli_parameters(ReportConfig), opt("out", Path, ..., "--out", help="Output HTML file."),
-                   opt("markdown", Path | None, None, "--markdown", help="Also write a Markdown summary (for a PR)."),
+                   cli_parameters(ReportConfig), opt("out", Path | None, None, "--out", help="Output HTML file."),
+                   opt("markdown", Path | None, None, "--markdown", help="A Markdown summary (a results README, a PR)."),
                    overwrite_opt(), json_opt())
 
 

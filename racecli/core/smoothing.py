@@ -2,7 +2,7 @@
 
 A diffusion policy's samples carry a few mrad of independent noise per waypoint. The interpolating
 cubic spline of §3.2 turns that noise into curvature (``q''`` grows like noise / dt^2), and the
-time-optimal plan then has to slow down for it: in a probe on the Stack policy, the median
+time-optimal plan then has to slow down for it: on held-out states of the Stack policy, the median
 retimed speed-up of the chosen candidate was 1.4x raw and 2.2x after smoothing with strength 1,
 for a median shift of the waypoints of 5 mrad.
 

@@ -267,7 +267,7 @@ class FastSolver:
         from racecli.core.search import stacked_chunks
 
         Y = stacked_chunks(candidates, q0, tangent, dt, self.robot.nq)
-        k0, status, duration = fast_batch(self.robot, self.chain, Y, Y.shape[1] - 2, float(dt), int(gridpoints), x0,
+        k0, status, duration = fast_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0,
                                           with_forward=objective == "duration")
         if objective == "controllability":
             return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)

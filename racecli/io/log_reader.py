@@ -16,7 +16,21 @@ from pathlib import Path
 import numpy as np
 
 from racecli.errors import FileFormatError, InputError, RaceError, ShapeError
-from racecli.io.race_log import RACE_TOPICS, TOPIC_CHUNK, TOPIC_EPISODE, TOPIC_JOINT_STATE, TOPIC_PLAN
+from racecli.io.log_schema import (
+    MESSAGES,
+    RACE_TOPICS,
+    TOPIC_CHUNK,
+    TOPIC_EPISODE,
+    TOPIC_JOINT_STATE,
+    TOPIC_PLAN,
+    ChunkEvent,
+    EpisodeEvent,
+    JointStateEvent,
+    PlanEvent,
+)
+
+__all__ = ["ChunkEvent", "EpisodeEvent", "JointStateEvent", "LogInfo", "LogOrderError", "LogReader", "PlanEvent",
+           "RawMessage", "TruncatedLogError"]
 
 ROS_JOINT_STATE = "sensor_msgs/msg/JointState"
 ROS_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
@@ -32,50 +46,6 @@ class TruncatedLogError(FileFormatError):
 
 class LogOrderError(InputError):
     pass
-
-
-@dataclass(frozen=True)
-class JointStateEvent:
-    t: float
-    q: np.ndarray
-    qd: np.ndarray
-    q_des: np.ndarray | None
-    gripper: float | None
-
-
-@dataclass(frozen=True)
-class ChunkEvent:
-    id: int
-    t_obs: float
-    t_ready: float
-    dt: float
-    q_obs: np.ndarray
-    qd_obs: np.ndarray
-    waypoints: np.ndarray
-    candidates: np.ndarray | None
-    gripper: np.ndarray | None
-    selected: int | None
-    discarded: int | None = None
-
-
-@dataclass(frozen=True)
-class PlanEvent:
-    chunk_id: int
-    t_start: float
-    status: str
-    duration: float
-    nominal_duration: float
-    k0: tuple
-    t: np.ndarray
-    q: np.ndarray
-
-
-@dataclass(frozen=True)
-class EpisodeEvent:
-    episode: int
-    event: str
-    t: float
-    success: bool | None
 
 
 @dataclass(frozen=True)
@@ -98,13 +68,6 @@ class LogInfo:
     topics: dict  # topic -> schema name
     n_messages: int = 0
     truncated: bool = False
-
-
-def _arr(v, name, where):
-    a = np.asarray(v, dtype=float)
-    if not np.all(np.isfinite(a)):
-        raise FileFormatError(f"{where}: {name} holds NaN/inf")
-    return a
 
 
 class LogReader:
@@ -271,32 +234,35 @@ class LogReader:
 
 
 def _race_event(topic, m, where, nq):
+    """The event of one race message, after checking it against its schema (``io.log_schema``)
+    and against the robot (joint count) and the reading rules (docs/log-format.md)."""
+    MESSAGES[topic].check(m, where)
     if topic == TOPIC_JOINT_STATE:
-        q = _arr(m["q"], "q", where)
-        qd = _arr(m["qd"], "qd", where)
+        q = np.asarray(m["q"], dtype=float)
+        qd = np.asarray(m["qd"], dtype=float)
         if q.shape != (nq,) or qd.shape != (nq,):
             raise ShapeError(f"{where}: joint state has {q.shape[0]} joints; the robot has {nq}")
-        qdes = None if m.get("q_des") is None else _arr(m["q_des"], "q_des", where)
+        qdes = None if m.get("q_des") is None else np.asarray(m["q_des"], dtype=float)
         return JointStateEvent(float(m["t"]), q, qd, qdes, m.get("gripper"))
     if topic == TOPIC_CHUNK:
-        w = _arr(m["waypoints"], "waypoints", where)
-        if w.ndim != 2 or w.shape[1] != nq or w.shape[0] < 1:
+        w = np.asarray(m["waypoints"], dtype=float)
+        if w.shape[1] != nq or w.shape[0] < 1:
             raise ShapeError(f"{where}: chunk {m['id']} waypoints have shape {w.shape}; the robot needs (L, {nq})")
         cands = m.get("candidates")
-        c = None if cands is None else _arr(cands, "candidates", where)
-        if c is not None and (c.ndim != 3 or c.shape[2] != nq):
+        c = None if cands is None else np.asarray(cands, dtype=float)
+        if c is not None and c.shape[2] != nq:
             raise ShapeError(f"{where}: chunk {m['id']} candidates have shape {c.shape}; the robot needs (N, L, {nq})")
         dt = float(m["dt"])
-        if not 0 < dt <= 10.0:
+        if dt > 10.0:
             raise FileFormatError(f"{where}: chunk {m['id']} dt must be in (0, 10] s; found {dt}")
         disc = m.get("discarded")
-        if disc is not None and (isinstance(disc, bool) or not isinstance(disc, int) or not 0 <= disc < w.shape[0]):
+        if disc is not None and disc >= w.shape[0]:
             raise FileFormatError(f"{where}: chunk {m['id']} discarded must be a count of leading waypoints in "
                                   f"[0, {w.shape[0] - 1}]; found {disc!r}")
         return ChunkEvent(int(m["id"]), float(m["t_obs"]), float(m["t_ready"]), dt,
-                          _arr(m["q_obs"], "q_obs", where), _arr(m["qd_obs"], "qd_obs", where), w, c,
+                          np.asarray(m["q_obs"], dtype=float), np.asarray(m["qd_obs"], dtype=float), w, c,
                           None if m.get("gripper") is None else np.asarray(m["gripper"], dtype=float), m.get("selected"),
-                          m.get("discarded"))
+                          disc, int(m["n_candidates"]))
     if topic == TOPIC_PLAN:
         return PlanEvent(int(m["chunk_id"]), float(m["t_start"]), m["status"], float(m["duration"]),
                          float(m["nominal_duration"]), tuple(np.nan if v is None else v for v in m["k0"]),

@@ -1,4 +1,5 @@
-"""The race run log: MCAP with JSON messages and a jsonschema per channel (docs/log-format.md).
+"""The race run log: MCAP with JSON messages and a jsonschema per channel (docs/log-format.md;
+the messages are defined once, in ``io.log_schema``).
 
 ``RaceLogWriter`` streams (constant memory: one MCAP chunk buffered), writes to a hidden partial
 file beside the target and renames it on close; SIGINT (Ctrl-C) closes the log before the
@@ -15,76 +16,20 @@ from pathlib import Path
 import numpy as np
 
 from racecli.io.atomic import check_output, commit_file, temp_file_beside
+from racecli.io.log_schema import (
+    LOG_SCHEMA_VERSION,
+    RACE_TOPICS,
+    SCHEMAS,
+    TOPIC_CHUNK,
+    TOPIC_EPISODE,
+    TOPIC_JOINT_STATE,
+    TOPIC_PLAN,
+    ChunkEvent,
+)
 
-LOG_SCHEMA_VERSION = 1
-TOPIC_JOINT_STATE = "/race/joint_state"
-TOPIC_CHUNK = "/race/chunk"
-TOPIC_PLAN = "/race/plan"
-TOPIC_EPISODE = "/race/episode"
 CHUNK_BYTES = 128 * 1024  # small MCAP chunks: a crash loses at most this much of a log
-RACE_TOPICS = (TOPIC_JOINT_STATE, TOPIC_CHUNK, TOPIC_PLAN, TOPIC_EPISODE)
-
-_num = {"type": "number"}
-_vec = {"type": "array", "items": _num}
-_mat = {"type": "array", "items": _vec}
-_nullable = lambda s: {"anyOf": [s, {"type": "null"}]}  # noqa: E731
-
-
-def _schema(title, props, required):
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "type": "object",
-        "properties": props,
-        "required": required,
-    }
-
-
-SCHEMAS = {
-    TOPIC_JOINT_STATE: _schema(
-        "race.JointState",
-        {"t": _num, "q": _vec, "qd": _vec, "q_des": _nullable(_vec), "gripper": _nullable(_num)},
-        ["t", "q", "qd"],
-    ),
-    TOPIC_CHUNK: _schema(
-        "race.Chunk",
-        {
-            "id": {"type": "integer"},
-            "t_obs": _num,
-            "t_ready": _num,
-            "dt": {"type": "number", "exclusiveMinimum": 0},
-            "q_obs": _vec,
-            "qd_obs": _vec,
-            "waypoints": _mat,
-            "gripper": _nullable(_vec),
-            "n_candidates": {"type": "integer", "minimum": 1},
-            "selected": _nullable({"type": "integer"}),
-            "candidates": _nullable({"type": "array", "items": _mat}),
-            "discarded": _nullable({"type": "integer", "minimum": 0}),
-        },
-        ["id", "t_obs", "t_ready", "dt", "q_obs", "qd_obs", "waypoints", "n_candidates"],
-    ),
-    TOPIC_PLAN: _schema(
-        "race.Plan",
-        {
-            "chunk_id": {"type": "integer"},
-            "t_start": _num,
-            "status": {"enum": ["ok", "fallback"]},
-            "reason": {"type": "string"},
-            "duration": _num,
-            "nominal_duration": _num,
-            "k0": {"type": "array", "items": _nullable(_num), "minItems": 2, "maxItems": 2},
-            "t": _vec,
-            "q": _mat,
-        },
-        ["chunk_id", "t_start", "status", "duration", "nominal_duration", "k0", "t", "q"],
-    ),
-    TOPIC_EPISODE: _schema(
-        "race.Episode",
-        {"episode": {"type": "integer"}, "event": {"enum": ["start", "end"]}, "t": _num, "success": _nullable({"type": "boolean"})},
-        ["episode", "event", "t"],
-    ),
-}
+__all__ = ["CHUNK_BYTES", "LOG_SCHEMA_VERSION", "RACE_TOPICS", "SCHEMAS", "TOPIC_CHUNK", "TOPIC_EPISODE",
+           "TOPIC_JOINT_STATE", "TOPIC_PLAN", "ChunkEvent", "RaceLogWriter", "plan_message"]
 
 
 def _ns(t: float) -> int:
@@ -124,7 +69,7 @@ class RaceLogWriter:
 
     >>> with RaceLogWriter("run.mcap", robot="panda", joint_names=robot.joint_names) as log:
     ...     log.joint_state(t, q, qd, q_des=q_des)
-    ...     log.chunk(0, t_obs, t_ready, 0.05, q_obs, qd_obs, waypoints)
+    ...     log.chunk(ChunkEvent(0, t_obs, t_ready, 0.05, q_obs, qd_obs, waypoints))
     """
 
     def __init__(
@@ -135,7 +80,6 @@ class RaceLogWriter:
         overwrite: bool = False,
         extra_metadata: dict | None = None,
         handle_sigint: bool = True,
-        extra_topics: dict | None = None,
         keep_on_error: bool = True,
         inputs=(),
     ):
@@ -150,7 +94,7 @@ class RaceLogWriter:
         self._w = Writer(self._fh, chunk_size=CHUNK_BYTES)
         self._w.start(profile="", library=f"race {__version__}")
         self._channels: dict[str, int] = {}
-        for topic, schema in {**SCHEMAS, **(extra_topics or {})}.items():
+        for topic, schema in SCHEMAS.items():
             self._register(topic, schema)
         meta = {
             "schema_version": str(LOG_SCHEMA_VERSION),
@@ -207,13 +151,13 @@ class RaceLogWriter:
         self.write(TOPIC_JOINT_STATE, t, {"t": float(t), "q": _list(q), "qd": _list(qd), "q_des": _list(q_des),
                                           "gripper": None if gripper is None else float(gripper)})
 
-    def chunk(self, id, t_obs, t_ready, dt, q_obs, qd_obs, waypoints, gripper=None, n_candidates=1, selected=None, candidates=None,
-              discarded=None) -> None:
-        self.write(TOPIC_CHUNK, t_ready, {
-            "id": int(id), "t_obs": float(t_obs), "t_ready": float(t_ready), "dt": float(dt),
-            "q_obs": _list(q_obs), "qd_obs": _list(qd_obs), "waypoints": _list(waypoints), "gripper": _list(gripper),
-            "n_candidates": int(n_candidates), "selected": None if selected is None else int(selected),
-            "candidates": _list(candidates), "discarded": None if discarded is None else int(discarded),
+    def chunk(self, c: ChunkEvent) -> None:
+        """Log one chunk (``io.log_schema.ChunkEvent``), at its ``t_ready``."""
+        self.write(TOPIC_CHUNK, c.t_ready, {
+            "id": int(c.id), "t_obs": float(c.t_obs), "t_ready": float(c.t_ready), "dt": float(c.dt),
+            "q_obs": _list(c.q_obs), "qd_obs": _list(c.qd_obs), "waypoints": _list(c.waypoints), "gripper": _list(c.gripper),
+            "n_candidates": int(c.n_candidates), "selected": None if c.selected is None else int(c.selected),
+            "candidates": _list(c.candidates), "discarded": None if c.discarded is None else int(c.discarded),
         })
 
     def plan(self, chunk_id: int, t_start: float, result, hz: float = 100.0, topic: str = TOPIC_PLAN) -> None:

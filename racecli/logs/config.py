@@ -78,6 +78,13 @@ class RetimeLogConfig(LogReading):
         if self.address is not None and self.backend != "ray":
             raise InputError("--address is for --backend ray")
 
+    @property
+    def pool(self):
+        """Where the jobs run (``parallel.WorkerPool``)."""
+        from racecli.parallel import WorkerPool
+
+        return WorkerPool(self.backend, self.workers, self.address)
+
     def settings(self) -> list[tuple[str, float]]:
         """The compared settings: (name, margin) per swept margin, or the one margin."""
         from racecli.logs.retime_log import parse_sweep

@@ -78,8 +78,7 @@ def retime_logs(logs: list[Path], cfg: RetimeLogConfig, out_dir: Path | None = N
         if progress:
             progress(len(results), len(jobs))
 
-    stats = run_jobs("racecli.logs.retime_many:_retime_one", jobs, backend=cfg.backend, workers=cfg.workers,
-                     address=cfg.address, on_result=on_result)
+    stats = run_jobs("racecli.logs.retime_many:_retime_one", jobs, pool=cfg.pool, on_result=on_result)
     merged = {}
     for name, margin in settings:
         s = SettingSummary(name, margin)

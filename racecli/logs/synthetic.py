@@ -9,13 +9,14 @@ tracking controller follows the plan at ``hz``. Everything is written with ``Rac
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from racecli.core import best_of_n, retime_chunk
 from racecli.core.handoff import discard_count
-from racecli.io.race_log import RaceLogWriter
+from racecli.io.race_log import ChunkEvent, RaceLogWriter
 
 
 def _min_jerk(a, b, T, t):
@@ -23,21 +24,27 @@ def _min_jerk(a, b, T, t):
     return a + (b - a) * (10 * x**3 - 15 * x**4 + 6 * x**5)
 
 
-def synthesize_run(
-    path: str | Path,
-    robot,
-    home,
-    episodes: int = 2,
-    chunk_len: int = 16,
-    dt: float = 0.05,
-    delay: float = 0.1,
-    hz: float = 100.0,
-    n_candidates: int = 4,
-    noise: float = 0.001,
-    demo_duration: float = 3.0,
-    seed: int = 0,
-    overwrite: bool = False,
-) -> Path:
+@dataclass(frozen=True)
+class SyntheticRun:
+    """The synthetic run's settings: ``episodes`` reaches of ``demo_duration`` s (the demo's pace),
+    chunks of ``chunk_len`` waypoints ``dt`` s apart, inference ``delay`` s, control at ``hz``,
+    ``n_candidates`` samples per chunk with random-walk ``noise`` (rad), all from ``seed``."""
+
+    episodes: int = 2
+    chunk_len: int = 16
+    dt: float = 0.05
+    delay: float = 0.1
+    hz: float = 100.0
+    n_candidates: int = 4
+    noise: float = 0.001
+    demo_duration: float = 3.0
+    seed: int = 0
+
+
+def synthesize_run(path: str | Path, robot, home, run: SyntheticRun = SyntheticRun(), overwrite: bool = False) -> Path:
+    """Write the synthetic run log of ``robot`` reaching from ``home`` (n,) rad to ``path``."""
+    episodes, chunk_len, dt, delay, hz = run.episodes, run.chunk_len, run.dt, run.delay, run.hz
+    n_candidates, noise, demo_duration, seed = run.n_candidates, run.noise, run.demo_duration, run.seed
     rng = np.random.default_rng(seed)
     home = np.asarray(home, dtype=float)
     n = robot.nq
@@ -45,8 +52,7 @@ def synthesize_run(
     kp, kd = 400.0, 40.0
     t = 0.0
     chunk_id = 0
-    meta = {"synthetic": {"episodes": episodes, "chunk_len": chunk_len, "dt": dt, "delay": delay, "hz": hz,
-                          "n_candidates": n_candidates, "noise": noise, "demo_duration": demo_duration, "seed": seed}}
+    meta = {"synthetic": asdict(run)}
     with RaceLogWriter(path, robot.name, robot.joint_names, overwrite=overwrite, extra_metadata=meta, keep_on_error=False) as log:
         for ep in range(episodes):
             goal = np.clip(home + rng.uniform(-0.35, 0.35, n), robot.lower_limit + 0.1, robot.upper_limit - 0.1)
@@ -68,8 +74,8 @@ def synthesize_run(
                     w = cands[sel]
                     # discard waypoints the arm has already passed (it runs faster than the nominal rate)
                     k = discard_count(w, q, t_obs, t, dt, "nearest")
-                    log.chunk(chunk_id, t_obs, t, dt, obs_q, obs_qd, w, n_candidates=n_candidates, selected=sel,
-                              candidates=cands if n_candidates > 1 else None, discarded=k)
+                    log.chunk(ChunkEvent(chunk_id, t_obs, t, dt, obs_q, obs_qd, w, n_candidates=n_candidates, selected=sel,
+                                         candidates=cands if n_candidates > 1 else None, discarded=k))
                     w_exec = w[k:]
                     plan, plan_t0 = retime_chunk(robot, w_exec, q, qd, dt), t
                     log.plan(chunk_id, t, plan)

@@ -19,6 +19,29 @@ from racecli.parallel.worker import call_job  # noqa: F401  (the worker entry po
 BACKENDS = ("local", "ray")
 
 
+@dataclass(frozen=True)
+class WorkerPool:
+    """Where jobs run. ``backend`` "local": ``workers`` <= 1 runs in this process, more a spawn
+    process pool; "ray": Ray tasks (``address`` None starts a local Ray with ``workers`` CPUs;
+    "auto" or HOST:PORT joins a running cluster). A job whose worker died is resubmitted up to
+    ``max_retries`` times."""
+
+    backend: str = "local"
+    workers: int = 1
+    address: str | None = None
+    max_retries: int = 3
+
+    def __post_init__(self):
+        from racecli.errors import InputError, UnknownNameError
+
+        if self.backend not in BACKENDS:
+            raise UnknownNameError("backend", self.backend, BACKENDS)
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise InputError(f"--workers must be >= 1; found {self.workers!r}")
+        if isinstance(self.max_retries, bool) or not isinstance(self.max_retries, int) or self.max_retries < 0:
+            raise InputError(f"max_retries must be a whole number >= 0; found {self.max_retries!r}")
+
+
 @dataclass
 class RunStats:
     backend: str
@@ -35,29 +58,20 @@ class RunStats:
                 "retried_jobs": self.retried_jobs, "attempts": {str(k): v for k, v in self.attempts.items()}}
 
 
-def run_jobs(fn: str, jobs: list, *, init: str | None = None, init_args: tuple = (), backend: str = "local",
-             workers: int = 1, address: str | None = None, max_retries: int = 3, on_result=None) -> RunStats:
-    """Run ``fn(job_args)`` for each ``(key, job_args)`` in ``jobs``; ``on_result(key, value)`` in the
-    driver for each. ``init(*init_args)`` runs once per worker process before its first job.
-
-    backend "local": ``workers`` <= 1 runs in this process; more uses a spawn process pool.
-    backend "ray": Ray tasks (``address`` None starts a local Ray with ``workers`` CPUs; "auto" or
-    HOST:PORT joins a running cluster)."""
-    from racecli.errors import InputError, UnknownNameError
-
-    if backend not in BACKENDS:
-        raise UnknownNameError("backend", backend, BACKENDS)
-    if workers < 1:
-        raise InputError(f"--workers must be >= 1; found {workers}")
-    stats = RunStats(backend, workers, submitted=len(jobs))
+def run_jobs(fn: str, jobs: list, *, init: str | None = None, init_args: tuple = (), pool: WorkerPool = WorkerPool(),
+             on_result=None) -> RunStats:
+    """Run ``fn(job_args)`` for each ``(key, job_args)`` in ``jobs`` on ``pool``; ``on_result(key,
+    value)`` in the driver for each. ``init(*init_args)`` runs once per worker process before its
+    first job."""
+    stats = RunStats(pool.backend, pool.workers, submitted=len(jobs))
     if not jobs:
         return stats
-    if backend == "ray":
+    if pool.backend == "ray":
         from racecli.parallel.ray_backend import run_on_ray
 
-        run_on_ray(fn, jobs, init, init_args, workers, address, max_retries, on_result, stats)
+        run_on_ray(fn, jobs, (init, init_args), pool, on_result, stats)
     else:
         from racecli.parallel.local import run_local
 
-        run_local(fn, jobs, init, init_args, workers, max_retries, on_result, stats)
+        run_local(fn, jobs, (init, init_args), pool, on_result, stats)
     return stats

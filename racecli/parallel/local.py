@@ -5,8 +5,12 @@ from __future__ import annotations
 from racecli.parallel.worker import call_job
 
 
-def run_local(fn, jobs, init, init_args, workers, max_retries, on_result, stats) -> None:
+def run_local(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
+    """``initializer``: ("module:function" or None, its arguments); ``pool``: a ``WorkerPool``."""
     from racecli.errors import JobsFailedError, RaceError
+
+    init, init_args = initializer
+    workers, max_retries = pool.workers, pool.max_retries
 
     if workers <= 1:
         from racecli.parallel.worker import resolve

@@ -41,17 +41,21 @@ def connect(address: str | None, workers: int):
     return ray, True
 
 
-def run_on_ray(fn, jobs, init, init_args, workers, address, max_retries, on_result, stats) -> None:
+def run_on_ray(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
+    """``initializer``: ("module:function" or None, its arguments); ``pool``: a ``WorkerPool``."""
     import contextlib
     import sys
 
     # Ray's driver prints worker deaths ("(raylet) A worker died ...") to stdout: keep stdout for results
     with contextlib.redirect_stdout(sys.stderr):
-        _run_on_ray(fn, jobs, init, init_args, workers, address, max_retries, on_result, stats)
+        _run_on_ray(fn, jobs, initializer, pool, on_result, stats)
 
 
-def _run_on_ray(fn, jobs, init, init_args, workers, address, max_retries, on_result, stats) -> None:
+def _run_on_ray(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
     from racecli.errors import JobsFailedError, RaceError
+
+    init, init_args = initializer
+    workers, address, max_retries = pool.workers, pool.address, pool.max_retries
 
     ray, started = connect(address, workers)
     lost = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.ObjectLostError,

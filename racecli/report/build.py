@@ -1,27 +1,16 @@
-"""Assemble the report: HTML (figures embedded as base64 PNG), key table rows, Markdown."""
+"""Assemble the report: its sections (tables, figures embedded as base64 PNG) rendered by a Jinja2
+template into one self-contained HTML page; the key table rows; the Markdown summary."""
 
 from __future__ import annotations
 
 import base64
 import datetime as _dt
-import html
 import json
 from collections import defaultdict
+from dataclasses import dataclass
 
 from racecli.report import figures
 from racecli.report.inputs import ReportInputs
-
-
-def _img(png: bytes, alt: str) -> str:
-    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
-
-
-def _fmt(v, digits=3):
-    if v is None:
-        return "n/a"
-    if isinstance(v, float):
-        return f"{v:.{digits}g}"
-    return html.escape(str(v))
 
 
 def plain(v, digits=3) -> str:
@@ -29,12 +18,6 @@ def plain(v, digits=3) -> str:
     if v is None:
         return "n/a"
     return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
-
-
-def _table(headers, rows) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
-    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
 def race_variant(config: dict) -> str:
@@ -84,16 +67,32 @@ def key_rows(inputs: ReportInputs) -> list[dict]:
 KEY_HEADERS = ["source", "method", "delay s", "episodes", "SR", "SOD / speedup", "joint error", "fallback rate"]
 
 
-def _key_cells(r, fmt=_fmt):
+def _key_cells(r, fmt=None):
+    fmt = fmt or plain
     sr = "n/a" if r["sr"] is None else f"{r['sr']:.2f} ± {r['sr_se'] or 0:.2f}"
     return [fmt(r["source"]), fmt(r["method"]), fmt(r["delay"]), fmt(r["episodes"]), sr, fmt(r["sod"]),
             fmt(r["joint_error"]), fmt(r["fallback_rate"])]
 
 
+def _md_cell(v) -> str:
+    return plain(v).replace("|", "\\|")
+
+
 def markdown(inputs: ReportInputs, title: str) -> str:
+    """The Markdown summary: the key table, then each run's inputs and settings as its file records them."""
     rows = key_rows(inputs)
     lines = [f"# {title}", "", "| " + " | ".join(KEY_HEADERS) + " |", "|" + "---|" * len(KEY_HEADERS)]
-    lines += ["| " + " | ".join(_key_cells(r, plain)) + " |" for r in rows]
+    lines += ["| " + " | ".join(_md_cell(c) for c in _key_cells(r, plain)) + " |" for r in rows]
+    for path, doc in inputs.eval_sim:
+        lines += ["", f"## {path.parent.name or path.name}: `race eval sim`, {doc.get('task', '?')}", "",
+                  "| input or setting | value |", "|---|---|"]
+        recorded = {**{k: v for k, v in (doc.get("inputs") or {}).items() if v is not None},
+                    **{k: v for k, v in (doc.get("config") or {}).items() if v is not None}}
+        if doc.get("demo_duration") is not None:
+            recorded["demo mean duration (s)"] = doc["demo_duration"]
+        if doc.get("race_version"):
+            recorded["race version"] = doc["race_version"]
+        lines += [f"| {k} | {_md_cell(', '.join(map(str, v)) if isinstance(v, list) else v)} |" for k, v in recorded.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -122,15 +121,36 @@ th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}img{max-widt
 """
 
 
-def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None) -> str:
-    from racecli import __version__
+@dataclass(frozen=True)
+class HtmlTable:
+    headers: list
+    rows: list  # of lists of plain strings (the template escapes them)
+    code_columns: tuple = ()
 
-    now = now or _dt.datetime.now(_dt.UTC)
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{CSS}</style></head><body>",
-             f"<h1>{html.escape(title)}</h1>",
-             f"<p class='note' id='generated'>generated {now.strftime('%Y-%m-%d %H:%M UTC')} by race {__version__}</p>"]
-    rows = key_rows(inputs)
-    parts.append("<h2 id='summary'>Summary</h2>" + _table(KEY_HEADERS, [_key_cells(r) for r in rows]))
+
+@dataclass(frozen=True)
+class Image:
+    alt: str
+    data: str  # base64
+    mime: str = "image/png"
+
+
+@dataclass(frozen=True)
+class Section:
+    id: str
+    heading: str
+    tables: tuple = ()
+    images: tuple = ()
+    note: str = ""
+
+
+def _png(png: bytes, alt: str) -> Image:
+    return Image(alt, base64.b64encode(png).decode())
+
+
+def sections(inputs: ReportInputs) -> list[Section]:
+    """The report's sections, in order: the summary, the paper's figures, the tables of each run, provenance."""
+    out = [Section("summary", "Summary", (HtmlTable(KEY_HEADERS, [_key_cells(r, plain) for r in key_rows(inputs)]),))]
     if inputs.eval_sim:
         groups: dict = defaultdict(list)  # runs of one task (e.g. with and without delay) share a panel
         for path, doc in inputs.eval_sim:
@@ -138,53 +158,69 @@ def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None
         groups = dict(groups)
         if len(groups) > 1:
             groups["average over tasks"] = _average_over_tasks(inputs)
-        parts.append("<h2 id='speed-vs-success'>Speed vs success (paper Fig. 4)</h2>"
-                     "<p class='note'>One marker per method and rate; bars: standard error of the success rate; dashed: Pareto front.</p>"
-                     + _img(figures.speed_vs_success(groups), "success rate against speedup over demonstration"))
+        out.append(Section("speed-vs-success", "Speed vs success (paper Fig. 4)",
+                           images=(_png(figures.speed_vs_success(groups), "success rate against speedup over demonstration"),),
+                           note="One marker per method and rate; bars: standard error of the success rate; dashed: Pareto front."))
         multi = len({doc.get("task") for _, doc in inputs.eval_sim}) > 1
         allpts = [{**p, "method": f"{doc.get('task', '?')}: {p['method']}"} if multi else p
                   for _, doc in inputs.eval_sim for p in points(doc)]
-        parts.append("<h2 id='joint-error'>Tracking: joint error and chunk-level error (Fig. 9a)</h2>"
-                     + _img(figures.joint_errors(allpts), "joint error per method and by index within a chunk"))
-        parts.append("<h2 id='quality'>Smoothness, controllability, consistency (Fig. 9b)</h2>"
-                     + _img(figures.quality_metrics(allpts), "smoothness, controllability and consistency per method"))
-        variants = defaultdict(dict)  # task -> variant -> point (from runs with --no-tts / --no-topp)
-        for _, doc in inputs.eval_sim:
-            cfg = doc.get("config", {})
-            tts, topp = cfg.get("use_tts", True), cfg.get("use_topp", True)
-            name = "RACE" if tts and topp else "w/o TTS" if topp else "w/o TOPP" if tts else "w/o TOPP, TTS"
-            for p in doc["points"]:
-                if p["method"] == "race-async":
-                    variants[doc.get("task", "")][name] = p
-        for task, vs in variants.items():
-            if len(vs) > 1:
-                order = [v for v in ("RACE", "w/o TTS", "w/o TOPP", "w/o TOPP, TTS") if v in vs]
-                parts.append(f"<h2 id='ablation'>Ablation ({html.escape(task)}, Table 2)</h2>"
-                             + _table(["variant", "SR", "SOD"], [[v, f"{vs[v]['sr']:.2f} ± {vs[v].get('sr_se') or 0:.2f}", _fmt(vs[v].get("sod"))] for v in order]))
-        for _path, doc in inputs.eval_sim:
-            if doc.get("ablation"):
-                ab = doc["ablation"]
-                parts.append(f"<h2 id='ablation'>Ablation ({html.escape(doc.get('task', ''))}, Table 2)</h2>"
-                             + _table(["variant", "SR", "SOD"], [[_fmt(a["variant"]), _fmt(a.get("sr")), _fmt(a.get("sod"))] for a in ab]))
+        out.append(Section("joint-error", "Tracking: joint error and chunk-level error (Fig. 9a)",
+                           images=(_png(figures.joint_errors(allpts), "joint error per method and by index within a chunk"),)))
+        out.append(Section("quality", "Smoothness, controllability, consistency (Fig. 9b)",
+                           images=(_png(figures.quality_metrics(allpts), "smoothness, controllability and consistency per method"),)))
+        out += _ablations(inputs)
     for path, doc in inputs.retime_log:
-        srows = [[_fmt(s["setting"]), _fmt(s["chunks"]), _fmt(s["ok"]), _fmt(s["fallback"]), _fmt(s["nominal_total_s"]),
-                  _fmt(s["retimed_total_s"]), _fmt(s.get("total_speedup")),
-                  f"{s['speedup_p10']:.2f} / {s['speedup_p50']:.2f} / {s['speedup_p90']:.2f}", _fmt(s.get("k0_size_median"))]
+        srows = [[plain(s["setting"]), plain(s["chunks"]), plain(s["ok"]), plain(s["fallback"]), plain(s["nominal_total_s"]),
+                  plain(s["retimed_total_s"]), plain(s.get("total_speedup")),
+                  f"{s['speedup_p10']:.2f} / {s['speedup_p50']:.2f} / {s['speedup_p90']:.2f}", plain(s.get("k0_size_median"))]
                  for s in doc["settings"]]
-        parts.append(f"<h2 id='retime-log'>Offline retiming of {html.escape(str(doc.get('input', path)))}</h2>"
-                     + _table(["setting", "chunks", "ok", "fallback", "nominal s", "retimed s", "speedup", "p10 / p50 / p90", "K0 median"], srows)
-                     + _img(figures.retime_log_figures(doc), "nominal vs retimed durations, speedup histogram, fallback reasons"))
+        out.append(Section("retime-log", f"Offline retiming of {doc.get('input', path)}",
+                           (HtmlTable(["setting", "chunks", "ok", "fallback", "nominal s", "retimed s", "speedup",
+                                       "p10 / p50 / p90", "K0 median"], srows),),
+                           (_png(figures.retime_log_figures(doc), "nominal vs retimed durations, speedup histogram, fallback reasons"),)))
     for path, doc in inputs.eval_log:
         m = doc["metrics"]
-        parts.append(f"<h2 id='eval-log'>Metrics of the logged run {html.escape(path.name)}</h2>"
-                     + _table(["metric", "value"], [[html.escape(k), _fmt(v) if not isinstance(v, list) else ", ".join(_fmt(x) for x in v)]
-                                                      for k, v in m.items()]))
-    prov = []
-    for kind in ("eval_sim", "retime_log", "eval_log"):
-        for path, doc in getattr(inputs, kind):
-            prov.append([html.escape(str(path)), kind, _fmt(doc.get("race_version")),
-                         f"<code>{html.escape(json.dumps(doc.get('inputs', {}), sort_keys=True))}</code>",
-                         f"<code>{html.escape(json.dumps(doc.get('config', {}), sort_keys=True))}</code>"])
-    parts.append("<h2 id='provenance'>Provenance</h2>" + _table(["file", "kind", "race version", "inputs", "config"], prov))
-    parts.append("</body></html>")
-    return "\n".join(parts)
+        rows = [[k, plain(v) if not isinstance(v, list) else ", ".join(plain(x) for x in v)] for k, v in m.items()]
+        out.append(Section("eval-log", f"Metrics of the logged run {path.name}", (HtmlTable(["metric", "value"], rows),)))
+    prov = [[str(path), kind, plain(doc.get("race_version")), json.dumps(doc.get("inputs", {}), sort_keys=True),
+             json.dumps(doc.get("config", {}), sort_keys=True)]
+            for kind in ("eval_sim", "retime_log", "eval_log") for path, doc in getattr(inputs, kind)]
+    out.append(Section("provenance", "Provenance",
+                       (HtmlTable(["file", "kind", "race version", "inputs", "config"], prov, code_columns=(3, 4)),)))
+    return out
+
+
+def _ablations(inputs: ReportInputs) -> list[Section]:
+    """Paper Table 2: race-async with and without TTS / TOPP, from runs of one task with --no-tts / --no-topp."""
+    out = []
+    variants: dict = defaultdict(dict)  # task -> variant -> point
+    for _, doc in inputs.eval_sim:
+        cfg = doc.get("config", {})
+        tts, topp = cfg.get("use_tts", True), cfg.get("use_topp", True)
+        name = "RACE" if tts and topp else "w/o TTS" if topp else "w/o TOPP" if tts else "w/o TOPP, TTS"
+        for p in doc["points"]:
+            if p["method"] == "race-async":
+                variants[doc.get("task", "")][name] = p
+    for task, vs in variants.items():
+        if len(vs) > 1:
+            order = [v for v in ("RACE", "w/o TTS", "w/o TOPP", "w/o TOPP, TTS") if v in vs]
+            rows = [[v, f"{vs[v]['sr']:.2f} ± {vs[v].get('sr_se') or 0:.2f}", plain(vs[v].get("sod"))] for v in order]
+            out.append(Section("ablation", f"Ablation ({task}, Table 2)", (HtmlTable(["variant", "SR", "SOD"], rows),)))
+    for _path, doc in inputs.eval_sim:
+        if doc.get("ablation"):
+            rows = [[plain(a["variant"]), plain(a.get("sr")), plain(a.get("sod"))] for a in doc["ablation"]]
+            out.append(Section("ablation", f"Ablation ({doc.get('task', '')}, Table 2)", (HtmlTable(["variant", "SR", "SOD"], rows),)))
+    return out
+
+
+def build_html(inputs: ReportInputs, title: str, now: _dt.datetime | None = None) -> str:
+    """The self-contained page (templates/report.html.j2; every value escaped by the template)."""
+    import jinja2
+
+    from racecli import __version__
+
+    env = jinja2.Environment(loader=jinja2.PackageLoader("racecli.report", "templates"), autoescape=True,
+                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
+    now = now or _dt.datetime.now(_dt.UTC)
+    return env.get_template("report.html.j2").render(
+        title=title, css=CSS, version=__version__, generated=now.strftime("%Y-%m-%d %H:%M UTC"), sections=sections(inputs))

@@ -12,7 +12,7 @@ joint state, and asks for the setpoint at any control time:
 Decisions (documented in docs/runtime.md):
 - RACE retimes each chunk from the *reference* state (the running plan's setpoint position and
   velocity at take-over), not the measured one: a tracking controller lags its targets, and the
-  lag's measured velocity made most start states uncontrollable in a probe. The measured state is
+  lag's measured velocity made most start states uncontrollable when it was tried. The measured state is
   used only when no plan is running (first chunk) .
 - Fallback chunks run at the nominal rate; the executor replans after the next waypoint.
 - Stale leading waypoints (their time passed during inference) are discarded by time, at the

@@ -74,6 +74,13 @@ class EvalConfig:
         if any(not m.startswith("action-ff") for m in self.methods) and self.policy is None:
             raise InputError("state-ff and race methods need --policy (a policy trained with --target state)")
 
+    @property
+    def pool(self):
+        """Where the jobs run (``parallel.WorkerPool``)."""
+        from racecli.parallel import WorkerPool
+
+        return WorkerPool(self.backend, self.workers, self.address)
+
     def recorded(self) -> dict:
         """The settings as results.json and run.json record them (their names since schema 1)."""
         return {"methods": list(self.methods), "episodes": self.episodes, "delay": self.delay, "seed": self.seed,

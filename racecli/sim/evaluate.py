@@ -254,7 +254,7 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
 
     try:
         stats = run_jobs("racecli.sim.evaluate:_run_one", jobs, init="racecli.sim.evaluate:_init_worker", init_args=(cfg,),
-                         backend=cfg.backend, workers=cfg.workers, address=cfg.address, on_result=on_result)
+                         pool=cfg.pool, on_result=on_result)
     except KeyboardInterrupt:
         raise InterruptedRunError(f"interrupted: {len(rows)} of {total} episodes finished and kept in {out_dir}; "
                                   f"run again with --resume {out_dir} to finish") from None

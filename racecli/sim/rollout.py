@@ -95,6 +95,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         tm.setdefault(k, 0.0)
     from racecli.core import consistency as consistency_metric
     from racecli.core import smoothness as smoothness_metric
+    from racecli.io.log_schema import ChunkEvent
     from racecli.runtime.executors import DEFERRED, PolicyChunk, make_executor
 
     ex = make_executor(spec, dt, robot=robot, best_of=tts_objective if use_tts else None, use_topp=use_topp,
@@ -147,8 +148,8 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
             pending = PolicyChunk(wps, grip, t, t + delay, cands, acts[:, :, -1] if n > 1 else None,
                             ahead[0] if ahead is not None else None, ahead if (ahead is not None and n > 1) else None)
             if log is not None:
-                log.chunk(res.inference_calls - 1, t, t + delay, ex.step_dt(), q, qd,
-                          wps if states else np.zeros((T_a, nq)), gripper=grip, n_candidates=n)
+                log.chunk(ChunkEvent(res.inference_calls - 1, t, t + delay, ex.step_dt(), q, qd,
+                                     wps if states else np.zeros((T_a, nq)), gripper=grip, n_candidates=n))
         if pending is not None and t >= pending.t_ready - 1e-9:
             c0 = clock()
             outcome = ex.on_chunk(pending, q, qd)

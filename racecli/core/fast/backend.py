@@ -77,18 +77,18 @@ def fast_profile(robot, chain, path, G: int, scale, x0: float, terminal):
     return status, K, xs, (sd, t, u)
 
 
-def fast_batch(robot, chain, Ys: np.ndarray, L: int, dt: float, G: int, x0: float, terminal=(0.0, 1.0),
-               scale=(1.0, 1.0, 1.0), with_forward: bool = True):
+def fast_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, scale=(1.0, 1.0, 1.0),
+               with_forward: bool = True):
     """K0 (N, 2), status (N,) and time-optimal duration (N,) of N candidates Ys (N, L+2, n) that
-    share (L, dt, G), in one compiled call."""
+    share (L, dt, G), in one compiled call, into the terminal set sdot_N^2 in [0, 1]."""
     from racecli.core.fast.topp import solve_batch
 
-    maps = spline_maps(L, dt, G)
+    maps = spline_maps(Ys.shape[1] - 2, dt, G)
     N = Ys.shape[0]
     k0, status, duration = np.empty((N, 2)), np.empty(N, dtype=np.int64), np.empty(N)
     vlim, alim, tlim = _limits(robot, scale)
     solve_batch(maps.ET, np.ascontiguousarray(Ys, dtype=float), chain.args, vlim, alim, tlim,
-                _deltas(maps), float(terminal[0]), float(terminal[1]), float(x0), maps.grid, k0, status, duration,
+                _deltas(maps), 0.0, 1.0, float(x0), maps.grid, k0, status, duration,
                 bool(with_forward))
     return k0, status, duration
 
