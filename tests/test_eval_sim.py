@@ -237,3 +237,62 @@ def test_aggregate_takes_rows_resumed_from_an_older_run_directory():
     agg = aggregate([old, new], demo_duration=4.0)
     assert agg["smoothing_shift"] == pytest.approx(0.02) and agg["deferred_rate"] == 0.0
     assert aggregate([old], demo_duration=4.0)["smoothing_shift"] is None
+
+
+def test_eval_sim_video_side_by_side_in_the_report(tiny_policy, tmp_path):
+    """--video K records the first K episodes of each method; the videos decode with the recorded
+    frame count (frames every 1/20 s of simulation time), and the report embeds them side by side."""
+    import base64
+    import re
+    import shutil
+    import subprocess
+
+    from racecli.io.video import FPS, GAP, HEIGHT, WIDTH, decode
+
+    raw, pol = tiny_policy
+    out = tmp_path / "run"
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift",
+                            "--methods", "state-ff@1,race", "--episodes", "2", "--horizon", "0.5", "--n-candidates", "2",
+                            "--video", "1", "--no-logs", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["config"]["video"] == 1
+    assert [(v["method"], v["episode"]) for v in doc["videos"]] == [("state-ff@1", 0), ("race", 0)]
+    tiles = []
+    for v in doc["videos"]:
+        frames = decode(out / v["path"])
+        assert len(frames) == v["frames"] == int(0.5 * FPS) + 1 and frames[0].shape == (HEIGHT, WIDTH, 3)
+        assert abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1  # the arm moved
+        tiles.append(frames)
+    assert not any(p.suffix != ".webm" for p in (out / "videos").iterdir())
+    report = tmp_path / "r.html"
+    assert runner.invoke(app, ["report", str(out), "--out", str(report)]).exit_code == 0
+    page = report.read_text()
+    embedded = re.findall(r'<video [^>]*src="data:video/webm;base64,([^"]+)"', page)
+    assert len(embedded) == 1
+    both = decode(base64.b64decode(embedded[0]))
+    assert len(both) == max(len(t) for t in tiles) and both[0].shape == (HEIGHT, 2 * WIDTH + GAP, 3)
+    exe = shutil.which("chromium")
+    if exe is None:
+        import os
+
+        assert os.environ.get("RACE_REQUIRE_BROWSER") != "1", "RACE_REQUIRE_BROWSER=1 but chromium is not on PATH"
+        return
+    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1280,2400"]
+    dom = subprocess.run([*flags, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120).stdout
+    assert "<video" in dom and "data-frames" in dom
+    shot = tmp_path / "shot.png"
+    subprocess.run([*flags, f"--screenshot={shot}", report.as_uri()], capture_output=True, timeout=120)
+    assert shot.exists()
+
+
+def test_eval_sim_video_count_is_checked(tiny_policy, tmp_path):
+    from conftest import assert_one_line_error
+
+    raw, pol = tiny_policy
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--episodes", "2", "--video", "3",
+                            "--out", str(tmp_path / "run")])
+    assert_one_line_error(r, "--video 3", "--episodes 2")
+    assert not (tmp_path / "run").exists()

@@ -136,12 +136,21 @@ class Image:
 
 
 @dataclass(frozen=True)
+class Video:
+    caption: str
+    data: str  # base64
+    frames: int
+    mime: str = "video/webm"
+
+
+@dataclass(frozen=True)
 class Section:
     id: str
     heading: str
     tables: tuple = ()
     images: tuple = ()
     note: str = ""
+    videos: tuple = ()
 
 
 def _png(png: bytes, alt: str) -> Image:
@@ -169,6 +178,7 @@ def sections(inputs: ReportInputs) -> list[Section]:
         out.append(Section("quality", "Smoothness, controllability, consistency (Fig. 9b)",
                            images=(_png(figures.quality_metrics(allpts), "smoothness, controllability and consistency per method"),)))
         out += _ablations(inputs)
+        out += _rollout_videos(inputs)
     for path, doc in inputs.retime_log:
         srows = [[plain(s["setting"]), plain(s["chunks"]), plain(s["ok"]), plain(s["fallback"]), plain(s["nominal_total_s"]),
                   plain(s["retimed_total_s"]), plain(s.get("total_speedup")),
@@ -188,6 +198,32 @@ def sections(inputs: ReportInputs) -> list[Section]:
     out.append(Section("provenance", "Provenance",
                        (HtmlTable(["file", "kind", "race version", "inputs", "config"], prov, code_columns=(3, 4)),)))
     return out
+
+
+def rollout_videos(path, doc) -> list[Video]:
+    """Per recorded episode of an eval run: every method's video side by side, starting together."""
+    from racecli.io.video import decode, encode_webm, side_by_side
+
+    by_episode: dict = defaultdict(list)
+    for v in doc.get("videos") or []:
+        by_episode[v["episode"]].append(v)
+    out = []
+    for episode, vids in sorted(by_episode.items()):
+        tiles = [decode(path.parent / v["path"]) for v in vids]
+        frames = side_by_side(tiles)
+        outcome = ", ".join(f"{v['method']}: {'success at %.2f s' % v['duration'] if v['success'] else 'no success'}" for v in vids)
+        out.append(Video(f"{doc.get('task', '')}, episode {episode} (seed {vids[0]['seed']}): {outcome}",
+                         base64.b64encode(encode_webm(frames, vids[0].get("fps", 20))).decode(), len(frames)))
+    return out
+
+
+def _rollout_videos(inputs: ReportInputs) -> list[Section]:
+    videos = [v for path, doc in inputs.eval_sim for v in rollout_videos(path, doc)]
+    if not videos:
+        return []
+    return [Section("rollouts", "Rollouts side by side", videos=tuple(videos),
+                    note="The same initial state for every method, starting together; elapsed simulation time on each "
+                         "frame, a green border from the moment of success (`race eval sim --video K`).")]
 
 
 def _ablations(inputs: ReportInputs) -> list[Section]:

@@ -56,6 +56,8 @@ class EvalConfig:
     backend: str = option("local", "Where episodes run: local (process pool) or ray.", choices=BACKENDS, kind="backend")
     address: str | None = option(None, "Ray cluster: auto or HOST:PORT (default: start a local Ray).")
     logs: bool = option(True, "Write an MCAP log per episode (--no-logs: none).")
+    video: int = option(0, "Record the first K episodes of each method (WebM under videos/; MuJoCo offscreen, "
+                        "EGL when headless); the report shows them side by side.", check=at_least(0))
     robot: str = option("robosuite_panda", "The planner's robot profile (the simulated Panda).", cli=False)
 
     def __post_init__(self):
@@ -69,6 +71,8 @@ class EvalConfig:
 
         if self.address is not None and self.backend != "ray":
             raise InputError("--address is for --backend ray")
+        if self.video > self.episodes:
+            raise InputError(f"--video {self.video} records more episodes than --episodes {self.episodes} runs")
         if any(m.startswith("action-ff") for m in self.methods) and self.command_policy is None:
             raise InputError("action-ff methods need --command-policy (a policy trained with --target command)")
         if any(not m.startswith("action-ff") for m in self.methods) and self.policy is None:
@@ -87,4 +91,4 @@ class EvalConfig:
                 "n_candidates": self.n_candidates, "horizon_s": self.horizon, "use_tts": self.tts,
                 "use_topp": self.topp, "tts_objective": self.tts_objective, "lookahead": self.lookahead,
                 "smoothing": self.smoothing, "robot": self.robot, "margin": self.margin,
-                "limits": str(self.limits) if self.limits else None}
+                "limits": str(self.limits) if self.limits else None, "video": self.video}

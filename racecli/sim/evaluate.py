@@ -37,6 +37,7 @@ class EpisodeJob:
     episode: int
     seed: int
     log: str | None  # MCAP log path, or None
+    video: str | None = None  # WebM path, or None
 
 
 _WORKER: dict = {}
@@ -67,12 +68,27 @@ def _run_one(job: EpisodeJob) -> dict:
     world = _WORKER["world"]
     log = RaceLogWriter(job.log, world.robot.name, world.robot.joint_names, overwrite=True,
                         handle_sigint=False) if job.log else None
+    recorder = None
+    if job.video:
+        from racecli.io.video import FrameRecorder
+
+        recorder = FrameRecorder(f"{job.method}  (episode {job.episode})")
     try:
-        r = run_episode(world, job.method, job.episode, job.seed, job.cfg, log=log)
+        r = run_episode(world, job.method, job.episode, job.seed, job.cfg, log=log, recorder=recorder)
     finally:
         if log is not None:
             log.close()
-    return asdict(r)
+    row = asdict(r)
+    if recorder is not None:
+        from racecli.io.atomic import atomic_path
+        from racecli.io.video import encode_webm
+
+        data = encode_webm(recorder.finish(r.duration if r.success else None), recorder.fps)
+        with atomic_path(job.video, overwrite=True) as tmp:
+            Path(tmp).write_bytes(data)
+        row["video"] = {"path": str(Path(job.video).relative_to(Path(job.video).parent.parent)),
+                        "frames": len(recorder.frames), "fps": recorder.fps}
+    return row
 
 
 def aggregate(rows: list[dict], demo_duration: float) -> dict:
@@ -150,7 +166,7 @@ def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: b
     # --overwrite replaces race's own files of the previous run (nothing else in the folder)
     for stale in ("results.json", "episodes.csv"):
         (out_dir / stale).unlink(missing_ok=True)
-    for stale in ("episodes", "logs"):
+    for stale in ("episodes", "logs", "videos"):
         if (out_dir / stale).is_dir():
             shutil.rmtree(out_dir / stale)
     from racecli import SCHEMA_VERSION, __version__
@@ -162,6 +178,8 @@ def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: b
     (out_dir / "episodes").mkdir(exist_ok=True)
     if run_config.get("logs"):
         (out_dir / "logs").mkdir(exist_ok=True)
+    if run_config.get("video"):
+        (out_dir / "videos").mkdir(exist_ok=True)
 
 
 def demos_of(cfg: EvalConfig) -> Path:
@@ -240,7 +258,8 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
                 except json.JSONDecodeError:
                     pass  # a damaged row: run the episode again
             log = str(out_dir / "logs" / f"{_episode_stem(m, e)}.mcap") if cfg.logs else None
-            jobs.append(((m, e), EpisodeJob(cfg, m, e, cfg.seed * 100_003 + e, log)))
+            video = str(out_dir / "videos" / f"{_episode_stem(m, e)}.webm") if e < cfg.video else None
+            jobs.append(((m, e), EpisodeJob(cfg, m, e, cfg.seed * 100_003 + e, log, video)))
     total = len(methods) * episodes
     resumed = len(rows)
     t0 = time.perf_counter()
@@ -267,6 +286,8 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
         "schema_version": SCHEMA_VERSION, "kind": "race.eval.sim", "race_version": __version__, "task": task,
         "demo_duration": demo_duration, "points": points, "inputs": inputs, "config": config,
         "retries": {"worker_failures": stats.worker_failures, "retried_episodes": stats.retried_jobs},
+        "videos": [{"method": r["method"], "episode": r["episode"], "seed": r["seed"], "success": r["success"],
+                    "duration": r["duration"], **r["video"]} for r in ordered if r.get("video")],
     }
     from racecli.io.atomic import atomic_path
 

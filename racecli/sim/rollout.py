@@ -76,12 +76,14 @@ def policy_obs(o) -> dict:
             "observation.environment_state": np.asarray(o["object-state"])}
 
 
-def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=None, timers: dict | None = None) -> EpisodeResult:
+def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=None, timers: dict | None = None,
+                recorder=None) -> EpisodeResult:
     """One episode of method ``spec`` from the initial state ``seed``, with the settings of ``cfg``
     (an :class:`~racecli.sim.config.EvalConfig`: delay, Best-of-N, horizon, look-ahead, smoothing,
     ablations). ``log``: a RaceLogWriter; ``timers`` (optional): seconds spent in policy inference,
     in the executor (planning: on_chunk and setpoint) and in simulation (env.step) are added to it,
-    and the control steps to ``steps``."""
+    and the control steps to ``steps``; ``recorder`` (an ``io.video.FrameRecorder``): frames of the
+    episode, rendered offscreen."""
     import time
 
     task, env_kwargs_base, robot, env_cache = world.task, world.env_kwargs, world.robot, world.envs
@@ -103,9 +105,11 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
     states = ex.uses_states
     sampler = world.sampler if states else world.command_sampler
     hz = ex.control_hz
-    key = (states, hz)
+    key = (states, hz, recorder is not None)
     if key not in env_cache:
         kw = joint_position_kwargs(env_kwargs_base, hz) if states else osc_kwargs(env_kwargs_base, hz)
+        if recorder is not None:
+            kw["has_offscreen_renderer"] = True
         env_cache[key] = make_env(task, kw)
     env = env_cache[key]
     obs = reset_env(env, seed)
@@ -122,6 +126,8 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
     T_a = None
     if log is not None:
         log.episode(episode, "start", 0.0)
+    if recorder is not None:
+        recorder.capture(env, 0.0)
     steps = int(round(horizon_s * hz))
     for _ in range(steps):
         q = np.array(obs["robot0_joint_pos"])
@@ -207,6 +213,8 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         tm["simulation"] += clock() - c0
         tm["steps"] = tm.get("steps", 0) + 1
         t = round(t + h, 9)
+        if recorder is not None:
+            recorder.capture(env, t)
         history.append((t, policy_obs(obs)))
         if len(history) > 200:
             history = history[-200:]
