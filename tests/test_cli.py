@@ -4,6 +4,7 @@ import hashlib
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,8 @@ from conftest import assert_one_line_error, smooth_chunk
 from typer.testing import CliRunner
 
 from racecli.cli import app
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
 
 runner = CliRunner()
 
@@ -121,3 +124,66 @@ def test_public_api_names_resolve():
     for name in racecli.__all__:
         assert getattr(racecli, name) is not None
     assert {"make_executor", "RaceLogWriter", "RetimeResult", "SearchResult", "METHODS"} <= set(racecli.__all__)
+
+
+def test_tables_never_cut_a_value_at_80_columns():
+    """A table wider than the terminal is printed as one block per row: every value whole, no
+    ellipsis, no line over 80 columns; a table that fits stays a table."""
+    import io
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from racecli.cli._common import print_table
+
+    values = [["retime_log", "margin=0.5", "n/a", "50", "0.98 ± 0.02", "2.33", "0.00521", "0.516"],
+              ["a-rather-long-source-name", "race [smoothing 3, look-ahead 7]", "0.1", "50", "0.96 ± 0.03", "1.68",
+               "0.005", "0.31"]]
+    wide = Table(title="key table")
+    for h in ("source", "method", "delay s", "episodes", "SR", "SOD / speedup", "joint error", "fallback rate"):
+        wide.add_column(h)
+    for row in values:
+        wide.add_row(*row)
+    buf = io.StringIO()
+    print_table(wide, Console(file=buf, width=80, color_system=None))
+    lines = buf.getvalue().splitlines()
+    assert "…" not in buf.getvalue() and max(map(len, lines)) <= 80
+    for row in values:
+        for v in row:
+            assert any(v in line for line in lines), v
+    small = Table(title="fits")
+    small.add_column("a")
+    small.add_row("1")
+    buf = io.StringIO()
+    print_table(small, Console(file=buf, width=80, color_system=None))
+    assert "┃" in buf.getvalue() or "│" in buf.getvalue()
+
+
+def test_command_tables_at_80_columns(tmp_path):
+    """The demo's last table (race report of a retime-log and an eval-log run) at 80 columns."""
+    import io
+
+    from rich.console import Console
+
+    import racecli.cli._common as common
+
+    log = SAMPLE / "run_panda.mcap"
+    rl, el = tmp_path / "rl.json", tmp_path / "el.json"
+    assert runner.invoke(app, ["retime-log", str(log), "--robot", "panda", "--sweep", "margin=0.5,0.9,1.0", "--json"]).exit_code == 0
+    rl.write_text(runner.invoke(app, ["retime-log", str(log), "--robot", "panda", "--sweep", "margin=0.5,0.9,1.0", "--json"]).stdout)
+    el.write_text(runner.invoke(app, ["eval", "log", str(log), "--robot", "panda", "--json"]).stdout)
+    buf = io.StringIO()
+    saved = common.console
+    common.console = Console(file=buf, width=80, color_system=None)
+    try:
+        import racecli.cli.data as data
+
+        data.console = common.console
+        r = runner.invoke(app, ["report", str(rl), str(el), "--out", str(tmp_path / "r.html")])
+    finally:
+        common.console = saved
+        data.console = saved
+    assert r.exit_code == 0, r.output
+    text = buf.getvalue()
+    assert "…" not in text and max(map(len, text.splitlines())) <= 80
+    assert "margin=0.5" in text and "logged run" in text

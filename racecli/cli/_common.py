@@ -17,6 +17,33 @@ console = Console()
 err_console = Console(stderr=True)
 
 
+def print_table(table, out: Console | None = None) -> None:
+    """A results table that never cuts a value: as a table when it fits the terminal, else as one
+    block per row (the first column's value, then every other column's header and value)."""
+    from rich.measure import Measurement
+    from rich.table import Table
+    from rich.text import Text
+
+    out = out or console
+    if not isinstance(table, Table):
+        out.print(table)
+        return
+    for c in table.columns:  # values are shown as they are, never read as Rich markup ("race [smoothing 3]")
+        c._cells = [Text(v) if isinstance(v, str) else v for v in c._cells]
+    if Measurement.get(out, out.options.update_width(100_000), table).maximum <= out.width:
+        out.print(table)
+        return
+    headers = [str(c.header) for c in table.columns]
+    cells = [[str(v) for v in c._cells] for c in table.columns]
+    key_width = max(len(h) for h in headers[1:]) if len(headers) > 1 else 0
+    if table.title:
+        out.print(str(table.title), style="bold", highlight=False, markup=False)
+    for r in range(table.row_count):
+        out.print(f"{headers[0]}: {cells[0][r]}", style="bold", highlight=False, markup=False)
+        for h, col in zip(headers[1:], cells[1:]):
+            out.print(f"  {h.ljust(key_width)}  {col[r]}", highlight=False, markup=False)
+
+
 def debug_enabled() -> bool:
     return os.environ.get("RACE_DEBUG", "") not in ("", "0", "false", "no")
 

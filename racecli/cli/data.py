@@ -8,7 +8,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from racecli.cli._common import arg, command, console, json_opt, opt, overwrite_opt, print_json, provenance
+from racecli.cli._common import arg, command, console, json_opt, opt, overwrite_opt, print_json, print_table, provenance
 
 demos_app = typer.Typer(help="Scripted demonstrations in robosuite (robomimic-format HDF5).", no_args_is_help=True)
 
@@ -39,7 +39,7 @@ def _generate(*, out: Path, overwrite=False, json_out=False, **settings):
         table.add_column(c)
     table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames),
                   f"{rep.mean_length:.1f}", f"{rep.seconds:.1f}", rep.out)
-    console.print(table)
+    print_table(table)
 
 
 def _generate_command():
@@ -77,7 +77,7 @@ def _relabel(src: Path, out: Path, *, overwrite=False, dry_run=False, json_out=F
         table.add_row("max |action - command|", ", ".join(f"{v:.3g}" for v in doc["max_abs_diff"]))
     if doc.get("max_step"):
         table.add_row("max step between targets", ", ".join(f"{v:.3g}" for v in doc["max_step"]))
-    console.print(table)
+    print_table(table)
 
 
 def _convert(src: Path, out: Path, *, overwrite=False, json_out=False, **settings):
@@ -147,7 +147,7 @@ def _report(runs: list[Path], *, out: Path | None = None, markdown=None, overwri
         table.add_column(h)
     for r in key_rows(inputs):
         table.add_row(*_key_cells(r, plain))
-    console.print(table)
+    print_table(table)
     for what, path in (("report", out), ("summary", markdown)):
         if path is not None:
             console.print(f"{what}: {path}", highlight=False)

@@ -15,6 +15,7 @@ from racecli.cli._common import (
     opt,
     overwrite_opt,
     print_json,
+    print_table,
     provenance,
 )
 
@@ -51,7 +52,7 @@ def _finetune(dataset: Path, *, out: Path, from_ckpt=None, resume=False, overwri
     for k in ("out", "steps", "final_loss", "seconds", "step_seconds"):
         v = doc[k]
         t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
-    console.print(t)
+    print_table(t)
 
 
 def _finetune_command():

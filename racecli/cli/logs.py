@@ -16,6 +16,7 @@ from racecli.cli._common import (
     opt,
     overwrite_opt,
     print_json,
+    print_table,
     provenance,
 )
 
@@ -66,7 +67,7 @@ def _retime_log(logs: list[Path], *, out=None, overwrite=False, detail=False, js
         table.add_row(s["setting"], str(s["chunks"]), f"{s['ok']}/{s['fallback']}",
                       f"{s['nominal_total_s']:.2f}->{s['retimed_total_s']:.2f}", f"{s['total_speedup'] or float('nan'):.2f}x",
                       f"{s['speedup_p10']:.2f}/{s['speedup_p50']:.2f}/{s['speedup_p90']:.2f}", f"{s['k0_size_median'] or 0:.3g}")
-    console.print(table)
+    print_table(table)
     for s in doc["settings"]:
         if s["fallback_reasons"]:
             console.print(f"{s['setting']} fallback reasons: " + ", ".join(f"{k} x{v}" for k, v in s["fallback_reasons"].items()), highlight=False)
@@ -77,7 +78,7 @@ def _retime_log(logs: list[Path], *, out=None, overwrite=False, detail=False, js
         for r in rep.rows:
             dt.add_row(r.setting, str(r.chunk_id), f"{r.t_start:.3f}", r.status, f"{r.nominal_duration:.3f}",
                        f"{r.duration:.3f}", f"{r.speedup:.2f}", f"{r.k0_size:.3g}", r.reason)
-        console.print(dt)
+        print_table(dt)
     if out is not None:
         console.print(f"wrote {out}", highlight=False)
 
@@ -103,7 +104,7 @@ def _retime_many(logs, cfg, out, overwrite, json_out):
         for s in r["settings"]:
             table.add_row(Path(r["input"]).name, s["setting"], str(s["chunks"]), f"{s['ok']}/{s['fallback']}",
                           f"{s['nominal_total_s']:.2f}->{s['retimed_total_s']:.2f}", f"{s['total_speedup'] or float('nan'):.2f}x")
-    console.print(table)
+    print_table(table)
     if rep["retries"]["retried_logs"]:
         console.print(f"{rep['retries']['retried_logs']} logs retried after {rep['retries']['worker_failures']} lost workers",
                       highlight=False)
@@ -145,7 +146,7 @@ def _eval_log(log: Path, *, json_out=False, **settings):
         if k == "chunk_error":
             v = ", ".join("n/a" if x is None else f"{x:.3g}" for x in v) or "n/a"
         table.add_row(k, fmt(v) if not isinstance(v, str) else v)
-    console.print(table)
+    print_table(table)
 
 
 def _eval_log_command():
@@ -209,7 +210,7 @@ def _eval_sim(*, delay_steps=None, out=None, resume=None, overwrite=False, json_
         label = p["method"] if p["method"].startswith("race") else f"{p['method']}@{p['rate']:g}x"
         t.add_row(label, f"{p['sr']:.2f} ± {p['sr_se']:.2f}", f(p["sod"]), f(p["joint_error"]), f(p["fallback_rate"]),
                   f(p["controllability"]), f(p["smoothness"]), f(p["consistency"]))
-    console.print(t)
+    print_table(t)
     run = doc["run"]
     extra = []
     if run["resumed_episodes"]:

@@ -9,11 +9,11 @@ from rich.table import Table
 from racecli.cli._common import (
     arg,
     command,
-    console,
     json_opt,
     opt,
     overwrite_opt,
     print_json,
+    print_table,
     provenance,
 )
 
@@ -85,7 +85,7 @@ def _retime(chunk: Path, *, out=None, overwrite=False, json_out=False, **setting
         table.add_row("reason", res.reason)
     if out is not None:
         table.add_row("trajectory", str(out))
-    console.print(table)
+    print_table(table)
 
 
 def _retime_command():

@@ -5,7 +5,17 @@ from __future__ import annotations
 import typer
 from rich.table import Table
 
-from racecli.cli._common import JointsOpt, LimitsOpt, MarginOpt, console, handle_errors, load_robot, print_json, provenance
+from racecli.cli._common import (
+    JointsOpt,
+    LimitsOpt,
+    MarginOpt,
+    console,
+    handle_errors,
+    load_robot,
+    print_json,
+    print_table,
+    provenance,
+)
 
 app = typer.Typer(help="Robot profiles and their limits.", invoke_without_command=True, no_args_is_help=False)
 
@@ -30,7 +40,7 @@ def robots(ctx: typer.Context, json_out: bool = typer.Option(False, "--json", he
         table.add_column(col)
     for r in rows:
         table.add_row(r["name"], str(r["joints"]), r["description"])
-    console.print(table)
+    print_table(table)
 
 
 @app.command("show")
@@ -56,7 +66,7 @@ def show(
         table.add_row(
             j["name"], f"{j['lower']:.4g}", f"{j['upper']:.4g}", f"{j['velocity']:.4g}", f"{j['acceleration']:.4g}", f"{j['effort']:.4g}"
         )
-    console.print(table)
+    print_table(table)
     console.print(f"source: {robot.source}", highlight=False, soft_wrap=True)
     for note in robot.notes:
         console.print(f"note: {note}", highlight=False)

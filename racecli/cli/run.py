@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from racecli.cli._common import console, handle_errors, print_json, provenance
+from racecli.cli._common import console, handle_errors, print_json, print_table, provenance
 
 
 @handle_errors
@@ -36,7 +36,7 @@ def run(
             t.add_column(c)
         for r in rows:
             t.add_row(r["stage"], r["type"], r["action"], r["out"])
-        console.print(t)
+        print_table(t)
         return
     with console.status("running pipeline", spinner="dots") as status:
         results = run_pipeline(pipe, set(force), on_stage=lambda s, why: status.update(f"stage {s.name}: {why}"))
@@ -48,4 +48,4 @@ def run(
         t.add_column(c)
     for r in results:
         t.add_row(r["stage"], r["status"], str(r.get("seconds", "")), r["out"])
-    console.print(t)
+    print_table(t)

@@ -211,7 +211,8 @@ def rollout_videos(path, doc) -> list[Video]:
     for episode, vids in sorted(by_episode.items()):
         tiles = [decode(path.parent / v["path"]) for v in vids]
         frames = side_by_side(tiles)
-        outcome = ", ".join(f"{v['method']}: {'success at %.2f s' % v['duration'] if v['success'] else 'no success'}" for v in vids)
+        outcome = ", ".join(f"{v['method']}: " + (f"success at {v['duration']:.2f} s" if v["success"] else "no success")
+                            for v in vids)
         out.append(Video(f"{doc.get('task', '')}, episode {episode} (seed {vids[0]['seed']}): {outcome}",
                          base64.b64encode(encode_webm(frames, vids[0].get("fps", 20))).decode(), len(frames)))
     return out
