@@ -150,17 +150,6 @@ def provenance(inputs: dict, config: dict) -> dict:
     return {"schema_version": SCHEMA_VERSION, "race_version": __version__, "inputs": inputs, "config": config}
 
 
-def load_robot(robot: str | None, urdf: str | None, joints: str | None, limits: str | None, margin: float):
-    from racecli.robots import resolve_robot
-
-    return resolve_robot(robot, urdf, joints, limits, margin)
-
-
-JointsOpt = typer.Option(None, "--joints", help="Comma-separated arm joints of the URDF (others are locked).")
-LimitsOpt = typer.Option(None, "--limits", help="Limits TOML: velocity/acceleration/effort arrays or {joint = value} tables.")
-MarginOpt = typer.Option(0.9, "--margin", help="Safety margin scaling every limit (paper App. D.1).")
-
-
 # ----------------------------------------------------------------- building commands from configs
 def arg(name: str, annotation, help: str):
     """A positional argument for a command built with :func:`command`."""

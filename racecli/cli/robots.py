@@ -5,17 +5,7 @@ from __future__ import annotations
 import typer
 from rich.table import Table
 
-from racecli.cli._common import (
-    JointsOpt,
-    LimitsOpt,
-    MarginOpt,
-    console,
-    handle_errors,
-    load_robot,
-    print_json,
-    print_table,
-    provenance,
-)
+from racecli.cli._common import command, console, handle_errors, json_opt, print_json, print_table, provenance
 
 app = typer.Typer(help="Robot profiles and their limits.", invoke_without_command=True, no_args_is_help=False)
 
@@ -43,21 +33,21 @@ def robots(ctx: typer.Context, json_out: bool = typer.Option(False, "--json", he
     print_table(table)
 
 
-@app.command("show")
-@handle_errors
-def show(
-    name: str = typer.Argument(None, help="Profile name (omit with --urdf)."),
-    urdf: str = typer.Option(None, "--urdf", help="Show your own URDF robot instead."),
-    joints: str = JointsOpt,
-    limits: str = LimitsOpt,
-    margin: float = MarginOpt,
-    json_out: bool = typer.Option(False, "--json", help="Print JSON."),
-):
+def _show(name: str | None = None, *, json_out: bool = False, **settings):
     """Print a robot's joints and limits (unscaled, and times the margin)."""
-    robot = load_robot(name, urdf, joints, limits, margin)
+    from racecli.config import from_cli
+    from racecli.errors import InputError
+    from racecli.robots.config import RobotShowConfig
+
+    if name is not None:
+        if settings.get("robot") is not None:
+            raise InputError(f"give the profile once: as NAME ({name}) or as --robot ({settings['robot']})")
+        settings["robot"] = name
+    cfg = from_cli(RobotShowConfig, settings)
+    robot = cfg.robot_at(cfg.margin)
     desc = robot.describe()
     if json_out:
-        print_json({**provenance({"robot": name or urdf}, {"margin": margin}), "robot": desc})
+        print_json({**provenance({"robot": cfg.robot or cfg.urdf}, {"margin": cfg.margin}), "robot": desc})
         return
     table = Table(title=f"{robot.name}  (margin {robot.margin:g}; planner limits = limit x margin)")
     for col in ("joint", "lower", "upper", "vel rad/s", "acc rad/s^2", "effort N m"):
@@ -70,3 +60,17 @@ def show(
     console.print(f"source: {robot.source}", highlight=False, soft_wrap=True)
     for note in robot.notes:
         console.print(f"note: {note}", highlight=False)
+
+
+def _show_command():
+    import inspect
+
+    from racecli.config import cli_parameters
+    from racecli.robots.config import RobotShowConfig
+
+    name = inspect.Parameter("name", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=str | None,
+                             default=typer.Argument(None, help="Profile name (or --robot; omit with --urdf)."))
+    return command(_show, name, cli_parameters(RobotShowConfig), json_opt())
+
+
+app.command("show")(_show_command())

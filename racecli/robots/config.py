@@ -35,6 +35,18 @@ class RobotChoice:
 
 
 @dataclass(frozen=True)
+class RobotShowConfig(RobotChoice):
+    """`race robots show`: a robot's joints and limits, unscaled and times the margin."""
+
+    margin: float = option(0.9, "Safety margin scaling every limit (paper App. D.1).",
+                           check=in_range(0.0, 1.0, lo_open=True))
+
+    def __post_init__(self):
+        validate(self)
+        self.check_robot()
+
+
+@dataclass(frozen=True)
 class RetimeConfig(RobotChoice):
     """`race retime`: one chunk, time-optimally, on a robot at a margin."""
 
