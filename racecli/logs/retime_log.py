@@ -4,7 +4,7 @@ the moment the chunk takes over (the logged plan's ``t_start`` when there is one
 from __future__ import annotations
 
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -102,7 +102,7 @@ class RetimeLogReport:
             "settings": [s.as_dict() for s in self.settings],
         }
         if detail:
-            d["chunks"] = [r.__dict__ for r in self.rows]
+            d["chunks"] = [asdict(r) for r in self.rows]
         return d
 
 
