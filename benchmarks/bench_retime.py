@@ -25,11 +25,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 from conftest import smooth_chunk  # noqa: E402
 
-from racecli.core import (  # noqa: E402
-    RetimeSettings,  # noqa: E402
-    best_of_n,
-    retime_chunk,
-)
+from racecli.core import RetimeSettings, best_of_n, retime_chunk  # noqa: E402
 from racecli.core import retime as R  # noqa: E402
 from racecli.core.path import chunk_path  # noqa: E402
 from racecli.core.smoothing import smooth_waypoints  # noqa: E402

@@ -296,3 +296,16 @@ def test_eval_sim_video_count_is_checked(tiny_policy, tmp_path):
                             "--out", str(tmp_path / "run")])
     assert_one_line_error(r, "--video 3", "--episodes 2")
     assert not (tmp_path / "run").exists()
+
+
+def test_the_shipped_lift_policy_rolls_out(tmp_path):
+    """sample_data/lift_policy (what `make demo` rolls out) loads and runs under RACE's recommended settings."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "sample_data"
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(root / "lift_policy"), "--dataset", str(root / "lift_ph.hdf5"),
+                            "--task", "Lift", "--methods", "race", "--smoothing", "3", "--lookahead", "7", "--episodes", "1",
+                            "--horizon", "0.6", "--no-logs", "--out", str(tmp_path / "run"), "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["points"][0]["inference_calls"] >= 1 and doc["points"][0]["fallback_rate"] is not None

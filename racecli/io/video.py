@@ -18,7 +18,7 @@ from racecli.errors import DependencyError, FileFormatError
 
 FPS = 20
 WIDTH, HEIGHT = 320, 240
-CAMERA = "frontview"
+CAMERA = "sideview"  # the arm and the height of what it lifts
 GAP = 4  # pixels between side-by-side tiles
 SUCCESS_GREEN = (40, 170, 60)
 
@@ -71,8 +71,9 @@ class FrameRecorder:
     times: list = field(default_factory=list)
     success_time: float | None = None
 
-    def capture(self, env, t: float) -> None:
-        if self.times and t + 1e-9 < len(self.times) / self.fps:
+    def capture(self, env, t: float, last: bool = False) -> None:
+        """Keep a frame at ``t`` if 1 / FPS s passed since the last one, or ``last`` (the episode's end)."""
+        if self.times and t + 1e-9 < len(self.times) / self.fps and not (last and t > self.times[-1]):
             return
         rgb = env.sim.render(camera_name=self.camera, width=self.width, height=self.height)
         self.frames.append(np.asarray(rgb)[::-1])  # MuJoCo's images are bottom-up

@@ -221,6 +221,8 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         if env._check_success():
             res.success = True
             res.duration = t
+            if recorder is not None:
+                recorder.capture(env, t, last=True)  # the moment of success is on the video
             break
     if log is not None:
         log.episode(episode, "end", t, success=res.success)
