@@ -20,7 +20,7 @@ def _pair(a, b, what: str):
 
 
 def joint_error(q_exec, q_des) -> float:
-    """Time-averaged L2 distance between executed and desired joint positions."""
+    """Time-averaged L2 distance (rad) between executed and desired joint positions, (T, n) rad each."""
     a, b = _pair(q_exec, q_des, "joint_error")
     if a.shape[0] == 0:
         raise InputError("joint_error needs at least one sample")
@@ -28,7 +28,8 @@ def joint_error(q_exec, q_des) -> float:
 
 
 def chunk_error(q_exec, q_des, chunk_index) -> np.ndarray:
-    """Mean L2 error per index within a chunk: entry k averages samples whose chunk index is k."""
+    """Mean L2 error (rad) per index within a chunk: entry k averages the samples (rows of the
+    (T, n) arrays) whose ``chunk_index`` (T,) is k."""
     a, b = _pair(q_exec, q_des, "chunk_error")
     idx = np.asarray(chunk_index, dtype=int)
     if idx.shape != (a.shape[0],) or (idx < 0).any():
@@ -89,6 +90,7 @@ class Rate:
 
 
 def success_rate(successes) -> Rate:
+    """The fraction of successful episodes (``successes``: one bool per episode) with its standard error."""
     s = np.asarray(successes, dtype=bool).ravel()
     if s.size == 0:
         raise InputError("success_rate needs at least one episode")

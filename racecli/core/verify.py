@@ -33,6 +33,9 @@ class VerifyReport:
 
 
 def verify_trajectory(robot, result, hz: float = 1000.0) -> VerifyReport:
+    """The independent check of a plan (a ``RetimeResult``): sampled at ``hz`` (Hz) over its whole
+    duration, its velocities (rad/s), accelerations (rad/s^2) and torques (N m, pinocchio's RNEA)
+    against the robot's margin-scaled limits; the largest ratio of each, and where."""
     import pinocchio as pin
 
     T = float(result.duration)
