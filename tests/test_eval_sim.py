@@ -263,6 +263,8 @@ def test_eval_sim_video_side_by_side_in_the_report(tiny_policy, tmp_path):
         frames = decode(out / v["path"])
         assert len(frames) == v["frames"] == int(0.5 * FPS) + 1 and frames[0].shape == (HEIGHT, WIDTH, 3)
         assert abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1  # the arm moved
+        steps = [abs(b.astype(int) - a.astype(int)).mean() for a, b in zip(frames, frames[1:])]
+        assert max(steps) < 30, steps  # a scene, not noise (a render context's buffers lost)
         tiles.append(frames)
     assert not any(p.suffix != ".webm" for p in (out / "videos").iterdir())
     report = tmp_path / "r.html"

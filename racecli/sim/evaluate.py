@@ -78,6 +78,8 @@ def _run_one(job: EpisodeJob) -> dict:
     finally:
         if log is not None:
             log.close()
+        if recorder is not None:
+            recorder.close()  # its GL context, freed while current
     row = asdict(r)
     if recorder is not None:
         from racecli.io.atomic import atomic_path

@@ -105,11 +105,9 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
     states = ex.uses_states
     sampler = world.sampler if states else world.command_sampler
     hz = ex.control_hz
-    key = (states, hz, recorder is not None)
+    key = (states, hz)
     if key not in env_cache:
         kw = joint_position_kwargs(env_kwargs_base, hz) if states else osc_kwargs(env_kwargs_base, hz)
-        if recorder is not None:
-            kw["has_offscreen_renderer"] = True
         env_cache[key] = make_env(task, kw)
     env = env_cache[key]
     obs = reset_env(env, seed)
