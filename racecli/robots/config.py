@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from racecli.config import at_least, in_range, option, optional, validate
+from racecli.core.solvers import DEFAULT_SETTINGS
 
 
 @dataclass(frozen=True)
@@ -52,10 +53,10 @@ class RetimeConfig(RobotChoice):
 
     margin: float = option(0.9, "Safety margin scaling every limit (paper App. D.1).",
                            check=in_range(0.0, 1.0, lo_open=True))
-    gridpoints: int | None = option(None, "Number of gridpoints (default 3 per waypoint + 1).",
-                                    check=optional(at_least(2, 10_000)))
-    solver: str = option("fast", "fast (compiled, default) | toppra (the reference).", choices="racecli.core.solvers:SOLVERS",
-                         kind="solver")
+    gridpoints: int | None = option(DEFAULT_SETTINGS.gridpoints, "Number of gridpoints (default: 3 per waypoint + 1, "
+                                    "at least 41).", check=optional(at_least(2, 10_000)))
+    solver: str = option(DEFAULT_SETTINGS.solver, "fast (compiled, default) | toppra (the reference).",
+                         choices="racecli.core.solvers:SOLVERS", kind="solver")
     hz: float = option(1000.0, "Sampling rate of --out.", unit="Hz", check=in_range(0.0, 100_000.0, lo_open=True))
 
     def __post_init__(self):
