@@ -1,11 +1,11 @@
-"""Retiming speed, both backends in the same run (medians over --reps), Panda, velocity +
+"""Retiming speed, both solvers in the same run (medians over --reps), Panda, velocity +
 acceleration + torque constraints.
 
 - "profile": one TOPP-RA solve (controllable sets with the [0, 1] terminal set + forward pass)
-  with the toppra backend (toppra's Seidel solver) and the fast backend (compiled).
+  with the toppra solver (toppra's Seidel solver) and the fast solver (compiled).
 - "retime_chunk": the full call, including the dense certification between gridpoints.
 - "best-of-N": ranking N candidates by the size of K0 (controllability) or by the time-optimal
-  duration (K0 + forward pass): looping toppra vs `best_of_n` on the fast backend (one compiled call
+  duration (K0 + forward pass): looping toppra vs `best_of_n` with the fast solver (one compiled call
   for all candidates); and the smoothness proxy (eq. 2) and the chunk denoising (core.smoothing,
   all N candidates at once) for comparison.
 
@@ -66,7 +66,7 @@ def main():
         print(f"{L:>3} {G:>4} | {t_tp:>14.0f} {t_fp:>12.0f} {t_tp / t_fp:>5.0f}x | {t_tr:>13.0f} {t_fr:>11.0f} {t_tr / t_fr:>5.0f}x")
         rows.append((L, G, t_tp, t_fp, t_tr, t_fr))
     print()
-    print("Best-of-N (L=16, G=50): looping toppra (K0; K0 + forward pass) vs best_of_n on the fast backend")
+    print("Best-of-N (L=16, G=50): looping toppra (K0; K0 + forward pass) vs best_of_n with the fast solver")
     print(f"{'N':>3} | {'toppra K0':>10} {'fast K0':>8} {'x':>5} | {'toppra dur':>10} {'fast dur':>8} {'x':>5} | {'smooth':>6} | "
           f"{'denoise':>7}")
     w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
@@ -102,7 +102,7 @@ def main():
 
 def lxgxn_table(reps):
     """Time-optimal duration of N candidates (N = 1: one chunk): looping toppra's profile vs
-    best_of_n(objective="duration") on the fast backend, for every chunk length and grid."""
+    best_of_n(objective="duration") with the fast solver, for every chunk length and grid."""
     robot = Robot.load("panda")
     rng = np.random.default_rng(1)
     print("duration of N candidates: toppra loop vs fast best_of_n (N=1: time_optimal_profile); medians in us")
