@@ -33,9 +33,9 @@ def test_the_public_api_is_explicit():
     import racecli
 
     assert not hasattr(racecli, "__getattr__")
-    missing = [n for n in racecli.__all__ if not hasattr(racecli, n)]
+    missing = [n for n in racecli.__all__ if getattr(racecli, n, None) is None]
     assert not missing
     for name in ("retime_chunk", "RetimeSettings", "best_of_n", "make_executor", "PolicyChunk", "RaceLogWriter",
-                 "RetimeResult", "SearchResult", "VerifyReport", "smoothness"):
+                 "RetimeResult", "SearchResult", "VerifyReport", "smoothness", "METHODS"):
         assert name in racecli.__all__
     assert "smoothness_score" not in racecli.__all__  # one smoothness, one scale

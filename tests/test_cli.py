@@ -117,15 +117,6 @@ def test_debug_env_shows_traceback(tmp_path, monkeypatch):
     assert r.exit_code != 0 and r.exception is not None and type(r.exception).__name__ == "UnknownRobotError"
 
 
-def test_public_api_names_resolve():
-    """Every name of racecli.__all__ is a real object, the runtime and the log writer among them."""
-    import racecli
-
-    for name in racecli.__all__:
-        assert getattr(racecli, name) is not None
-    assert {"make_executor", "RaceLogWriter", "RetimeResult", "SearchResult", "METHODS"} <= set(racecli.__all__)
-
-
 def test_tables_never_cut_a_value_at_80_columns():
     """A table wider than the terminal is printed as one block per row: every value whole, no
     ellipsis, no line over 80 columns; a table that fits stays a table."""
@@ -169,8 +160,9 @@ def test_command_tables_at_80_columns(tmp_path):
 
     log = SAMPLE / "run_panda.mcap"
     rl, el = tmp_path / "rl.json", tmp_path / "el.json"
-    assert runner.invoke(app, ["retime-log", str(log), "--robot", "panda", "--sweep", "margin=0.5,0.9,1.0", "--json"]).exit_code == 0
-    rl.write_text(runner.invoke(app, ["retime-log", str(log), "--robot", "panda", "--sweep", "margin=0.5,0.9,1.0", "--json"]).stdout)
+    r = runner.invoke(app, ["retime-log", str(log), "--robot", "panda", "--sweep", "margin=0.5,0.9,1.0", "--json"])
+    assert r.exit_code == 0, r.output
+    rl.write_text(r.stdout)
     el.write_text(runner.invoke(app, ["eval", "log", str(log), "--robot", "panda", "--json"]).stdout)
     buf = io.StringIO()
     saved = common.console

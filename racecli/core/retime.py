@@ -234,8 +234,8 @@ def _slowed_entry(robot, chunk: tuple[Any, Any, Any, float], settings: RetimeSet
             or hi <= max(lo, 0.0) or hi >= x0):
         return fallback
     entry = hi * (1.0 - 1e-6)
+    waypoints, q0, qd0, dt = chunk
     for _ in range(4):  # certifying between gridpoints may tighten the limits, and so shrink K0: follow it
-        waypoints, q0, qd0, dt = chunk
         slowed = _retime(robot, waypoints, q0, qd0, dt, settings, entry, slow_entry=False)
         if slowed.ok:
             break

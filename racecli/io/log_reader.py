@@ -234,39 +234,33 @@ class LogReader:
 
 
 def _race_event(topic, m, where, nq):
-    """The event of one race message, after checking it against its schema (``io.log_schema``)
-    and against the robot (joint count) and the reading rules (docs/log-format.md)."""
-    MESSAGES[topic].check(m, where)
+    """The event of one race message, parsed and checked against its schema (``io.log_schema``),
+    then against the robot (joint count) and the reading rules (docs/log-format.md)."""
+    v = MESSAGES[topic].parse(m, where)
     if topic == TOPIC_JOINT_STATE:
-        q = np.asarray(m["q"], dtype=float)
-        qd = np.asarray(m["qd"], dtype=float)
+        q, qd = v["q"], v["qd"]
         if q.shape != (nq,) or qd.shape != (nq,):
             raise ShapeError(f"{where}: joint state has {q.shape[0]} joints; the robot has {nq}")
-        qdes = None if m.get("q_des") is None else np.asarray(m["q_des"], dtype=float)
-        return JointStateEvent(float(m["t"]), q, qd, qdes, m.get("gripper"))
+        return JointStateEvent(float(v["t"]), q, qd, v["q_des"], v["gripper"])
     if topic == TOPIC_CHUNK:
-        w = np.asarray(m["waypoints"], dtype=float)
+        w, c = v["waypoints"], v["candidates"]
         if w.shape[1] != nq or w.shape[0] < 1:
-            raise ShapeError(f"{where}: chunk {m['id']} waypoints have shape {w.shape}; the robot needs (L, {nq})")
-        cands = m.get("candidates")
-        c = None if cands is None else np.asarray(cands, dtype=float)
+            raise ShapeError(f"{where}: chunk {v['id']} waypoints have shape {w.shape}; the robot needs (L, {nq})")
         if c is not None and c.shape[2] != nq:
-            raise ShapeError(f"{where}: chunk {m['id']} candidates have shape {c.shape}; the robot needs (N, L, {nq})")
-        dt = float(m["dt"])
+            raise ShapeError(f"{where}: chunk {v['id']} candidates have shape {c.shape}; the robot needs (N, L, {nq})")
+        dt = float(v["dt"])
         if dt > 10.0:
-            raise FileFormatError(f"{where}: chunk {m['id']} dt must be in (0, 10] s; found {dt}")
-        disc = m.get("discarded")
+            raise FileFormatError(f"{where}: chunk {v['id']} dt must be in (0, 10] s; found {dt}")
+        disc = v["discarded"]
         if disc is not None and disc >= w.shape[0]:
-            raise FileFormatError(f"{where}: chunk {m['id']} discarded must be a count of leading waypoints in "
+            raise FileFormatError(f"{where}: chunk {v['id']} discarded must be a count of leading waypoints in "
                                   f"[0, {w.shape[0] - 1}]; found {disc!r}")
-        return ChunkEvent(int(m["id"]), float(m["t_obs"]), float(m["t_ready"]), dt,
-                          np.asarray(m["q_obs"], dtype=float), np.asarray(m["qd_obs"], dtype=float), w, c,
-                          None if m.get("gripper") is None else np.asarray(m["gripper"], dtype=float), m.get("selected"),
-                          disc, int(m["n_candidates"]))
+        return ChunkEvent(v["id"], float(v["t_obs"]), float(v["t_ready"]), dt, v["q_obs"], v["qd_obs"], w, c,
+                          v["gripper"], v["selected"], disc, v["n_candidates"])
     if topic == TOPIC_PLAN:
-        return PlanEvent(int(m["chunk_id"]), float(m["t_start"]), m["status"], float(m["duration"]),
-                         float(m["nominal_duration"]), tuple(np.nan if v is None else v for v in m["k0"]),
-                         np.asarray(m["t"], dtype=float), np.asarray(m["q"], dtype=float))
+        return PlanEvent(v["chunk_id"], float(v["t_start"]), v["status"], float(v["duration"]),
+                         float(v["nominal_duration"]), tuple(np.nan if x is None else x for x in v["k0"]),
+                         v["t"], v["q"])
     if topic == TOPIC_EPISODE:
-        return EpisodeEvent(int(m["episode"]), m["event"], float(m["t"]), m.get("success"))
+        return EpisodeEvent(v["episode"], v["event"], float(v["t"]), v["success"])
     return None

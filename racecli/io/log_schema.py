@@ -1,6 +1,6 @@
 """The race run log's messages, defined once: each field's name, type, unit and meaning.
 
-From this one model come the JSON Schema the writer registers on every channel, the checks the
+From this one model come the JSON Schema the writer registers on every channel, the parsing and checks the
 reader applies to every message it decodes (one line naming the field, what was expected and what
 was found), and the channel table of docs/log-format.md (a test keeps the document equal to
 ``markdown_table()``). The events a reader yields and a writer takes are the frozen dataclasses
@@ -56,11 +56,12 @@ class Field:
             s["exclusiveMinimum"] = self.exclusive_minimum
         return {"anyOf": [s, {"type": "null"}]} if self.nullable else s
 
-    def check(self, value, where: str) -> None:
-        """Raise FileFormatError unless ``value`` has this field's type (arrays: depth and finiteness)."""
+    def parse(self, value, where: str):
+        """``value`` as this field holds it (numeric arrays as float ndarrays, checked for depth and
+        finiteness; the rest as decoded), or FileFormatError naming the field and what was expected."""
         if value is None:
             if self.nullable or not self.required:
-                return
+                return None
             raise FileFormatError(f"{where}: {self.name} must be {self.expected()}; found null")
         ok = True
         if self.type in _DEPTH:
@@ -77,6 +78,8 @@ class Field:
                         ok = False
                     elif not np.all(np.isfinite(a)):
                         raise FileFormatError(f"{where}: {self.name} holds NaN/inf")
+                    else:
+                        return a
         elif self.type == "enum":
             ok = value in self.choices
         else:
@@ -87,6 +90,7 @@ class Field:
                 ok = False
         if not ok:
             raise FileFormatError(f"{where}: {self.name} must be {self.expected()}; found {str(value)[:60]}")
+        return value
 
     def expected(self) -> str:
         what = {"number": "a number", "integer": "an integer", "string": "a string", "boolean": "true or false",
@@ -118,14 +122,14 @@ class MessageSchema:
             "required": [f.name for f in self.fields if f.required],
         }
 
-    def check(self, msg, where: str) -> None:
+    def parse(self, msg, where: str) -> dict:
+        """Every field of a decoded message, parsed and checked (``Field.parse``); absent optional ones are None."""
         if not isinstance(msg, dict):
             raise FileFormatError(f"{where}: expected a JSON object ({self.title}); found {type(msg).__name__}")
         missing = [f.name for f in self.fields if f.required and f.name not in msg]
         if missing:
             raise FileFormatError(f"{where}: {self.title} lacks {', '.join(missing)}")
-        for f in self.fields:
-            f.check(msg.get(f.name), where)
+        return {f.name: f.parse(msg.get(f.name), where) for f in self.fields}
 
     def markdown_row(self) -> str:
         cells = "; ".join(f"`{f.name}` {f.doc}" + ("" if f.required else " (optional)") for f in self.fields)

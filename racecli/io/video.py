@@ -119,7 +119,6 @@ class FrameRecorder:
     camera: str = CAMERA
     frames: list = field(default_factory=list)
     times: list = field(default_factory=list)
-    success_time: float | None = None
     _renderer: _Renderer | None = field(default=None, repr=False)
 
     def capture(self, env, t: float, last: bool = False) -> None:
@@ -148,7 +147,6 @@ class FrameRecorder:
     def finish(self, success_time: float | None) -> list[np.ndarray]:
         """The captioned frames (the success mark needs the episode's end); frees the renderer."""
         self.close()
-        self.success_time = success_time
         return [caption(f, self.title, t, success_time) for f, t in zip(self.frames, self.times)]
 
 
@@ -180,6 +178,15 @@ def decode(data: bytes | str | Path) -> list[np.ndarray]:
             return [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
     except (av.error.InvalidDataError, av.error.FileNotFoundError, ValueError) as exc:
         raise FileFormatError(f"not a readable video ({type(exc).__name__}: {exc})") from None
+
+
+def recorded_episodes(run_dir: str | Path, doc: dict) -> list[tuple[int, list[dict], list[list[np.ndarray]]]]:
+    """(episode, its video entries, their decoded frames) per recorded episode of an eval run
+    (``doc``: its results.json), in episode order and the run's method order."""
+    by_episode: dict[int, list[dict]] = {}
+    for v in doc.get("videos") or []:
+        by_episode.setdefault(v["episode"], []).append(v)
+    return [(e, vids, [decode(Path(run_dir) / v["path"]) for v in vids]) for e, vids in sorted(by_episode.items())]
 
 
 def side_by_side(tiles: list[list[np.ndarray]]) -> list[np.ndarray]:

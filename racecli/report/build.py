@@ -202,14 +202,10 @@ def sections(inputs: ReportInputs) -> list[Section]:
 
 def rollout_videos(path, doc) -> list[Video]:
     """Per recorded episode of an eval run: every method's video side by side, starting together."""
-    from racecli.io.video import decode, encode_webm, side_by_side
+    from racecli.io.video import encode_webm, recorded_episodes, side_by_side
 
-    by_episode: dict = defaultdict(list)
-    for v in doc.get("videos") or []:
-        by_episode[v["episode"]].append(v)
     out = []
-    for episode, vids in sorted(by_episode.items()):
-        tiles = [decode(path.parent / v["path"]) for v in vids]
+    for episode, vids, tiles in recorded_episodes(path.parent, doc):
         frames = side_by_side(tiles)
         outcome = ", ".join(f"{v['method']}: " + (f"success at {v['duration']:.2f} s" if v["success"] else "no success")
                             for v in vids)

@@ -88,8 +88,7 @@ def _run_one(job: EpisodeJob) -> dict:
         data = encode_webm(recorder.finish(r.duration if r.success else None), recorder.fps)
         with atomic_path(job.video, overwrite=True) as tmp:
             Path(tmp).write_bytes(data)
-        row["video"] = {"path": str(Path(job.video).relative_to(Path(job.video).parent.parent)),
-                        "frames": len(recorder.frames), "fps": recorder.fps}
+        row["video"] = {"path": f"videos/{Path(job.video).name}", "frames": len(recorder.frames), "fps": recorder.fps}
     return row
 
 
