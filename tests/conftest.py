@@ -48,6 +48,32 @@ def smooth_chunk(rng, robot_name, L=16, dt=0.05, speed=0.3, accel=0.5, wiggle=0.
     return w, q0, qd0, dt
 
 
+CHUNK_KINDS = ("smooth", "raw", "noisy", "misaligned")
+
+
+def policy_chunk(rng, robot_name, kind: str, L=16, dt=0.05):
+    """A chunk shaped like one a policy samples, for the retiming benchmark mix:
+
+    - ``smooth``: ``smooth_chunk``'s (constant acceleration plus one slow wiggle);
+    - ``raw``: random-walk accelerations (the jerk of every step drawn afresh);
+    - ``noisy``: ``raw`` with 3 mrad of independent noise on every waypoint;
+    - ``misaligned``: ``raw`` with the start velocity off by 0.1 rad/s per joint."""
+    if kind == "smooth":
+        return smooth_chunk(rng, robot_name, L=L, dt=dt)
+    if kind not in CHUNK_KINDS:
+        raise ValueError(kind)
+    q0 = HOME[robot_name]
+    n = q0.shape[0]
+    v0 = rng.normal(0, 0.3, n)
+    acc = rng.normal(0, 0.5, n) + np.cumsum(rng.normal(0, 0.6, (L, n)), axis=0)
+    v = v0 + np.cumsum(acc * dt, axis=0)
+    w = q0 + np.cumsum(v * dt, axis=0)
+    if kind == "noisy":
+        w = w + rng.normal(0, 3e-3, w.shape)
+    qd0 = v0 + (rng.normal(0, 0.1, n) if kind == "misaligned" else 0.0)
+    return w, q0, qd0, dt
+
+
 def assert_one_line_error(result, *needles):
     """A CLI failure as race reports one: exit code 2, one line on stderr naming what went wrong, no traceback."""
     assert result.exit_code == 2, (result.exit_code, result.output)

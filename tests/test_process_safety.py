@@ -104,11 +104,16 @@ def test_ctrl_c_always_ends_with_130_and_no_output(big_hdf5, tmp_path):
 
 # ------------------------------------------------------------------------------------- SIGKILL
 def _kill_at_random_moments(tmp_path, argv, out: Path, valid, n=20, rerun_argv=None, seed=0):
-    """Run once to learn how long the command takes; then SIGKILL it n times at uniform random
-    moments; after each kill the final name holds nothing or a complete output; a rerun succeeds."""
+    """Run once (the first run in a fresh install also compiles and caches numba kernels), then
+    once more to learn how long the command takes warm; then SIGKILL it n times at uniform random
+    moments within that time; after each kill the final name holds nothing or a complete output;
+    a rerun succeeds."""
     rng = random.Random(seed)
-    t0 = time.perf_counter()
     code, _, err = finish(race(*argv))
+    assert code == 0, err
+    assert valid(out)
+    t0 = time.perf_counter()
+    code, _, err = finish(race(*(rerun_argv(0, out) if rerun_argv else argv)))
     full = time.perf_counter() - t0
     assert code == 0, err
     assert valid(out)

@@ -1,8 +1,11 @@
 """Retimer behaviour: toppra agreement, fallbacks, holds, certification between gridpoints."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
-from conftest import HOME, smooth_chunk
+from conftest import HOME, policy_chunk, smooth_chunk
 
 from racecli.core import retime as R
 from racecli.core import retime_chunk, verify_trajectory
@@ -54,7 +57,7 @@ def test_between_gridpoint_overshoot_is_removed_by_resolving(robots):
         except R.ProfileError:
             continue
         raw_ratio = verify_trajectory(robot, R.RetimeResult(
-            "ok", "", raw.duration, path.s_end, (0, 1), path, raw, R.dense_ratios(robot, path, raw), (1, 1, 1), len(grid)
+            "ok", "", raw.duration, path.s_end, (0, 1), path, raw, R.dense_ratios(robot, path, raw), 0, len(grid)
         )).max_ratio
         if raw_ratio <= 1.002:
             continue
@@ -63,7 +66,8 @@ def test_between_gridpoint_overshoot_is_removed_by_resolving(robots):
         if res.ok:
             rep = verify_trajectory(robot, res)
             assert rep.max_ratio <= 1.0 + 1e-3
-            assert min(res.solver_scale) < 1.0
+            assert res.rows_added > 0  # the overshoot became constraint rows
+            assert res.gridpoints == len(grid)  # on the grid asked for
             assert rep.start_velocity_error <= 1e-9
     assert found >= 3, "expected chunks whose raw TOPP-RA profile overshoots between gridpoints"
 
@@ -205,3 +209,30 @@ def test_infeasible_nominal_timing_falls_back_to_a_certified_slowed_entry(robots
     assert quick.duration == pytest.approx(nominal.duration)
     quick = retime_chunk(robot, w, q0, qd0, 0.05, start_speed=1.5, fallback=False)
     assert quick.status == "fallback" and "from path speed" in quick.reason and "entered at" not in quick.reason
+
+
+def test_certified_plans_are_the_same_or_shorter_than_before_the_cutting_planes():
+    """72 fixed chunks (panda and ur5, smooth / raw / noisy / misaligned, L = 8, 16, 32) whose plans
+    were stored before certification added constraint rows (it tightened every limit of a kind
+    and refined the grid instead). On the grid each stored plan was solved on, today's plan is the
+    same or shorter, and certified; no chunk that had a plan lost it."""
+    from racecli.core import RetimeSettings
+    from racecli.robots import Robot
+
+    doc = json.loads((Path(__file__).parent / "data" / "certified_plans_before_cuts.json").read_text())
+    models = {name: Robot.load(name) for name in ("panda", "ur5")}
+    shorter = same = 0
+    for c in doc["chunks"]:
+        robot = models[c["robot"]]
+        chunk = policy_chunk(np.random.default_rng(c["seed"]), c["robot"], c["kind"], L=c["L"])
+        if c["status"] != "ok":
+            continue
+        res = retime_chunk(robot, *chunk, RetimeSettings(gridpoints=c["gridpoints"]))
+        assert res.ok, (c, res.reason)
+        assert res.duration <= c["duration"] * (1 + 1e-9), c
+        assert verify_trajectory(robot, res).max_ratio <= 1.0 + 1e-3, c
+        if res.duration < c["duration"] * (1 - 1e-9):
+            shorter += 1
+        else:
+            same += 1
+    assert shorter + same == sum(c["status"] == "ok" for c in doc["chunks"]) >= 50

@@ -11,6 +11,7 @@ from racecli.core import (
     consistency,
     controllability,
     joint_error,
+    retime_chunk,
     smoothness,
     speedup_over_demo,
     success_rate,
@@ -64,7 +65,8 @@ def test_controllability_and_duration_objectives(robots):
     rng = np.random.default_rng(4)
     w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
     cands = np.stack([w, q0 + 2.5 * (w - q0), q0 + 0.5 * (w - q0)])
-    # both solvers score the same TOPP-RA quantities (the fast one in one compiled call)
+    # both solvers score the same quantities (the fast one in one compiled call): K0 of the
+    # TOPP-RA profile, and the duration of the plan certified between gridpoints (retime_chunk's)
     G = 49
     noisy = [w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(4)]
     cands = np.concatenate([cands, np.stack(noisy)])
@@ -73,12 +75,12 @@ def test_controllability_and_duration_objectives(robots):
     for w_ in cands:
         path = chunk_path(w_, q0, qd0, dt, robot.nq)
         try:
-            K, timing = R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra")
+            K, _ = R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra")
             ref_k0.append(K[0, 1] - K[0, 0])
-            ref_dur.append(-timing.duration)
         except R.ProfileError:
             ref_k0.append(-np.inf)
-            ref_dur.append(-np.inf)
+        plan = retime_chunk(robot, w_, q0, qd0, dt, RetimeSettings("toppra", G))
+        ref_dur.append(-plan.duration if plan.ok and not plan.reason else -np.inf)
     fc = best_of_n(robot, cands, q0, qd0, dt, "controllability", RetimeSettings(gridpoints=G))
     fd = best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(gridpoints=G))
     for backend in ("fast", "toppra"):

@@ -95,7 +95,7 @@ class RetimeResult:
     path: ChunkPath
     timing: Timing
     ratios: LimitRatios  # dense check of this plan against the margin-scaled limits
-    solver_scale: tuple[float, float, float]  # tightening of (vel, acc, torque) limits the solver saw
+    rows_added: int  # constraint rows added between gridpoints to certify the plan (core.certification)
     gridpoints: int  # points of the time law (for the nominal timing: the chunk's knots)
 
     @property

@@ -6,10 +6,10 @@ velocity as boundary condition), computes the controllable sets with the termina
 by the robot's margin), and runs the forward pass itself from ``sdot_0 = 1`` (``0`` at rest).
 
 Between gridpoints a TOPP-RA profile can exceed the limits it honours at the gridpoints. Every
-plan is therefore checked densely (exact constant-``sddot`` evaluation, several samples per
-segment, torques by RNEA); where a limit is exceeded by a factor ``r``, the limit the *solver* sees
-is tightened by ``1/r`` and the problem re-solved. This keeps the start boundary condition (unlike
-slowing the finished plan uniformly). A plan that cannot be certified, or whose start state is not
+plan is therefore certified along its whole time law (``core.certification``): velocity and
+acceleration maxima found exactly per stage, torques at fixed points per stage; each point over a
+limit becomes one more exact constraint row of its stage and the chunk is solved again, usually
+once. Nothing else is tightened and the start boundary condition is kept. A plan that cannot be certified, or whose start state is not
 controllable, falls back to the chunk's nominal timing when that is within the limits, and else
 (only the start is infeasible) to the certified plan entered at the top of K0, a lower start
 velocity; the result always says why.
@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from racecli.core import certification as C
+from racecli.core.certification import Certification
 from racecli.core.path import ChunkPath, chunk_path
 from racecli.core.plans import STATUS_FALLBACK, STATUS_OK, LimitRatios, ProfileError, RetimeResult, Timing
 from racecli.core.solvers import (
@@ -43,16 +45,15 @@ __all__ = [  # (the plan types, the settings and the toppra helpers are re-expor
 AT_REST_VELOCITY = 1e-6  # rad/s: below this (inf-norm) the start is treated as at rest (sdot_0 = 0)
 HOLD_MOTION = 1e-4  # rad: waypoints all within this of q0 (and at rest-ish) -> hold
 HOLD_VELOCITY = 1e-3  # rad/s
-CERTIFY_TOLERANCE = 1e-4  # dense ratio accepted up to 1 + this
-CERTIFY_ITERATIONS = 8
-SAMPLES_PER_SEGMENT = 8  # dense check while re-solving
-FINAL_SAMPLES_PER_SEGMENT = 16  # the check a plan must pass before it is returned as "ok"
+CERTIFY_TOLERANCE = C.TOLERANCE  # a ratio accepted up to 1 + this
+SAMPLES_PER_SEGMENT = C.TORQUE_POINTS  # dense_ratios' torque points per segment (velocity and acceleration: exact)
 
 
 # ---------------------------------------------------------------------------- checking
 def dense_ratios(robot, path: ChunkPath, timing: Timing, samples_per_segment: int = SAMPLES_PER_SEGMENT,
                  solver: str = "fast") -> LimitRatios:
-    """Max |qd|/v, |qdd|/a, |tau|/tau over samples inside every segment (margin-scaled limits)."""
+    """Largest |qd|/v and |qdd|/a along every segment (exact) and |tau|/tau at
+    ``samples_per_segment`` + 1 points per segment (margin-scaled limits)."""
     return solver_for(robot, solver).dense_ratios(path, timing, samples_per_segment)
 
 
@@ -71,7 +72,7 @@ def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal ti
     return RetimeResult(
         status=STATUS_FALLBACK, reason=reason, duration=timing.duration, nominal_duration=path.s_end,
         k0=(np.nan, np.nan), path=path, timing=timing, ratios=dense_ratios(robot, path, timing, solver=solver),
-        solver_scale=(1.0, 1.0, 1.0), gridpoints=len(path.knots),
+        rows_added=0, gridpoints=len(path.knots),
     )
 
 
@@ -106,8 +107,6 @@ def start_tangent(qd0, start_speed: float | None) -> tuple[np.ndarray, float]:
     return qd0 / sigma, sigma * sigma
 
 
-MAX_GRIDPOINTS = 401
-REFINE_ABOVE = 1.02  # an overshoot larger than this is a discretisation effect: refine the grid first
 
 
 # ---------------------------------------------------------------------------- main entry
@@ -149,9 +148,8 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
     nominal = path.s_end
     G = settings.grid_size(path.n_waypoints)
     solver = settings.solver
-    nominal_timing = _nominal_timing(path)
 
-    def result(status, reason, timing, k0=(np.nan, np.nan), ratios=None, scale=(1.0, 1.0, 1.0)):
+    def result(status, reason, timing, k0=(np.nan, np.nan), ratios=None, rows=0):
         if ratios is None:
             ratios = dense_ratios(robot, path, timing, solver=solver)
         return RetimeResult(
@@ -163,63 +161,47 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
             path=path,
             timing=timing,
             ratios=ratios,
-            solver_scale=tuple(float(x) for x in scale),
+            rows_added=int(rows),
             gridpoints=len(timing.s),
         )
 
     speed0 = float(np.max(np.abs(path.qd0)))
     motion = float(np.max(np.abs(path.waypoints - path.q0[None, :])))
     if motion < HOLD_MOTION and speed0 < HOLD_VELOCITY:
-        return result(STATUS_OK, f"hold: near-zero motion ({motion:.2e} rad), held for the nominal time", nominal_timing)
+        return result(STATUS_OK, f"hold: near-zero motion ({motion:.2e} rad), held for the nominal time", _nominal_timing(path))
 
     x0 = start_x0(path.qd0) if x0 is None else float(x0)
-    grid = np.linspace(0.0, nominal, G)
-    scale: np.ndarray = np.ones(3)
-    k0 = (np.nan, np.nan)
-    reason = ""
-    refine = False
-    for it in range(CERTIFY_ITERATIONS):
-        if refine or it == CERTIFY_ITERATIONS // 2:  # the overshoot is a discretisation effect: refine
-            grid = np.linspace(0.0, nominal, 2 * len(grid) - 1)
-            refine = False
-        try:
-            K, timing = time_optimal_profile(robot, path, grid, x0, (0.0, 1.0), tuple(scale), solver)
-        except ProfileError as exc:
-            k0 = exc.k0
-            reason = str(exc)
-            if np.any(scale < 1) and "start state" in reason:
-                reason += " (limits tightened to certify between gridpoints)"
-            break
-        k0 = (K[0, 0], K[0, 1])
-        ratios = dense_ratios(robot, path, timing, solver=solver)
-        if ratios.max <= 1.0 + CERTIFY_TOLERANCE:  # passed the coarse check: confirm densely
-            ratios = dense_ratios(robot, path, timing, FINAL_SAMPLES_PER_SEGMENT, solver=solver)
-        over = ratios.as_array()
-        if np.all(over <= 1.0 + CERTIFY_TOLERANCE):
-            # (the nominal timing runs at sdot = 1: only where that keeps the start velocity)
-            if timing.duration > nominal and (abs(x0 - 1.0) < 1e-12 or speed0 <= AT_REST_VELOCITY):
-                nominal_ratios = dense_ratios(robot, path, nominal_timing, FINAL_SAMPLES_PER_SEGMENT, solver=solver)
-                if nominal_ratios.max <= 1.0 + CERTIFY_TOLERANCE:
-                    return result(
-                        STATUS_OK,
-                        "nominal timing is within limits and faster than the certified plan",
-                        nominal_timing,
-                        k0,
-                        nominal_ratios,
-                        scale,
-                    )
-            return result(STATUS_OK, "", timing, k0, ratios, scale)
-        if over.max() > REFINE_ABOVE and 2 * len(grid) - 1 <= MAX_GRIDPOINTS:
-            refine = True  # a finer grid first; tighten only what remains
-            continue
-        # tighten what the solver sees for each exceeded limit and re-solve
-        scale = np.where(over > 1.0 + CERTIFY_TOLERANCE, scale / over ** (1 + it / 2) * (1.0 - 2e-3), scale)
-    else:
-        reason = f"could not certify the limits between gridpoints after {CERTIFY_ITERATIONS} re-solves"
-    fallback = result(STATUS_FALLBACK, reason, nominal_timing, k0, None, scale)
+    cert = solver_for(robot, solver).certify(path, np.linspace(0.0, nominal, G), x0, (0.0, 1.0))
+    timing = cert.timing
+    if cert.certified and timing is not None:
+        # (the nominal timing runs at sdot = 1: only where that keeps the start velocity)
+        if (timing.duration > nominal and (abs(x0 - 1.0) < 1e-12 or speed0 <= AT_REST_VELOCITY)
+                and cert.nominal.max <= 1.0 + CERTIFY_TOLERANCE):
+            return result(STATUS_OK, "nominal timing is within limits and faster than the certified plan",
+                          _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
+        return result(STATUS_OK, "", timing, cert.k0, cert.ratios, cert.rows)
+    fallback = result(STATUS_FALLBACK, _why(cert, x0, G), _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
     if not slow_entry:
         return fallback
     return _slowed_entry(robot, (waypoints, q0, qd0, dt), settings, fallback, x0)
+
+
+def _why(cert: Certification, x0: float, G: int) -> str:
+    """The reason a chunk has no certified plan, in words."""
+    status = cert.status
+    if status == C.NOT_CONTROLLABLE:
+        return f"path not controllable: empty controllable set at gridpoint {cert.empty_stage}/{G - 1}"
+    if status == C.START_NOT_CONTROLLABLE:
+        lo, hi = cert.k0
+        rows = " (rows added to certify between gridpoints)" if cert.rows else ""
+        return f"start state not controllable: sdot0^2={x0:g} not in K0=[{lo:.4g}, {hi:.4g}]{rows}"
+    if status == C.FORWARD_FAILED:
+        return "forward pass failed (numerical)"
+    if status == C.STALLS:
+        return "plan stalls (zero path velocity inside the path)"
+    if status == C.SOLVER_FAILED:
+        return cert.detail
+    return f"could not certify the limits between gridpoints after {cert.solves} solves"
 
 
 def _slowed_entry(robot, chunk: tuple[Any, Any, Any, float], settings: RetimeSettings, fallback: RetimeResult,

@@ -66,12 +66,13 @@ def best_of_n(robot, candidates, q0, qd0, dt: float, objective: str = "smoothnes
     - ``smoothness``: paper eq. 2 (cheap, no retiming);
     - ``controllability``: size of the initial controllable set K0, candidates whose start state is
       not controllable ranked last;
-    - ``duration``: shortest time-optimal duration, infeasible candidates ranked last.
+    - ``duration``: shortest certified duration (the plan retime_chunk returns on that grid),
+      candidates without a certified plan ranked last.
 
-    The two retiming objectives score every candidate's TOPP-RA profile on the ``settings``' grid (K0
-    and the profile's duration; the chosen candidate is then retimed and certified by the caller as
-    usual), the same quantities whatever the solver, so the solver never changes the choice: the
-    fast solver solves all N in one compiled call, the toppra solver one toppra problem each.
+    The two retiming objectives score every candidate on the ``settings``' grid (K0 of its TOPP-RA
+    profile; the duration of its plan certified between gridpoints), the same quantities whatever
+    the solver, so the solver never changes the choice: the fast solver solves and certifies all N
+    in one compiled call, the toppra solver one toppra problem (or certification) each.
     When no candidate is feasible, the smoothest one is chosen.
 
     ``start_speed``: the path speed at the start (``retime_chunk``'s); the candidates' paths then

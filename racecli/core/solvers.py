@@ -4,9 +4,12 @@
 * ``FastSolver``: race's compiled kernels (numba RNEA validated against pinocchio, the spline as a
   cached linear map, exact controllable-set projections), for serial revolute chains.
 
-Each gives a time-optimal ``profile`` (controllable sets and the forward pass), a ``dense_ratios``
-check of a time law between gridpoints, and batched Best-of-N ``scores``; the certification loop
-(``core.retime``) and the search (``core.search``) use them through ``solver_for``.
+Each gives a time-optimal ``profile`` (controllable sets and the forward pass), a plan
+``certify``-ed between gridpoints (``core.certification``: an exact check, the violated points
+added as constraint rows, solved again), the ``dense_ratios`` check of any time law, and batched
+Best-of-N ``scores``; ``core.retime`` and ``core.search`` use them through ``solver_for``. Both
+solvers check plans with the same compiled ``fast.certify.check_plan`` (the torque coefficients
+from their own RNEA), so they certify the same plans.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
+from racecli.core import certification as C
+from racecli.core.certification import Certification
 from racecli.core.path import ChunkPath
 from racecli.core.plans import LimitRatios, ProfileError, Timing
 
@@ -66,14 +71,20 @@ class Solver(Protocol):
         the path or the start state is not controllable."""
         ...
 
+    def certify(self, path: ChunkPath, grid: np.ndarray, x0: float, terminal=(0.0, 1.0)) -> Certification:
+        """The time-optimal plan on ``grid`` from ``sdot_0^2 = x0``, certified between gridpoints
+        (``core.certification``), or why not."""
+        ...
+
     def dense_ratios(self, path: ChunkPath, timing: Timing, samples_per_segment: int) -> LimitRatios:
-        """Max |qd|/v, |qdd|/a, |tau|/tau over samples inside every segment (margin-scaled limits)."""
+        """Largest |qd|/v, |qdd|/a (exact, along every segment) and |tau|/tau (at
+        ``samples_per_segment`` + 1 points per segment) of a time law (margin-scaled limits)."""
         ...
 
     def scores(self, candidates: np.ndarray, q0, tangent, dt: float, objective: str, gridpoints: int,
                x0: float) -> np.ndarray:
         """Best-of-N scores (higher is better; -inf: infeasible) of N candidates (N, L, n):
-        ``controllability`` = the size of K0, ``duration`` = minus the profile's duration."""
+        ``controllability`` = the size of K0, ``duration`` = minus the certified plan's duration."""
         ...
 
 
@@ -124,10 +135,42 @@ def _constraints(robot, scale=(1.0, 1.0, 1.0)):
     ]
 
 
-def _instance(robot, path: ChunkPath, grid: np.ndarray, scale=(1.0, 1.0, 1.0)):
+def _stage_rows(rows: np.ndarray, G: int):
+    """A toppra constraint holding rows (stage, a, b, lo, hi): lo <= a u + b x <= hi at that stage."""
+    from toppra.constraint import DiscretizationType, LinearConstraint
+
+    stages = rows[:, 0].astype(int)
+    m = max(1, int(np.bincount(stages, minlength=G).max())) if len(rows) else 1
+    a, b = np.zeros((G, m)), np.zeros((G, m))
+    hi, lo = np.ones((G, m)), -np.ones((G, m))  # padding rows: -1 <= 0 <= 1
+    fill = np.zeros(G, dtype=int)
+    for (i, ra, rb, rlo, rhi) in zip(stages, *rows[:, 1:].T):
+        k = fill[i]
+        a[i, k], b[i, k], lo[i, k], hi[i, k] = ra, rb, rlo, rhi
+        fill[i] += 1
+    F = np.zeros((G, 2 * m, m))
+    F[:, :m, :] = np.eye(m)
+    F[:, m:, :] = -np.eye(m)
+
+    class StageRows(LinearConstraint):
+        def __init__(self):
+            super().__init__()
+            self.identical = False
+            self.discretization_type = DiscretizationType.Collocation
+
+        def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
+            return a, b, np.zeros((G, m)), F, np.hstack([hi, -lo]), None, None
+
+    return StageRows()
+
+
+def _instance(robot, path: ChunkPath, grid: np.ndarray, scale=(1.0, 1.0, 1.0), rows: np.ndarray | None = None):
     ta = _toppra()
     geom = ta.SplineInterpolator(path.knots, np.vstack([path.q0, path.waypoints]), bc_type=((1, path.qd0), (2, np.zeros(path.dof))))
-    return ta.algorithm.TOPPRA(_constraints(robot, scale), geom, gridpoints=grid, solver_wrapper="seidel")
+    constraints = _constraints(robot, scale)
+    if rows is not None and len(rows):
+        constraints.append(_stage_rows(rows, len(grid)))
+    return ta.algorithm.TOPPRA(constraints, geom, gridpoints=grid, solver_wrapper="seidel")
 
 
 def controllable_sets(instance, x_end_min: float, x_end_max: float) -> np.ndarray:
@@ -203,25 +246,67 @@ class ToppraSolver:
             raise ProfileError(f"toppra failed: {type(exc).__name__}: {exc}") from exc
         return _checked_profile(K, grid, x0, lambda: forward_pass(inst, K, x0))
 
-    def dense_ratios(self, path, timing, samples_per_segment):
+    def coefficients(self, path: ChunkPath, s: np.ndarray) -> np.ndarray:
+        """(A, B, C) (3, n, K) at path positions s (K,) by pinocchio's RNEA: M q', M q'' + q'^T C q', g."""
         import pinocchio as pin
 
-        robot = self.robot
-        t = timing.t
-        frac = np.linspace(0.0, 1.0, samples_per_segment + 1)
-        ts = (t[:-1, None] + np.diff(t)[:, None] * frac[None, :]).ravel()
-        s, sd, u = timing.evaluate(ts)
-        p1 = path(s, 1)
-        q = path(s, 0)
-        qd = p1 * sd[:, None]
-        qdd = path(s, 2) * (sd**2)[:, None] + p1 * u[:, None]
-        model, data = robot.model, robot.data
-        tau = np.array([pin.rnea(model, data, q[k], qd[k], qdd[k]) for k in range(len(ts))])
-        return LimitRatios(
-            velocity=float(np.max(np.abs(qd) / robot.velocity_limit)),
-            acceleration=float(np.max(np.abs(qdd) / robot.acceleration_limit)),
-            torque=float(np.max(np.abs(tau) / robot.effort_limit)),
-        )
+        model, data = self.robot.model, self.robot.data
+        q, d1, d2 = path(s, 0), path(s, 1), path(s, 2)
+        zero = np.zeros(self.robot.nq)
+        out = np.empty((3, self.robot.nq, len(s)))
+        for k in range(len(s)):
+            g = pin.rnea(model, data, q[k], zero, zero)
+            out[0, :, k] = pin.rnea(model, data, q[k], zero, d1[k]) - g
+            out[1, :, k] = pin.rnea(model, data, q[k], d1[k], d2[k]) - g
+            out[2, :, k] = g
+        return out
+
+    def dense_ratios(self, path, timing, samples_per_segment):
+        return _check(self.robot, path, timing, samples_per_segment, self.coefficients(path, fine_points(timing.s, samples_per_segment)))
+
+    def certify(self, path, grid, x0, terminal=(0.0, 1.0)):
+        """The reference loop (fast.certify.certify is the same loop compiled; here every torque
+        coefficient is computed up front, and the same screening decides which are checked)."""
+        from racecli.core.fast.certify import ROW_FIELDS
+
+        robot, D = self.robot, C.TORQUE_POINTS
+        grid = np.asarray(grid, dtype=float)
+        T = self.coefficients(path, fine_points(grid, D))
+        have = np.zeros(len(grid) - 1, dtype=bool)
+        rows = np.empty((0, ROW_FIELDS))
+        status, k0, timing, ratios, solves = C.NOT_CERTIFIED, (np.nan, np.nan), None, _INF_RATIOS, 0
+        empty, detail = -1, ""
+        while solves < C.MAX_SOLVES:
+            solves += 1
+            try:
+                inst = _instance(robot, path, grid, rows=rows)
+                K = controllable_sets(inst, float(terminal[0]), float(terminal[1]))
+            except Exception as exc:  # toppra internal failure: a fallback, not a crash
+                status, detail = C.SOLVER_FAILED, f"toppra failed: {type(exc).__name__}: {exc}"
+                break
+            k0 = (float(K[0, 0]), float(K[0, 1]))
+            if np.isnan(K).any():
+                status, empty = C.NOT_CONTROLLABLE, C.empty_stage(K)
+                break
+            if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
+                status = C.START_NOT_CONTROLLABLE
+                break
+            xs = forward_pass(inst, K, x0)
+            if np.isnan(xs).any():
+                status = C.FORWARD_FAILED
+                break
+            timing = Timing(grid, np.sqrt(np.maximum(xs, 0.0)))
+            if not np.isfinite(timing.duration):
+                status = C.STALLS
+                break
+            ratios, new = _check_rows(robot, path, timing, D, T, _screened(robot, timing, D, T, have))
+            if ratios.max <= 1.0 + C.TOLERANCE:
+                status = C.CERTIFIED
+                break
+            rows = np.vstack([rows, new])
+        nominal_timing = Timing(grid, np.ones_like(grid))
+        nominal = _check_rows(robot, path, nominal_timing, D, T, _screened(robot, nominal_timing, D, T, have), np.inf)[0]
+        return Certification(status, k0, timing, ratios, nominal, solves, len(rows), empty, detail)
 
     def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
         from racecli.core.path import chunk_path
@@ -230,11 +315,17 @@ class ToppraSolver:
         grid = np.linspace(0.0, L * float(dt), gridpoints)
         out = np.full(candidates.shape[0], -np.inf)
         for k, w in enumerate(candidates):
-            try:
-                K, timing = self.profile(chunk_path(w, q0, tangent, dt, nq=self.robot.nq), grid, x0)
-            except ProfileError:
-                continue
-            out[k] = K[0, 1] - K[0, 0] if objective == "controllability" else -timing.duration
+            path = chunk_path(w, q0, tangent, dt, nq=self.robot.nq)
+            if objective == "controllability":
+                try:
+                    K, _ = self.profile(path, grid, x0)
+                except ProfileError:
+                    continue
+                out[k] = K[0, 1] - K[0, 0]
+            else:
+                cert = self.certify(path, grid, x0)
+                if cert.certified:
+                    out[k] = -cert.timing.duration  # type: ignore[union-attr]
         return out
 
 
@@ -257,18 +348,70 @@ class FastSolver:
         return _checked_profile(K, grid, x0, lambda: xs)
 
     def dense_ratios(self, path, timing, samples_per_segment):
-        from racecli.core.fast.backend import fast_dense_ratios
+        from racecli.core.fast.backend import fast_torque_coefficients
 
-        rv, ra, rt = fast_dense_ratios(self.robot, self.chain, path, timing.s, timing.sd, samples_per_segment)
-        return LimitRatios(float(rv), float(ra), float(rt))
+        T = fast_torque_coefficients(self.chain, path, fine_points(timing.s, samples_per_segment))
+        return _check(self.robot, path, timing, samples_per_segment, T)
+
+    def certify(self, path, grid, x0, terminal=(0.0, 1.0)):
+        from racecli.core.fast.backend import fast_certify
+
+        G = len(grid)
+        info, K, law, ratios, nominal = fast_certify(self.robot, self.chain, path, G, C.TORQUE_POINTS, x0, terminal,
+                                                     C.MAX_SOLVES, C.TOLERANCE, C.CUT_ABOVE, C.SLACK, C.SCREEN, C.ROOM)
+        status, solves, rows = (int(v) for v in info)
+        solved = status in (C.CERTIFIED, C.NOT_CERTIFIED, C.STALLS)
+        timing = Timing._solved(np.asarray(grid, dtype=float), *law) if solved else None
+        return Certification(status, (float(K[0, 0]), float(K[0, 1])), timing,
+                             LimitRatios(*(float(r) for r in ratios)) if solved else _INF_RATIOS,
+                             LimitRatios(*(float(r) for r in nominal)), solves, rows,
+                             C.empty_stage(K) if status == C.NOT_CONTROLLABLE else -1)
 
     def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
-        from racecli.core.fast.backend import fast_batch
+        from racecli.core.fast.backend import fast_batch, fast_certify_batch
         from racecli.core.search import stacked_chunks
 
         Y = stacked_chunks(candidates, q0, tangent, dt, self.robot.nq)
-        k0, status, duration = fast_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0,
-                                          with_forward=objective == "duration")
         if objective == "controllability":
+            k0, status, _ = fast_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, with_forward=False)
             return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)
-        return np.where((status == 0) & np.isfinite(duration), -duration, -np.inf)
+        status, duration, _ = fast_certify_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), C.TORQUE_POINTS,
+                                                 x0, C.MAX_SOLVES, C.TOLERANCE, C.CUT_ABOVE, C.SLACK, C.SCREEN,
+                                                 C.ROOM)
+        return np.where((status == C.CERTIFIED) & np.isfinite(duration), -duration, -np.inf)
+
+
+# ------------------------------------------------------------------------------ the shared check
+_INF_RATIOS = LimitRatios(np.inf, np.inf, np.inf)
+fine_points = C.fine_points
+
+
+def _screened(robot, timing: Timing, per_stage: int, T: np.ndarray, have: np.ndarray) -> np.ndarray:
+    """``have`` with the stages fast.certify.screen adds for this time law (updated in place)."""
+    from racecli.core.fast.certify import screen
+
+    screen(np.ascontiguousarray(T[0]), np.ascontiguousarray(T[1]), np.ascontiguousarray(T[2]), int(per_stage),
+           np.asarray(timing.s, float), np.asarray(timing.sd, float), np.asarray(timing.u, float), robot.effort_limit,
+           C.SCREEN, have, np.empty(len(have) + 1, dtype=np.int64))
+    return have
+
+
+def _check_rows(robot, path: ChunkPath, timing: Timing, per_stage: int, T: np.ndarray, have: np.ndarray,
+                cut_above: float = C.CUT_ABOVE) -> tuple[LimitRatios, np.ndarray]:
+    """fast.certify.check_plan on a time law, with torque coefficients T (3, n, (N) per_stage + 1)
+    at ``fine_points(timing.s, per_stage)`` (inside the stages marked in ``have``): the ratios and
+    the rows at the points over the limits."""
+    from racecli.core.fast.certify import ROW_FIELDS, check_plan
+
+    rows = np.empty((3 * robot.nq * (len(timing.s) - 1), ROW_FIELDS))
+    rv, ra, rt, nr = check_plan(np.ascontiguousarray(path.spline.c), float(path.dt), np.asarray(timing.s, float),
+                                np.asarray(timing.sd, float), np.asarray(timing.u, float), int(per_stage),
+                                np.ascontiguousarray(T[0]), np.ascontiguousarray(T[1]), np.ascontiguousarray(T[2]),
+                                have, robot.velocity_limit, robot.acceleration_limit, robot.effort_limit,
+                                float(cut_above), C.SLACK, rows, rows.shape[0])
+    return LimitRatios(float(rv), float(ra), float(rt)), rows[:nr]
+
+
+def _check(robot, path: ChunkPath, timing: Timing, per_stage: int, T: np.ndarray) -> LimitRatios:
+    """Every point of every stage checked (no screening)."""
+    return _check_rows(robot, path, timing, per_stage, T, np.ones(len(timing.s) - 1, dtype=bool), np.inf)[0]

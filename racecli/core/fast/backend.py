@@ -54,13 +54,43 @@ def fast_forward(problem, K, x0: float) -> np.ndarray:
     return xs
 
 
-def fast_dense_ratios(robot, chain, path, grid, sd, samples_per_segment: int):
-    from racecli.core.fast.topp import dense_ratios
+def fast_torque_coefficients(chain, path, s) -> np.ndarray:
+    """(A, B, C) (3, n, K) at path positions ``s`` (K,): M q', M q'' + q'^T C q', g(q)."""
+    A, B, C = chain.coefficients(path(s, 0), path(s, 1), path(s, 2))
+    return np.ascontiguousarray(np.stack([A.T, B.T, C.T]))
 
-    maps = spline_maps(path.n_waypoints, path.dt, len(grid))
-    coef = np.ascontiguousarray(np.einsum("clk,kn->cln", maps.coef, y_matrix(path)))
-    return dense_ratios(chain.args, coef, path.dt, np.asarray(grid, float), np.asarray(sd, float), samples_per_segment,
-                        robot.velocity_limit, robot.acceleration_limit, robot.effort_limit)
+
+def fast_certify(robot, chain, path, G: int, D: int, x0: float, terminal, max_iter: int, tol: float,
+                 cut_above: float, slack: float, screen_above: float, room: int):
+    """The certification loop in one compiled call (see fast.certify.certify): (info (status,
+    solves, rows), K, (sd, t, u), ratios, nominal ratios)."""
+    from racecli.core.fast.certify import certify
+
+    maps = spline_maps(path.n_waypoints, path.dt, G)
+    K = np.empty((G, 2))
+    xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
+    ratios, nominal = np.empty(3), np.empty(3)
+    info = np.empty(3, dtype=np.int64)
+    vlim, alim, tlim = _limits(robot, (1.0, 1.0, 1.0))
+    certify(maps.ET, maps.coef, y_matrix(path), chain.args, float(path.dt), int(D), vlim, alim, tlim, maps.grid,
+            _deltas(maps), float(terminal[0]), float(terminal[1]), float(x0), int(max_iter), float(tol),
+            float(cut_above), float(slack), float(screen_above), int(room), K, xs, sd, t, u, ratios, nominal, info)
+    return info, K, (sd, t, u), ratios, nominal
+
+
+def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, D: int, x0: float, max_iter: int, tol: float,
+                       cut_above: float, slack: float, screen_above: float, room: int):
+    """Certified duration (inf unless certified), status and K0 of N candidates Ys (N, L+2, n)."""
+    from racecli.core.fast.certify import certify_batch
+
+    maps = spline_maps(Ys.shape[1] - 2, dt, G)
+    N = Ys.shape[0]
+    status, duration, k0 = np.empty(N, dtype=np.int64), np.empty(N), np.empty((N, 2))
+    vlim, alim, tlim = _limits(robot, (1.0, 1.0, 1.0))
+    certify_batch(maps.ET, maps.coef, np.ascontiguousarray(Ys, dtype=float), chain.args, float(dt), int(D), vlim, alim,
+                  tlim, maps.grid, _deltas(maps), float(x0), int(max_iter), float(tol), float(cut_above), float(slack),
+                  float(screen_above), int(room), status, duration, k0)
+    return status, duration, k0
 
 
 def fast_profile(robot, chain, path, G: int, scale, x0: float, terminal):

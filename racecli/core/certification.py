@@ -1,0 +1,69 @@
+"""What certifying a plan between gridpoints means, and what it answers (see fast.certify for the
+method: an exact check, then the violated points added as constraint rows and the chunk solved
+again).
+
+A plan is certified when, along every stage of its constant-``sddot`` time law, the joint
+velocities and accelerations (their exact maxima) and the torques (at ``TORQUE_POINTS`` + 1
+points per stage; at the two ends only on a stage where both ends are below ``SCREEN`` of every
+torque limit) are within the margin-scaled limits up to ``TOLERANCE``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from racecli.core.plans import LimitRatios, Timing
+
+TOLERANCE = 1e-4  # a ratio up to 1 + this is within the limit
+MAX_SOLVES = 8  # the first solve and up to 7 re-solves with added rows
+TORQUE_POINTS = 4  # torque checked at s_i + (s_i+1 - s_i) m / 4, m = 0..4, on every stage
+CUT_ABOVE = 1.0 + 1e-7  # points over the limit by more than this become rows (not only those above TOLERANCE)
+SLACK = 2.5e-5  # a row's limit is the limit times (1 - SLACK): the re-solved maximum moves a little
+SCREEN = 0.8  # torques inside a stage are checked once an end of the stage exceeds this fraction of a limit
+ROOM = 64  # rows a stage can take beyond its own 4 n
+
+# the answers (fast.certify uses the same numbers)
+CERTIFIED = 0
+NOT_CONTROLLABLE = 1  # an empty controllable set along the path
+START_NOT_CONTROLLABLE = 2  # the start's sdot_0^2 is outside K0
+FORWARD_FAILED = 3
+NOT_CERTIFIED = 4  # still over the limits after MAX_SOLVES solves
+STALLS = 5  # zero path velocity inside the path
+SOLVER_FAILED = 6  # the toppra solver raised
+
+
+@dataclass(frozen=True)
+class Certification:
+    """The outcome for one chunk on one grid.
+
+    ``timing``: the last plan solved (certified when ``status == CERTIFIED``); None when no
+    profile was solved. ``ratios``: its check; ``nominal``: the check of the chunk at its own
+    rate (sdot = 1) on the same points. ``solves``: profiles solved; ``rows``: rows added."""
+
+    status: int
+    k0: tuple[float, float]
+    timing: Timing | None
+    ratios: LimitRatios
+    nominal: LimitRatios
+    solves: int
+    rows: int
+    empty_stage: int = -1  # NOT_CONTROLLABLE: the highest gridpoint whose set is empty
+    detail: str = ""  # SOLVER_FAILED: what the solver said
+
+    @property
+    def certified(self) -> bool:
+        return self.status == CERTIFIED
+
+
+def fine_points(s: np.ndarray, per_stage: int = TORQUE_POINTS) -> np.ndarray:
+    """``s_i + (s_i+1 - s_i) m / per_stage`` for every stage and m < per_stage, then ``s_N``."""
+    s = np.asarray(s, dtype=float)
+    frac = np.arange(per_stage) / per_stage
+    return np.append((s[:-1, None] + np.diff(s)[:, None] * frac[None, :]).ravel(), s[-1])
+
+
+def empty_stage(K: np.ndarray) -> int:
+    rows = np.flatnonzero(np.isnan(K).any(axis=1))
+    return int(rows.max()) if rows.size else -1
