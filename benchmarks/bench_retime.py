@@ -1,18 +1,23 @@
-"""Retiming speed, both solvers in the same run (medians over --reps), Panda, velocity +
-acceleration + torque constraints.
+"""Retiming speed, both solvers in the same run, Panda, velocity + acceleration + torque.
 
-- "profile": one TOPP-RA solve (controllable sets with the [0, 1] terminal set + forward pass)
-  with the toppra solver (toppra's Seidel solver) and the fast solver (compiled).
-- "retime_chunk": the full call, including the dense certification between gridpoints.
-- "best-of-N": ranking N candidates by the size of K0 (controllability) or by the time-optimal
-  duration (K0 + forward pass): looping toppra vs `best_of_n` with the fast solver (one compiled call
-  for all candidates); and the smoothness proxy (eq. 2) and the chunk denoising (core.smoothing,
-  all N candidates at once) for comparison.
+- "mix" (the default): chunks shaped like raw policy samples (tests/conftest.policy_chunk: smooth,
+  raw random-walk accelerations, the same with 3 mrad of per-waypoint noise, misaligned start
+  velocities; L = 8, 16, 32; G = 50). Per chunk: one plain toppra solve (toppra's Seidel solver
+  and spline, controllable sets + forward pass, no check between gridpoints), the certified
+  ``retime_chunk`` with the toppra solver, and with the fast (default) solver; medians over
+  --reps per chunk, then the median and p90 over the chunks.
+- "best-of-N": ranking N candidates by certified duration (the plan retime_chunk would return):
+  looping the toppra solver's certification vs ``best_of_n`` with the fast solver (one compiled
+  call for all N).
+- ``--log``: ``race retime-log``'s chunks/s on the sample log (sample_data/run_panda.mcap), in
+  process, one worker.
+- ``--table``: the L x G x N table of uncertified profiles (see lxgxn_table).
 
-    .venv/bin/python benchmarks/bench_retime.py [--reps 200]
+    .venv/bin/python benchmarks/bench_retime.py [--reps 30] [--chunks 10] [--json OUT]
 """
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -23,13 +28,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-from conftest import smooth_chunk  # noqa: E402
+from conftest import CHUNK_KINDS, policy_chunk, smooth_chunk  # noqa: E402
 
 from racecli.core import RetimeSettings, best_of_n, retime_chunk  # noqa: E402
 from racecli.core import retime as R  # noqa: E402
 from racecli.core.path import chunk_path  # noqa: E402
-from racecli.core.smoothing import smooth_waypoints  # noqa: E402
 from racecli.robots import Robot  # noqa: E402
+
+G_MIX = 50
 
 
 def median_us(fn, reps):
@@ -42,62 +48,117 @@ def median_us(fn, reps):
     return 1e6 * float(np.median(ts))
 
 
+def mix(robot, reps: int, n_chunks: int) -> dict:
+    """The chunk mix: per (kind, L), n_chunks chunks, each timed three ways in the same run."""
+    print(f"panda, velocity + acceleration + torque, G = {G_MIX}; microseconds (median of {reps} per chunk)")
+    print(f"{'kind':>10} {'L':>3} | {'toppra solve':>12} | {'toppra cert':>11} | {'fast cert':>9} {'p90':>6} | "
+          f"{'solve/fast':>10} | {'ok':>5}")
+    rows, per_chunk = [], []
+    for kind in CHUNK_KINDS:
+        for L in (8, 16, 32):
+            solve, tcert, fcert, ok = [], [], [], 0
+            for k in range(n_chunks):
+                w, q0, qd0, dt = policy_chunk(np.random.default_rng(1000 * L + k), "panda", kind, L=L)
+                path = chunk_path(w, q0, qd0, dt, robot.nq)
+                grid = np.linspace(0, path.s_end, G_MIX)
+
+                def toppra_solve():
+                    try:
+                        R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra")
+                    except R.ProfileError:
+                        pass
+
+                solve.append(median_us(toppra_solve, max(5, reps // 3)))
+                tcert.append(median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("toppra", G_MIX)),
+                                       max(3, reps // 10)))
+                fcert.append(median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("fast", G_MIX)), reps))
+                ok += retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("fast", G_MIX)).ok
+                per_chunk.append({"kind": kind, "L": L, "seed": 1000 * L + k, "toppra_solve_us": solve[-1],
+                                  "toppra_certified_us": tcert[-1], "fast_certified_us": fcert[-1]})
+            r = {"kind": kind, "L": L, "toppra_solve_us": float(np.median(solve)),
+                 "toppra_certified_us": float(np.median(tcert)), "fast_certified_us": float(np.median(fcert)),
+                 "fast_certified_p90_us": float(np.percentile(fcert, 90)), "ok": ok, "chunks": n_chunks}
+            rows.append(r)
+            print(f"{kind:>10} {L:>3} | {r['toppra_solve_us']:>12.0f} | {r['toppra_certified_us']:>11.0f} | "
+                  f"{r['fast_certified_us']:>9.0f} {r['fast_certified_p90_us']:>6.0f} | "
+                  f"{r['toppra_solve_us'] / r['fast_certified_us']:>9.1f}x | {ok:>2}/{n_chunks}")
+    solve = np.array([c["toppra_solve_us"] for c in per_chunk])
+    fast = np.array([c["fast_certified_us"] for c in per_chunk])
+    tcert = np.array([c["toppra_certified_us"] for c in per_chunk])
+    total = {"toppra_solve_median_us": float(np.median(solve)), "toppra_certified_median_us": float(np.median(tcert)),
+             "fast_certified_median_us": float(np.median(fast)), "fast_certified_p90_us": float(np.percentile(fast, 90)),
+             "chunks": len(per_chunk)}
+    total["median_fraction_of_toppra_solve"] = total["fast_certified_median_us"] / total["toppra_solve_median_us"]
+    total["p90_fraction_of_toppra_solve"] = total["fast_certified_p90_us"] / total["toppra_solve_median_us"]
+    print(f"{'all':>10} {'':>3} | {total['toppra_solve_median_us']:>12.0f} | {total['toppra_certified_median_us']:>11.0f} | "
+          f"{total['fast_certified_median_us']:>9.0f} {total['fast_certified_p90_us']:>6.0f} | "
+          f"{1 / total['median_fraction_of_toppra_solve']:>9.1f}x |")
+    print(f"fast certified median = 1/{1 / total['median_fraction_of_toppra_solve']:.1f} of one toppra solve "
+          f"(goal <= 1/8); p90 = 1/{1 / total['p90_fraction_of_toppra_solve']:.1f} (goal <= 1/3)")
+    return {"rows": rows, "all": total, "chunks": per_chunk}
+
+
+def best_of(robot, reps: int) -> list:
+    print()
+    print(f"Best-of-N by certified duration (L=16, G={G_MIX}): looping the toppra solver vs best_of_n, fast solver")
+    print(f"{'N':>3} | {'toppra loop':>11} {'fast':>8} {'x':>5} | same choice")
+    rng = np.random.default_rng(5)
+    out = []
+    for N in (4, 8, 16, 32):
+        w, q0, qd0, dt = policy_chunk(rng, "panda", "raw", L=16)
+        cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(N)])
+        s = RetimeSettings(gridpoints=G_MIX)
+        t_t = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings("toppra", G_MIX)),
+                        max(2, reps // 15))
+        t_f = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", s), reps)
+        same = (best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings("toppra", G_MIX)).index
+                == best_of_n(robot, cands, q0, qd0, dt, "duration", s).index)
+        print(f"{N:>3} | {t_t:>11.0f} {t_f:>8.0f} {t_t / t_f:>4.0f}x | {same}")
+        out.append({"N": N, "toppra_loop_us": t_t, "fast_us": t_f, "same_choice": bool(same)})
+    return out
+
+
+def log_throughput() -> dict:
+    """race retime-log over the sample log, in process (the reader, the retimer, the summaries)."""
+    from pathlib import Path
+
+    from racecli.logs.config import RetimeLogConfig
+    from racecli.logs.retime_log import retime_log
+
+    log = Path(__file__).resolve().parent.parent / "sample_data" / "run_panda.mcap"
+    cfg = RetimeLogConfig(robot="panda")
+    retime_log(log, cfg)  # warm
+    best = np.inf
+    for _ in range(5):
+        t = time.perf_counter()
+        rep = retime_log(log, cfg)
+        best = min(best, time.perf_counter() - t)
+    chunks = rep.settings[0].chunks
+    print()
+    print(f"race retime-log, sample log ({chunks} chunks, {rep.messages} messages): {best * 1e3:.1f} ms, "
+          f"{chunks / best:.0f} chunks/s (best of 5, one worker)")
+    return {"chunks": chunks, "messages": rep.messages, "seconds": best, "chunks_per_s": chunks / best}
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--reps", type=int, default=200)
-    ap.add_argument("--table", action="store_true", help="Only the L x G x N table (duration ranking).")
+    ap.add_argument("--reps", type=int, default=30)
+    ap.add_argument("--chunks", type=int, default=10, help="Chunks per (kind, L) in the mix.")
+    ap.add_argument("--table", action="store_true", help="Only the L x G x N table (uncertified profiles).")
+    ap.add_argument("--log", action="store_true", help="Only race retime-log's chunks/s on the sample log.")
+    ap.add_argument("--json", help="Also write the figures to this JSON file.")
     a = ap.parse_args()
     if a.table:
         return lxgxn_table(a.reps)
     robot = Robot.load("panda")
-    rng = np.random.default_rng(0)
-    rows = []
-    print("panda, velocity + acceleration + torque; medians in microseconds")
-    print(f"{'L':>3} {'G':>4} | {'toppra profile':>14} {'fast profile':>12} {'x':>6} | {'retime toppra':>13} {'retime fast':>11} {'x':>6}")
-    for L, G in ((8, 20), (16, 50), (16, 100), (32, 50), (32, 100)):
-        w, q0, qd0, dt = smooth_chunk(rng, "panda", L=L)
-        path = chunk_path(w, q0, qd0, dt, robot.nq)
-        grid = np.linspace(0, path.s_end, G)
-        reps = a.reps if G <= 50 else max(50, a.reps // 2)
-        t_tp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra"), reps)
-        t_fp = median_us(lambda: R.time_optimal_profile(robot, path, grid, 1.0, solver="fast"), reps)
-        t_tr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("toppra", G)), max(20, reps // 4))
-        t_fr = median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("fast", G)), reps)
-        print(f"{L:>3} {G:>4} | {t_tp:>14.0f} {t_fp:>12.0f} {t_tp / t_fp:>5.0f}x | {t_tr:>13.0f} {t_fr:>11.0f} {t_tr / t_fr:>5.0f}x")
-        rows.append((L, G, t_tp, t_fp, t_tr, t_fr))
-    print()
-    print("Best-of-N (L=16, G=50): looping toppra (K0; K0 + forward pass) vs best_of_n with the fast solver")
-    print(f"{'N':>3} | {'toppra K0':>10} {'fast K0':>8} {'x':>5} | {'toppra dur':>10} {'fast dur':>8} {'x':>5} | {'smooth':>6} | "
-          f"{'denoise':>7}")
-    w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
-    table = []
-    for N in (4, 8, 16, 32):
-        cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(N)])
-        grid = np.linspace(0, 16 * dt, 50)
-
-        def toppra_k0():
-            for c in cands:
-                p = chunk_path(c, q0, qd0, dt, robot.nq)
-                R.controllable_sets(R._instance(robot, p, grid), 0.0, 1.0)
-
-        def toppra_duration():
-            for c in cands:
-                p = chunk_path(c, q0, qd0, dt, robot.nq)
-                try:
-                    R.time_optimal_profile(robot, p, grid, 1.0, solver="toppra")
-                except R.ProfileError:
-                    pass
-
-        reps_t = max(10, a.reps // 10)
-        t_tk = median_us(toppra_k0, reps_t)
-        t_fk = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "controllability", RetimeSettings(gridpoints=50)), a.reps)
-        t_td = median_us(toppra_duration, reps_t)
-        t_fd = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(gridpoints=50)), a.reps)
-        t_s = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt), a.reps)
-        t_dn = median_us(lambda: smooth_waypoints(cands, q0, qd0, dt, 1.0), a.reps)  # core.smoothing, all N at once
-        print(f"{N:>3} | {t_tk:>10.0f} {t_fk:>8.0f} {t_tk / t_fk:>4.0f}x | {t_td:>10.0f} {t_fd:>8.0f} {t_td / t_fd:>4.0f}x | {t_s:>6.0f} | "
-              f"{t_dn:>7.0f}")
-        table.append((N, t_tk, t_fk, t_td, t_fd, t_s))
+    if a.log:
+        figures = {"retime_log": log_throughput()}
+    else:
+        figures = {"mix": mix(robot, a.reps, a.chunks), "best_of_n": best_of(robot, a.reps),
+                   "retime_log": log_throughput()}
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"date": time.strftime("%Y-%m-%d"), "reps": a.reps, **figures}, fh, indent=1)
 
 
 def lxgxn_table(reps):

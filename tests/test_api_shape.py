@@ -7,7 +7,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "racecli"
 MAX_PARAMETERS = 8
 EXEMPT = ("cli",)  # the typer layer: one parameter per option, built from the configs
-KERNELS = {"rnea.py", "topp.py"}  # numba-compiled: scalars and arrays only
+KERNELS = {"rnea.py", "topp.py", "certify.py"}  # numba-compiled: scalars and arrays only
 
 
 def _parameters(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> list[str]:

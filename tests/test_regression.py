@@ -1,5 +1,7 @@
 """Behaviour kept: `race retime-log` on the shipped sample log gives the figures stored in
-tests/data (made before the outer layer was reorganised), per setting and per chunk."""
+tests/data, per setting and per chunk (stored before the outer layer was reorganised; stored again
+when certification moved to cutting planes and local grid refinement, which changed the plans:
+same ok counts, total retimed time within 1 %)."""
 
 import json
 import math

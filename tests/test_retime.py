@@ -67,7 +67,7 @@ def test_between_gridpoint_overshoot_is_removed_by_resolving(robots):
             rep = verify_trajectory(robot, res)
             assert rep.max_ratio <= 1.0 + 1e-3
             assert res.rows_added > 0  # the overshoot became constraint rows
-            assert res.gridpoints == len(grid)  # on the grid asked for
+            assert len(grid) <= res.gridpoints <= 8 * (len(grid) - 1) + 1  # stages split only where needed
             assert rep.start_velocity_error <= 1e-9
     assert found >= 3, "expected chunks whose raw TOPP-RA profile overshoots between gridpoints"
 

@@ -17,10 +17,12 @@ import numpy as np
 from racecli.core.plans import LimitRatios, Timing
 
 TOLERANCE = 1e-4  # a ratio up to 1 + this is within the limit
-MAX_SOLVES = 8  # the first solve and up to 7 re-solves with added rows
+MAX_SOLVES = 12  # the first solve and up to 11 re-solves (on a refined grid, or with added rows)
 TORQUE_POINTS = 4  # torque checked at s_i + (s_i+1 - s_i) m / 4, m = 0..4, on every stage
 CUT_ABOVE = 1.0 + 1e-7  # points over the limit by more than this become rows (not only those above TOLERANCE)
 SLACK = 2.5e-5  # a row's limit is the limit times (1 - SLACK): the re-solved maximum moves a little
+REFINE_ABOVE = 1.005  # a stage over a limit by more than this is split in two (a discretisation effect)
+REFINE_FACTOR = 8  # the grid grows to at most REFINE_FACTOR (G - 1) + 1 points
 SCREEN = 0.8  # torques inside a stage are checked once an end of the stage exceeds this fraction of a limit
 ROOM = 64  # rows a stage can take beyond its own 4 n
 
@@ -38,8 +40,9 @@ SOLVER_FAILED = 6  # the toppra solver raised
 class Certification:
     """The outcome for one chunk on one grid.
 
-    ``timing``: the last plan solved (certified when ``status == CERTIFIED``); None when no
-    profile was solved. ``ratios``: its check; ``nominal``: the check of the chunk at its own
+    ``timing``: the last plan solved (certified when ``status == CERTIFIED``), on the grid the
+    loop ended with (the one asked for, with the stages split where a limit was exceeded by more
+    than ``REFINE_ABOVE``); None when no profile was solved. ``ratios``: its check; ``nominal``: the check of the chunk at its own
     rate (sdot = 1) on the same points. ``solves``: profiles solved; ``rows``: rows added."""
 
     status: int
@@ -55,6 +58,27 @@ class Certification:
     @property
     def certified(self) -> bool:
         return self.status == CERTIFIED
+
+
+@dataclass(frozen=True)
+class CertifyMethod:
+    """The constants of the method, as one value (what the compiled solver is called with)."""
+
+    torque_points: int = TORQUE_POINTS
+    max_solves: int = MAX_SOLVES
+    tolerance: float = TOLERANCE
+    cut_above: float = CUT_ABOVE
+    slack: float = SLACK
+    screen: float = SCREEN
+    refine_above: float = REFINE_ABOVE
+    refine_factor: int = REFINE_FACTOR
+    room: int = ROOM
+
+    def max_points(self, G: int) -> int:
+        return self.refine_factor * (G - 1) + 1
+
+
+METHOD = CertifyMethod()
 
 
 def fine_points(s: np.ndarray, per_stage: int = TORQUE_POINTS) -> np.ndarray:

@@ -48,17 +48,16 @@ def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> f
     ``qd0`` (n,) rad/s as boundary condition; ``waypoints`` (L, n) rad, ``dt`` s apart). Higher is
     smoother; a straight, unaccelerated path is +inf. ``end_index``: the waypoint (0-based) taken
     as s_end; default the last. Best-of-N's ``smoothness`` objective ranks by exactly this."""
-    from racecli.core.path import chunk_path, curvature_integral
-    from racecli.core.search import SMOOTHNESS_SCALE
+    from racecli.core.path import validate_chunk
+    from racecli.core.search import smoothness_scores
 
-    path = chunk_path(waypoints, q0, qd0, dt)
-    L = path.n_waypoints
+    w, q0, qd0, dt = validate_chunk(waypoints, q0, qd0, dt)
+    L = w.shape[0]
     e = L - 1 if end_index is None else int(end_index)
     if not (0 <= e < L):
         raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
-    s_end = float(path.knots[e + 1])
-    integral = curvature_integral(path, s_end)
-    return float(SMOOTHNESS_SCALE * s_end / integral) if integral > 0 else float("inf")
+    # (the curvature integral as the cached quadratic form of [q0; w; qd0]: no spline is built)
+    return float(smoothness_scores(w[None], q0, qd0, dt, end_index=e)[0])
 
 
 def controllability(k0) -> float:

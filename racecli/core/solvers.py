@@ -26,11 +26,13 @@ from racecli.core.plans import LimitRatios, ProfileError, Timing
 
 SOLVERS = ("fast", "toppra")
 MIN_DEFAULT_GRIDPOINTS = 41
+GRID_PER_WAYPOINT = 6
 
 
 def default_gridpoints(n_waypoints: int) -> int:
-    """The grid a chunk of ``n_waypoints`` is solved on by default: 3 per waypoint + 1, at least 41."""
-    return max(3 * n_waypoints + 1, MIN_DEFAULT_GRIDPOINTS)
+    """The grid a chunk of ``n_waypoints`` is solved on by default: 6 per waypoint + 1, at least 41
+    (certification then splits the stages where the path bends too much for them)."""
+    return max(GRID_PER_WAYPOINT * n_waypoints + 1, MIN_DEFAULT_GRIDPOINTS)
 
 
 @dataclass(frozen=True)
@@ -267,17 +269,21 @@ class ToppraSolver:
     def certify(self, path, grid, x0, terminal=(0.0, 1.0)):
         """The reference loop (fast.certify.certify is the same loop compiled; here every torque
         coefficient is computed up front, and the same screening decides which are checked)."""
-        from racecli.core.fast.certify import ROW_FIELDS
+        from racecli.core.fast.certify import CUT_FIELDS, ROW_FIELDS, _refined, rows_of
 
-        robot, D = self.robot, C.TORQUE_POINTS
+        robot, method = self.robot, C.METHOD
+        D = method.torque_points
         grid = np.asarray(grid, dtype=float)
+        max_points = method.max_points(len(grid))
         T = self.coefficients(path, fine_points(grid, D))
         have = np.zeros(len(grid) - 1, dtype=bool)
-        rows = np.empty((0, ROW_FIELDS))
+        cuts = np.empty((0, CUT_FIELDS))
         status, k0, timing, ratios, solves = C.NOT_CERTIFIED, (np.nan, np.nan), None, _INF_RATIOS, 0
         empty, detail = -1, ""
-        while solves < C.MAX_SOLVES:
+        while solves < method.max_solves:
             solves += 1
+            rows = np.empty((len(cuts), ROW_FIELDS))
+            rows_of(cuts, len(cuts), grid, rows)
             try:
                 inst = _instance(robot, path, grid, rows=rows)
                 K = controllable_sets(inst, float(terminal[0]), float(terminal[1]))
@@ -299,14 +305,22 @@ class ToppraSolver:
             if not np.isfinite(timing.duration):
                 status = C.STALLS
                 break
-            ratios, new = _check_rows(robot, path, timing, D, T, _screened(robot, timing, D, T, have))
-            if ratios.max <= 1.0 + C.TOLERANCE:
+            ratios, new, worst = _check_cuts(robot, path, timing, D, T, _screened(robot, timing, D, T, have))
+            if ratios.max <= 1.0 + method.tolerance:
                 status = C.CERTIFIED
                 break
-            rows = np.vstack([rows, new])
+            cuts = np.vstack([cuts, new])
+            if solves == method.max_solves:
+                break
+            above = method.refine_above if solves != method.max_solves // 2 else 1.0 + method.tolerance
+            split = int(np.sum(worst > above))
+            if split and len(grid) + split <= max_points:
+                grid = _refined(grid, worst, above)
+                T = self.coefficients(path, fine_points(grid, D))
+                have = np.zeros(len(grid) - 1, dtype=bool)
         nominal_timing = Timing(grid, np.ones_like(grid))
-        nominal = _check_rows(robot, path, nominal_timing, D, T, _screened(robot, nominal_timing, D, T, have), np.inf)[0]
-        return Certification(status, k0, timing, ratios, nominal, solves, len(rows), empty, detail)
+        nominal = _check_cuts(robot, path, nominal_timing, D, T, _screened(robot, nominal_timing, D, T, have), np.inf)[0]
+        return Certification(status, k0, timing, ratios, nominal, solves, len(cuts), empty, detail)
 
     def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
         from racecli.core.path import chunk_path
@@ -356,15 +370,14 @@ class FastSolver:
     def certify(self, path, grid, x0, terminal=(0.0, 1.0)):
         from racecli.core.fast.backend import fast_certify
 
-        G = len(grid)
-        info, K, law, ratios, nominal = fast_certify(self.robot, self.chain, path, G, C.TORQUE_POINTS, x0, terminal,
-                                                     C.MAX_SOLVES, C.TOLERANCE, C.CUT_ABOVE, C.SLACK, C.SCREEN, C.ROOM)
-        status, solves, rows = (int(v) for v in info)
+        status, solves, cuts, grid, K, law, ratios, nominal = fast_certify(self.robot, self.chain, path, len(grid), x0,
+                                                                           terminal, C.METHOD)
+        status = int(status)
         solved = status in (C.CERTIFIED, C.NOT_CERTIFIED, C.STALLS)
-        timing = Timing._solved(np.asarray(grid, dtype=float), *law) if solved else None
+        timing = Timing._solved(grid, *law) if solved else None
         return Certification(status, (float(K[0, 0]), float(K[0, 1])), timing,
                              LimitRatios(*(float(r) for r in ratios)) if solved else _INF_RATIOS,
-                             LimitRatios(*(float(r) for r in nominal)), solves, rows,
+                             LimitRatios(*(float(r) for r in nominal)), int(solves), int(cuts),
                              C.empty_stage(K) if status == C.NOT_CONTROLLABLE else -1)
 
     def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
@@ -375,9 +388,7 @@ class FastSolver:
         if objective == "controllability":
             k0, status, _ = fast_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, with_forward=False)
             return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)
-        status, duration, _ = fast_certify_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), C.TORQUE_POINTS,
-                                                 x0, C.MAX_SOLVES, C.TOLERANCE, C.CUT_ABOVE, C.SLACK, C.SCREEN,
-                                                 C.ROOM)
+        status, duration, _ = fast_certify_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, C.METHOD)
         return np.where((status == C.CERTIFIED) & np.isfinite(duration), -duration, -np.inf)
 
 
@@ -392,26 +403,27 @@ def _screened(robot, timing: Timing, per_stage: int, T: np.ndarray, have: np.nda
 
     screen(np.ascontiguousarray(T[0]), np.ascontiguousarray(T[1]), np.ascontiguousarray(T[2]), int(per_stage),
            np.asarray(timing.s, float), np.asarray(timing.sd, float), np.asarray(timing.u, float), robot.effort_limit,
-           C.SCREEN, have, np.empty(len(have) + 1, dtype=np.int64))
+           C.METHOD.screen, have, np.empty(len(have) + 1, dtype=np.int64))
     return have
 
 
-def _check_rows(robot, path: ChunkPath, timing: Timing, per_stage: int, T: np.ndarray, have: np.ndarray,
-                cut_above: float = C.CUT_ABOVE) -> tuple[LimitRatios, np.ndarray]:
+def _check_cuts(robot, path: ChunkPath, timing: Timing, per_stage: int, T: np.ndarray, have: np.ndarray,
+                cut_above: float = C.METHOD.cut_above) -> tuple[LimitRatios, np.ndarray, np.ndarray]:
     """fast.certify.check_plan on a time law, with torque coefficients T (3, n, (N) per_stage + 1)
-    at ``fine_points(timing.s, per_stage)`` (inside the stages marked in ``have``): the ratios and
-    the rows at the points over the limits."""
-    from racecli.core.fast.certify import ROW_FIELDS, check_plan
+    at ``fine_points(timing.s, per_stage)`` (inside the stages marked in ``have``): the ratios,
+    the cuts at the points over the limits and the worst ratio of every stage."""
+    from racecli.core.fast.certify import CUT_FIELDS, check_plan
 
-    rows = np.empty((3 * robot.nq * (len(timing.s) - 1), ROW_FIELDS))
+    cuts = np.empty((3 * robot.nq * (len(timing.s) - 1), CUT_FIELDS))
+    worst = np.empty(len(timing.s) - 1)
     rv, ra, rt, nr = check_plan(np.ascontiguousarray(path.spline.c), float(path.dt), np.asarray(timing.s, float),
                                 np.asarray(timing.sd, float), np.asarray(timing.u, float), int(per_stage),
                                 np.ascontiguousarray(T[0]), np.ascontiguousarray(T[1]), np.ascontiguousarray(T[2]),
                                 have, robot.velocity_limit, robot.acceleration_limit, robot.effort_limit,
-                                float(cut_above), C.SLACK, rows, rows.shape[0])
-    return LimitRatios(float(rv), float(ra), float(rt)), rows[:nr]
+                                float(cut_above), C.METHOD.slack, cuts, cuts.shape[0], worst)
+    return LimitRatios(float(rv), float(ra), float(rt)), cuts[:nr], worst
 
 
 def _check(robot, path: ChunkPath, timing: Timing, per_stage: int, T: np.ndarray) -> LimitRatios:
     """Every point of every stage checked (no screening)."""
-    return _check_rows(robot, path, timing, per_stage, T, np.ones(len(timing.s) - 1, dtype=bool), np.inf)[0]
+    return _check_cuts(robot, path, timing, per_stage, T, np.ones(len(timing.s) - 1, dtype=bool), np.inf)[0]

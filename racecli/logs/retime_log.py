@@ -194,7 +194,16 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
     pending: list[tuple[float, ChunkEvent]] = []
     recent: deque[JointStateEvent] = deque(maxlen=JOINT_STATE_WINDOW)  # bounded: constant memory
 
+    unordered = 0  # joint states in the window whose t is below their predecessor's
+
     def state_at(T: float) -> JointStateEvent | None:
+        """The joint state with the largest t at or before T (the last such one from the right
+        while the window's t are in order, as they are in race's own logs)."""
+        if unordered == 0:
+            for js in reversed(recent):
+                if js.t <= T + 1e-12:
+                    return js
+            return None
         best = None
         for js in recent:
             if js.t <= T + 1e-12 and (best is None or js.t >= best.t):
@@ -233,6 +242,10 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
                 continue
             n_events += 1
             if isinstance(ev, JointStateEvent):
+                if len(recent) == recent.maxlen and len(recent) > 1 and recent[1].t < recent[0].t:
+                    unordered -= 1  # (the pair about to leave the window)
+                if recent and ev.t < recent[-1].t:
+                    unordered += 1
                 recent.append(ev)
                 while pending and ev.t >= pending[0][0]:
                     T, ch = pending.pop(0)

@@ -60,26 +60,25 @@ def fast_torque_coefficients(chain, path, s) -> np.ndarray:
     return np.ascontiguousarray(np.stack([A.T, B.T, C.T]))
 
 
-def fast_certify(robot, chain, path, G: int, D: int, x0: float, terminal, max_iter: int, tol: float,
-                 cut_above: float, slack: float, screen_above: float, room: int):
-    """The certification loop in one compiled call (see fast.certify.certify): (info (status,
-    solves, rows), K, (sd, t, u), ratios, nominal ratios)."""
-    from racecli.core.fast.certify import certify
+def fast_certify(robot, chain, path, G: int, x0: float, terminal, method):
+    """The certification loop in one compiled call (see fast.certify.certify; ``method`` a
+    core.certification.CertifyMethod): (status, solves, cuts, grid, K, (sd, t, u), ratios,
+    nominal ratios)."""
+    from racecli.core.fast.certify import certify, path_coefficients
 
     maps = spline_maps(path.n_waypoints, path.dt, G)
-    K = np.empty((G, 2))
-    xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
-    ratios, nominal = np.empty(3), np.empty(3)
-    info = np.empty(3, dtype=np.int64)
+    coef = np.empty((4, path.n_waypoints, robot.nq))
+    path_coefficients(maps.coef, y_matrix(path), coef)
     vlim, alim, tlim = _limits(robot, (1.0, 1.0, 1.0))
-    certify(maps.ET, maps.coef, y_matrix(path), chain.args, float(path.dt), int(D), vlim, alim, tlim, maps.grid,
-            _deltas(maps), float(terminal[0]), float(terminal[1]), float(x0), int(max_iter), float(tol),
-            float(cut_above), float(slack), float(screen_above), int(room), K, xs, sd, t, u, ratios, nominal, info)
-    return info, K, (sd, t, u), ratios, nominal
+    m = method
+    status, solves, cuts, grid, K, _, sd, t, u, ratios, nominal = certify(
+        coef, float(path.dt), maps.grid, m.torque_points, chain.args, vlim, alim, tlim, float(terminal[0]),
+        float(terminal[1]), float(x0), m.max_solves, m.tolerance, m.cut_above, m.slack, m.screen, m.refine_above,
+        m.max_points(G), m.room)
+    return status, solves, cuts, grid, K, (sd, t, u), ratios, nominal
 
 
-def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, D: int, x0: float, max_iter: int, tol: float,
-                       cut_above: float, slack: float, screen_above: float, room: int):
+def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, method):
     """Certified duration (inf unless certified), status and K0 of N candidates Ys (N, L+2, n)."""
     from racecli.core.fast.certify import certify_batch
 
@@ -87,9 +86,10 @@ def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, D: int, 
     N = Ys.shape[0]
     status, duration, k0 = np.empty(N, dtype=np.int64), np.empty(N), np.empty((N, 2))
     vlim, alim, tlim = _limits(robot, (1.0, 1.0, 1.0))
-    certify_batch(maps.ET, maps.coef, np.ascontiguousarray(Ys, dtype=float), chain.args, float(dt), int(D), vlim, alim,
-                  tlim, maps.grid, _deltas(maps), float(x0), int(max_iter), float(tol), float(cut_above), float(slack),
-                  float(screen_above), int(room), status, duration, k0)
+    m = method
+    certify_batch(maps.coef, np.ascontiguousarray(Ys, dtype=float), float(dt), maps.grid, m.torque_points, chain.args,
+                  vlim, alim, tlim, float(x0), m.max_solves, m.tolerance, m.cut_above, m.slack, m.screen,
+                  m.refine_above, m.max_points(G), m.room, status, duration, k0)
     return status, duration, k0
 
 

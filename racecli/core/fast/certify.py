@@ -20,6 +20,10 @@ check finds a limit exceeded, that point becomes one more exact constraint row o
 cutting plane) and the problem is solved again with it: the solution then honours the limit at
 that point exactly, and nothing else is tightened (no slower plan elsewhere on the chunk).
 
+Where a stage exceeds a limit by more than ``REFINE_ABOVE`` (a discretisation effect: the stage is
+too long for the path's curvature), it is split in two instead, and the cuts found so far are
+kept as rows of the refined grid.
+
 ``check_plan`` is shared by both solvers (the toppra solver feeds it pinocchio's coefficients);
 ``certify`` is the whole loop for the compiled solver in one call.
 """
@@ -41,6 +45,57 @@ from racecli.core.fast.rnea import coeffs_soa
 from racecli.core.fast.topp import _add_row, _lines, _time_law, backward, forward
 
 ROW_FIELDS = 5  # a row: (stage, a, b, lo, hi) meaning lo <= a u + b x <= hi at that stage
+CUT_FIELDS = 8  # a cut: (s, at a stage's end, kind, joint, c1, c2, c3, limit): a point where a limit must hold
+MAX_CUTS = 2048  # cuts one chunk may collect
+VELOCITY, ACCELERATION, TORQUE = 0, 1, 2  # kinds: c1 = q'; c1, c2 = q', q''; c1, c2, c3 = A, B, C of the torque
+
+
+@njit(cache=True)
+def _cut(cuts, r, s, at_end, kind, j, c1, c2, c3, lim):
+    cuts[r, 0] = s
+    cuts[r, 1] = 1.0 if at_end else 0.0
+    cuts[r, 2] = kind
+    cuts[r, 3] = j
+    cuts[r, 4] = c1
+    cuts[r, 5] = c2
+    cuts[r, 6] = c3
+    cuts[r, 7] = lim
+
+
+@njit(cache=True)
+def stage_of(grid, s, at_end):
+    """The stage holding s: the one ending at s when ``at_end``, else the one starting at or before it."""
+    G = grid.shape[0]
+    if at_end:
+        i = np.searchsorted(grid, s) - 1
+    else:
+        i = np.searchsorted(grid, s, side="right") - 1
+    return min(max(i, 0), G - 2)
+
+
+@njit(cache=True)
+def rows_of(cuts, count, grid, rows):
+    """The constraint rows (stage, a, b, lo, hi) of ``count`` cuts on the grid ``grid``."""
+    for r in range(count):
+        s, kind, c1, c2, c3, lim = cuts[r, 0], int(cuts[r, 2]), cuts[r, 4], cuts[r, 5], cuts[r, 6], cuts[r, 7]
+        i = stage_of(grid, s, cuts[r, 1] > 0.5)
+        sig = s - grid[i]
+        rows[r, 0] = i
+        if kind == VELOCITY:
+            rows[r, 1] = 2.0 * sig * c1 * c1
+            rows[r, 2] = c1 * c1
+            rows[r, 3] = -lim * lim
+            rows[r, 4] = lim * lim
+        elif kind == ACCELERATION:
+            rows[r, 1] = c1 + 2.0 * sig * c2
+            rows[r, 2] = c2
+            rows[r, 3] = -lim
+            rows[r, 4] = lim
+        else:
+            rows[r, 1] = c1 + 2.0 * sig * c2
+            rows[r, 2] = c2
+            rows[r, 3] = -lim - c3
+            rows[r, 4] = lim - c3
 
 
 @njit(cache=True)
@@ -59,6 +114,20 @@ def path_coefficients(coef_map, Y, out):
 
 
 @njit(cache=True)
+def _derivatives(coef, dt, s, j):
+    """(q'_j, q''_j) at path position s."""
+    L = coef.shape[1]
+    kk = int(s / dt)
+    if kk > L - 1:
+        kk = L - 1
+    if kk < 0:
+        kk = 0
+    x = s - kk * dt
+    c0, c1, c2 = coef[0, kk, j], coef[1, kk, j], coef[2, kk, j]
+    return (3.0 * c0 * x + 2.0 * c1) * x + c2, 6.0 * c0 * x + 2.0 * c1
+
+
+@njit(cache=True)
 def _eval_piece(c0, c1, c2, xl, X0, u):
     """(q', q'', x(s), joint velocity, joint acceleration) at local offset xl on a knot interval."""
     d1 = (3.0 * c0 * xl + 2.0 * c1) * xl + c2
@@ -70,16 +139,18 @@ def _eval_piece(c0, c1, c2, xl, X0, u):
 
 
 @njit(cache=True)
-def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cut_above, slack, rows, nrows_max):
+def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cut_above, slack, cuts, ncuts_max,
+               worst):
     """Exact velocity and acceleration maxima and torques at D + 1 points per stage of the time law
     (gridpoints ``grid``, path velocities ``sd``, per-stage ``uu``) on the path with spline
     coefficients ``coef`` (4, L, n) (knots ``dt`` apart). TA, TB, TC (n, (G-1) D + 1): the torque
     coefficients at ``s_i + (s_i+1 - s_i) m / D``; on a stage whose ``have`` is False only its two
     ends are checked (``screen``: its torques are far below the limits).
 
-    Returns (velocity ratio, acceleration ratio, torque ratio, rows written). For every stage,
-    joint and kind whose worst ratio exceeds ``cut_above``, one row (stage, a, b, lo, hi) at that
-    worst point, with the limit times (1 - slack), goes into ``rows`` (up to ``nrows_max``)."""
+    Returns (velocity ratio, acceleration ratio, torque ratio, cuts written); ``worst`` (G-1) the
+    largest ratio on each stage. For every stage, joint and kind whose worst ratio exceeds
+    ``cut_above``, one cut at that worst point, with the limit times (1 - slack), goes into
+    ``cuts`` (up to ``ncuts_max``; fields as CUT_FIELDS)."""
     L = coef.shape[1]
     n = coef.shape[2]
     G = grid.shape[0]
@@ -99,6 +170,7 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
         k_hi = int(s1 / dt)
         if k_hi > L - 1:
             k_hi = L - 1
+        ws = 0.0
         for j in range(n):
             wv = -1.0
             wv_s = s0
@@ -163,25 +235,24 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
                         wa_d2 = d2
             rv = max(rv, wv)
             ra = max(ra, wa)
-            if wv > cut_above and nr < nrows_max:
-                sig = wv_s - s0
-                lim = vlim[j] * (1.0 - slack)
-                q2 = wv_d1 * wv_d1
-                rows[nr, 0] = i
-                rows[nr, 1] = 2.0 * sig * q2
-                rows[nr, 2] = q2
-                rows[nr, 3] = -lim * lim
-                rows[nr, 4] = lim * lim
-                nr += 1
-            if wa > cut_above and nr < nrows_max:
-                sig = wa_s - s0
-                lim = alim[j] * (1.0 - slack)
-                rows[nr, 0] = i
-                rows[nr, 1] = wa_d1 + 2.0 * sig * wa_d2
-                rows[nr, 2] = wa_d2
-                rows[nr, 3] = -lim
-                rows[nr, 4] = lim
-                nr += 1
+            ws = max(ws, max(wv, wa))
+            # a cut at the worst point, and a quarter of the stage to either side (the maximum of
+            # the next solve moves: these bound it there too)
+            for kind in range(2):
+                w_ = wv if kind == VELOCITY else wa
+                if w_ <= cut_above:
+                    continue
+                ws_ = wv_s if kind == VELOCITY else wa_s
+                lim = (vlim[j] if kind == VELOCITY else alim[j]) * (1.0 - slack)
+                for side in range(3):
+                    sc = ws_ + (side - 1) * 0.25 * (s1 - s0)
+                    if side != 1 and not (s0 < sc < s1):
+                        continue
+                    if nr >= ncuts_max:
+                        break
+                    d1, d2 = _derivatives(coef, dt, sc, j)
+                    _cut(cuts, nr, sc, sc >= s1, kind, j, d1, d2, 0.0, lim)
+                    nr += 1
             # torque at the D + 1 points of the stage
             wt = -1.0
             wt_m = 0
@@ -198,16 +269,13 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
                     wt = r
                     wt_m = m
             rt = max(rt, wt)
-            if wt > cut_above and nr < nrows_max:
-                sig = (s1 - s0) * wt_m / D
+            ws = max(ws, wt)
+            if wt > cut_above and nr < ncuts_max:
                 k = i * D + wt_m
-                lim = tlim[j] * (1.0 - slack)
-                rows[nr, 0] = i
-                rows[nr, 1] = TA[j, k] + 2.0 * sig * TB[j, k]
-                rows[nr, 2] = TB[j, k]
-                rows[nr, 3] = -lim - TC[j, k]
-                rows[nr, 4] = lim - TC[j, k]
+                _cut(cuts, nr, s0 + (s1 - s0) * wt_m / D if wt_m < D else s1, wt_m == D, TORQUE, j, TA[j, k], TB[j, k],
+                     TC[j, k], tlim[j] * (1.0 - slack))
                 nr += 1
+        worst[i] = ws
     return rv, ra, rt, nr
 
 
@@ -278,29 +346,117 @@ def _interior_coefficients(coef, dt, grid, D, chain_args, stages, count, T):
 
 
 @njit(cache=True)
-def _certify_prepared(P, T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, deltas, Kend_lo, Kend_hi, x0,
-                      max_iter, tol, cut_above, slack, screen_above, room, K, xs, sd, t, u, ratios, info):
-    """The loop on a prepared chunk (P path values at the gridpoints, T torque coefficients at the
-    fine points, those inside a stage filled once the stage is screened in): solve, check exactly,
-    add the violated points as rows, solve again."""
-    n = P.shape[1]
+def _path_at(coef, dt, s, P):
+    """P (3, n, G): q, q', q'' of the spline (coefficients ``coef``, knots dt apart) at positions s."""
+    L, n = coef.shape[1], coef.shape[2]
+    for g in range(s.shape[0]):
+        kk = int(s[g] / dt)
+        if kk > L - 1:
+            kk = L - 1
+        if kk < 0:
+            kk = 0
+        x = s[g] - kk * dt
+        for j in range(n):
+            c0, c1, c2, c3 = coef[0, kk, j], coef[1, kk, j], coef[2, kk, j], coef[3, kk, j]
+            P[0, j, g] = ((c0 * x + c1) * x + c2) * x + c3
+            P[1, j, g] = (3.0 * c0 * x + 2.0 * c1) * x + c2
+            P[2, j, g] = 6.0 * c0 * x + 2.0 * c1
+
+
+@njit(cache=True)
+def _refined(grid, worst, above):
+    """The grid with the midpoint of every stage whose worst ratio exceeds ``above`` inserted."""
     G = grid.shape[0]
+    extra = 0
+    for i in range(G - 1):
+        if worst[i] > above:
+            extra += 1
+    out = np.empty(G + extra)
+    k = 0
+    for i in range(G - 1):
+        out[k] = grid[i]
+        k += 1
+        if worst[i] > above:
+            out[k] = 0.5 * (grid[i] + grid[i + 1])
+            k += 1
+    out[k] = grid[G - 1]
+    return out
+
+
+@njit(cache=True)
+def _problem(coef, dt, grid, D, chain_args, vlim, alim, tlim, room, cuts, ncuts):
+    """Everything the passes need on one grid: path values and torque coefficients at the
+    gridpoints (one RNEA sweep), the fine torque array (gridpoint columns filled), the stage lines
+    (with the rows of the cuts so far), the x boxes and the stage widths."""
+    n = coef.shape[2]
+    G = grid.shape[0]
+    P = np.empty((3, n, G))
+    _path_at(coef, dt, grid, P)
+    Tg = np.empty((3, n, G))
+    Rp, pp, axes, mass, com, inertia, gravity, armature = chain_args
+    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, armature, P[0], P[1], P[2], Tg[0], Tg[1], Tg[2],
+               np.empty((23, G)), np.empty((n, 27, G)))
+    T = np.zeros((3, n, (G - 1) * D + 1))
+    for c in range(3):
+        for j in range(n):
+            for g in range(G):
+                T[c, j, g * D] = Tg[c, j, g]
+    deltas = np.empty(G - 1)
+    for i in range(G - 1):
+        deltas[i] = grid[i + 1] - grid[i]
     cap = 4 * n + room
     CL = np.empty((G, cap))
     CU = np.empty((G, cap))
     S = np.empty((G, cap))
     cnt = np.empty(G, dtype=np.int64)
     box = np.empty((G, 2))
-    _lines(P[1], P[2], np.ascontiguousarray(T[0][:, ::D]), np.ascontiguousarray(T[1][:, ::D]),
-           np.ascontiguousarray(T[2][:, ::D]), vlim, alim, tlim, deltas, CL, CU, S, cnt, box)
-    rows = np.empty((3 * n * (G - 1), ROW_FIELDS))
-    new = np.empty(G, dtype=np.int64)
+    _lines(P[1], P[2], Tg[0], Tg[1], Tg[2], vlim, alim, tlim, deltas, CL, CU, S, cnt, box)
+    rows = np.empty((ncuts, ROW_FIELDS))
+    rows_of(cuts, ncuts, grid, rows)
+    ok = _add_rows(rows, ncuts, CL, CU, S, cnt, box)
+    return T, deltas, CL, CU, S, cnt, box, ok
+
+
+@njit(cache=True)
+def _add_rows(rows, count, CL, CU, S, cnt, box):
+    """Append rows to their stages' lines; False when a stage is out of room."""
+    cap = CL.shape[1]
+    for r in range(count):
+        i = int(rows[r, 0])
+        if cnt[i] >= cap:
+            return False
+        c, xlo, xhi = _add_row(rows[r, 1], rows[r, 2], rows[r, 3], rows[r, 4], CL[i], CU[i], S[i], cnt[i], box[i, 0],
+                               box[i, 1])
+        cnt[i] = c
+        box[i, 0] = xlo
+        box[i, 1] = xhi
+    return True
+
+
+@njit(cache=True)
+def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, x0, max_solves, tol, cut_above, slack,
+            screen_above, refine_above, max_points, room):
+    """One chunk, whole, on the spline with coefficients ``coef`` (4, L, n): solve on ``grid0``,
+    check exactly, then either split the stages over ``refine_above`` (a discretisation effect;
+    while the grid has fewer than ``max_points`` points; and, halfway through the solves, every
+    stage still over the limits) or add the violated points as rows; solve again.
+
+    Returns (status, solves, cuts, grid, K, xs, sd, t, u, ratios (3,), nominal ratios (3,))."""
+    n = coef.shape[2]
+    grid = grid0.copy()
+    ncap = MAX_CUTS
+    cuts = np.empty((ncap, CUT_FIELDS))
+    ncuts = 0
+    T, deltas, CL, CU, S, cnt, box, fits = _problem(coef, dt, grid, D, chain_args, vlim, alim, tlim, room, cuts, 0)
+    G = grid.shape[0]
+    have = np.zeros(G - 1, dtype=np.bool_)
+    K = np.empty((G, 2))
+    xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
+    ratios = np.full(3, np.inf)
     status = NOT_CERTIFIED
-    total = 0
-    it = 0
-    ratios[:] = np.inf
-    while it < max_iter:
-        it += 1
+    solves = 0
+    while solves < max_solves:
+        solves += 1
         backward(CL, CU, S, cnt, box, deltas, Kend_lo, Kend_hi, K)
         bad = False
         for g in range(G):
@@ -324,31 +480,45 @@ def _certify_prepared(P, T, have, coef, dt, D, chain_args, vlim, alim, tlim, gri
         if not np.isfinite(t[G - 1]):
             status = STALLS
             break
+        new = np.empty(G, dtype=np.int64)
         k = screen(T[0], T[1], T[2], D, grid, sd, u, tlim, screen_above, have, new)
         _interior_coefficients(coef, dt, grid, D, chain_args, new, k, T)
-        rv, ra, rt, nr = check_plan(coef, dt, grid, sd, u, D, T[0], T[1], T[2], have, vlim, alim, tlim, cut_above,
-                                    slack, rows, rows.shape[0])
+        worst = np.empty(G - 1)
+        room_left = ncap - ncuts
+        rv, ra, rt, nr = check_plan(coef, dt, grid, sd, u, D, T[0], T[1], T[2], have, vlim, alim, tlim, cut_above, slack,
+                                    cuts[ncuts:], room_left, worst)
         ratios[0], ratios[1], ratios[2] = rv, ra, rt
         if max(rv, max(ra, rt)) <= 1.0 + tol:
             status = CERTIFIED
             break
-        full = False
-        for r in range(nr):
-            i = int(rows[r, 0])
-            if cnt[i] >= cap:
-                full = True
-                break
-            c, xlo, xhi = _add_row(rows[r, 1], rows[r, 2], rows[r, 3], rows[r, 4], CL[i], CU[i], S[i], cnt[i],
-                                   box[i, 0], box[i, 1])
-            cnt[i] = c
-            box[i, 0] = xlo
-            box[i, 1] = xhi
-            total += 1
-        if full:
+        if nr == room_left:
+            break  # out of room for cuts
+        first = ncuts
+        ncuts += nr
+        if solves == max_solves:
             break
-    info[0] = status
-    info[1] = it
-    info[2] = total
+        above = refine_above if solves != max_solves // 2 else 1.0 + tol
+        split = 0
+        for i in range(G - 1):
+            if worst[i] > above:
+                split += 1
+        if split > 0 and G + split <= max_points:
+            grid = _refined(grid, worst, above)
+            T, deltas, CL, CU, S, cnt, box, fits = _problem(coef, dt, grid, D, chain_args, vlim, alim, tlim, room, cuts,
+                                                            ncuts)
+            G = grid.shape[0]
+            have = np.zeros(G - 1, dtype=np.bool_)
+            K = np.empty((G, 2))
+            xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
+        else:
+            rows = np.empty((nr, ROW_FIELDS))
+            rows_of(cuts[first:], nr, grid, rows)
+            fits = _add_rows(rows, nr, CL, CU, S, cnt, box)
+        if not fits:
+            break
+    nominal = np.empty(3)
+    _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, screen_above, nominal)
+    return status, solves, ncuts, grid, K, xs, sd, t, u, ratios, nominal
 
 
 @njit(cache=True)
@@ -360,62 +530,25 @@ def _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, sc
     new = np.empty(G, dtype=np.int64)
     k = screen(T[0], T[1], T[2], D, grid, sd, u, tlim, screen_above, have, new)
     _interior_coefficients(coef, dt, grid, D, chain_args, new, k, T)
-    rows = np.empty((1, ROW_FIELDS))
-    rv, ra, rt, _ = check_plan(coef, dt, grid, sd, u, D, T[0], T[1], T[2], have, vlim, alim, tlim, np.inf, 0.0, rows,
-                               0)
+    cuts = np.empty((1, CUT_FIELDS))
+    rv, ra, rt, _ = check_plan(coef, dt, grid, sd, u, D, T[0], T[1], T[2], have, vlim, alim, tlim, np.inf, 0.0, cuts, 0,
+                               np.empty(G - 1))
     out[0], out[1], out[2] = rv, ra, rt
 
 
 @njit(cache=True)
-def certify(ET, coef_map, Y, chain_args, dt, D, vlim, alim, tlim, grid, deltas, Kend_lo, Kend_hi, x0, max_iter,
-            tol, cut_above, slack, screen_above, room, K, xs, sd, t, u, ratios, nominal, info):
-    """One chunk, whole: path values and torque coefficients at the gridpoints (the linear maps ET
-    (3, m, G) applied to Y (m, n), one RNEA sweep), the certification loop, and the nominal
-    timing's check (``nominal``). ``info`` = (status, solves, rows added)."""
-    m, n = Y.shape
-    G = ET.shape[2]
-    P = np.empty((3, n, G))
-    Tg = np.empty((3, n, G))
-    for c in range(3):
-        for j in range(n):
-            out = P[c, j]
-            for g in range(G):
-                out[g] = 0.0
-            for k in range(m):
-                y = Y[k, j]
-                e = ET[c, k]
-                for g in range(G):
-                    out[g] += y * e[g]
-    Rp, pp, axes, mass, com, inertia, gravity, armature = chain_args
-    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, armature, P[0], P[1], P[2], Tg[0], Tg[1], Tg[2],
-               np.empty((23, G)), np.empty((n, 27, G)))
-    T = np.zeros((3, n, (G - 1) * D + 1))
-    for c in range(3):
-        for j in range(n):
-            for g in range(G):
-                T[c, j, g * D] = Tg[c, j, g]
-    have = np.zeros(G - 1, dtype=np.bool_)
-    coef = np.empty((4, coef_map.shape[1], n))
-    path_coefficients(coef_map, Y, coef)
-    _certify_prepared(P, T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, deltas, Kend_lo, Kend_hi, x0,
-                      max_iter, tol, cut_above, slack, screen_above, room, K, xs, sd, t, u, ratios, info)
-    _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, screen_above, nominal)
-
-
-@njit(cache=True)
-def certify_batch(ET, coef_map, Ys, chain_args, dt, D, vlim, alim, tlim, grid, deltas, x0, max_iter, tol, cut_above,
-                  slack, screen_above, room, status, duration, k0):
-    """N candidates (N, m, n) sharing (L, dt, G): the certified duration of each (inf unless
+def certify_batch(coef_map, Ys, dt, grid0, D, chain_args, vlim, alim, tlim, x0, max_solves, tol, cut_above, slack,
+                  screen_above, refine_above, max_points, room, status, duration, k0):
+    """N candidates (N, m, n) sharing (L, dt, grid): the certified duration of each (inf unless
     certified), its status and K0, into the terminal set [0, 1]."""
-    G = grid.shape[0]
-    K = np.empty((G, 2))
-    xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
-    ratios, nominal = np.empty(3), np.empty(3)
-    info = np.empty(3, dtype=np.int64)
+    n = Ys.shape[2]
+    coef = np.empty((4, coef_map.shape[1], n))
     for c in range(Ys.shape[0]):
-        certify(ET, coef_map, Ys[c], chain_args, dt, D, vlim, alim, tlim, grid, deltas, 0.0, 1.0, x0, max_iter, tol,
-                cut_above, slack, screen_above, room, K, xs, sd, t, u, ratios, nominal, info)
-        status[c] = info[0]
+        path_coefficients(coef_map, Ys[c], coef)
+        st, _, _, grid, K, _, _, t, _, _, _ = certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, 0.0, 1.0, x0,
+                                                      max_solves, tol, cut_above, slack, screen_above, refine_above,
+                                                      max_points, room)
+        status[c] = st
         k0[c, 0] = K[0, 0]
         k0[c, 1] = K[0, 1]
-        duration[c] = t[G - 1] if info[0] == CERTIFIED else np.inf
+        duration[c] = t[grid.shape[0] - 1] if st == CERTIFIED else np.inf
