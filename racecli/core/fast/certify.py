@@ -174,11 +174,8 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
         for j in range(n):
             wv = -1.0
             wv_s = s0
-            wv_d1 = 0.0
             wa = -1.0
             wa_s = s0
-            wa_d1 = 0.0
-            wa_d2 = 0.0
             for kk in range(k_lo, k_hi + 1):
                 base = kk * dt
                 p0 = max(s0, base)
@@ -226,13 +223,10 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
                     if r > wv:
                         wv = r
                         wv_s = base + xl
-                        wv_d1 = d1
                     r = abs(qdd) / alim[j]
                     if r > wa:
                         wa = r
                         wa_s = base + xl
-                        wa_d1 = d1
-                        wa_d2 = d2
             rv = max(rv, wv)
             ra = max(ra, wa)
             ws = max(ws, max(wv, wa))
@@ -442,7 +436,6 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
     stage still over the limits) or add the violated points as rows; solve again.
 
     Returns (status, solves, cuts, grid, K, xs, sd, t, u, ratios (3,), nominal ratios (3,))."""
-    n = coef.shape[2]
     grid = grid0.copy()
     ncap = MAX_CUTS
     cuts = np.empty((ncap, CUT_FIELDS))
