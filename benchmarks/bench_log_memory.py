@@ -43,7 +43,8 @@ def generate(path: Path, gb: float) -> dict:
             w = home + amp * np.sin(0.5 * tt)
             log.chunk(ChunkEvent(cid, t - 0.1, t, dt, q, qd, w, candidates=w[None] + rng.normal(0, 1e-3, (8, 16, 7)), n_candidates=8))
             cid += 1
-            if cid % 200 == 0 and path.with_name(f".{path.name}.partial").stat().st_size > target:
+            # (the writer's temporary is the only file in the folder until the log is closed)
+            if cid % 200 == 0 and sum(f.stat().st_size for f in path.parent.iterdir()) > target:
                 break
         log.episode(0, "end", t, success=True)
     return {"joint_states": n, "chunks": cid, "bytes": path.stat().st_size}

@@ -3,7 +3,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import smooth_chunk
+from conftest import CHUNK_KINDS, policy_chunk, smooth_chunk
 
 from racecli.core import RetimeSettings, retime_chunk, verify_trajectory
 from racecli.core import retime as R
@@ -94,5 +94,12 @@ def test_fast_and_toppra_backends_give_the_same_plan(robots):
         b = retime_chunk(r, w, q0, qd0, dt, RetimeSettings("toppra"))
         assert a.status == b.status
         assert a.duration == pytest.approx(b.duration, rel=1e-5)
+    for kind in CHUNK_KINDS:  # chunks that need cuts and refined stages: the same loop, the same plans
+        for seed in range(3):
+            w, q0, qd0, dt = policy_chunk(np.random.default_rng(seed), "panda", kind, L=16)
+            a = retime_chunk(r, w, q0, qd0, dt, RetimeSettings("fast"))
+            b = retime_chunk(r, w, q0, qd0, dt, RetimeSettings("toppra"))
+            assert (a.status, a.gridpoints, a.rows_added) == (b.status, b.gridpoints, b.rows_added), (kind, seed)
+            assert a.duration == pytest.approx(b.duration, rel=1e-6)
     with pytest.raises(Exception, match="toppra"):
         retime_chunk(r, w, q0, qd0, dt, RetimeSettings("cuda"))

@@ -92,3 +92,42 @@ def test_time_at_inverts_the_time_law(sds, frac):
     s_mid, sd_mid, _ = law.evaluate(np.array([t_mid]))
     if sd_mid[0] > 1e-3:
         assert abs(law.time_at(float(s_mid[0])) - t_mid) <= 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["smooth", "raw", "noisy", "misaligned"]), st.integers(4, 24))
+def test_the_check_finds_the_exact_velocity_and_acceleration_maxima(seed, kind, G):
+    """dense_ratios' velocity and acceleration ratios are the maxima along the whole time law: never
+    below 2000 samples per stage, and above them by no more than the samples' spacing explains."""
+    from conftest import policy_chunk
+
+    from racecli.core.path import chunk_path
+    from racecli.core.plans import Timing
+    from racecli.core.retime import dense_ratios
+    from racecli.robots import Robot
+
+    robot = Robot.load("panda")
+    rng = np.random.default_rng(seed)
+    w, q0, qd0, dt = policy_chunk(rng, "panda", kind, L=int(rng.integers(4, 17)))
+    path = chunk_path(w, q0, qd0, dt, robot.nq)
+    s = np.sort(np.concatenate([[0.0, path.s_end], rng.uniform(0, path.s_end, G - 2)]))
+    timing = Timing(s, rng.uniform(0.2, 3.0, G))
+    exact = dense_ratios(robot, path, timing)
+    # each stage sampled on its own (both one-sided limits at the gridpoints, where u jumps), the
+    # knots inside it included (the acceleration has a kink there: the third derivative jumps)
+    frac = np.linspace(0.0, 1.0, 2001)
+    ss_, uu_, xx_ = [], [], []
+    for i in range(G - 1):
+        k = path.knots[(path.knots > s[i]) & (path.knots < s[i + 1])]
+        si = np.concatenate([s[i] + (s[i + 1] - s[i]) * frac, k])
+        ss_.append(si)
+        uu_.append(np.full(len(si), timing.u[i]))
+        xx_.append(timing.sd[i] ** 2 + 2.0 * timing.u[i] * (si - s[i]))
+    ss, u, X = np.concatenate(ss_), np.concatenate(uu_), np.concatenate(xx_)
+    d1, d2 = path(ss, 1), path(ss, 2)
+    qd = d1 * np.sqrt(np.maximum(X, 0.0))[:, None]
+    qdd = d2 * X[:, None] + d1 * u[:, None]
+    sampled_v = float(np.max(np.abs(qd) / robot.velocity_limit))
+    sampled_a = float(np.max(np.abs(qdd) / robot.acceleration_limit))
+    assert exact.velocity >= sampled_v * (1 - 1e-9) and exact.velocity <= sampled_v * (1 + 1e-4)
+    assert exact.acceleration >= sampled_a * (1 - 1e-9) and exact.acceleration <= sampled_a * (1 + 1e-4)
