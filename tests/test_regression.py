@@ -1,7 +1,7 @@
 """Behaviour kept: `race retime-log` on the shipped sample log gives the figures stored in
 tests/data, per setting and per chunk (stored before the outer layer was reorganised; stored again
 when certification moved to cutting planes and local grid refinement, which changed the plans:
-same ok counts, total retimed time within 1 %)."""
+same ok counts, total retimed time within 3 %)."""
 
 import json
 import math

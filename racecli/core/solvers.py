@@ -26,11 +26,11 @@ from racecli.core.plans import LimitRatios, ProfileError, Timing
 
 SOLVERS = ("fast", "toppra")
 MIN_DEFAULT_GRIDPOINTS = 41
-GRID_PER_WAYPOINT = 6
+GRID_PER_WAYPOINT = 3
 
 
 def default_gridpoints(n_waypoints: int) -> int:
-    """The grid a chunk of ``n_waypoints`` is solved on by default: 6 per waypoint + 1, at least 41
+    """The grid a chunk of ``n_waypoints`` is solved on by default: 3 per waypoint + 1, at least 41
     (certification then splits the stages where the path bends too much for them)."""
     return max(GRID_PER_WAYPOINT * n_waypoints + 1, MIN_DEFAULT_GRIDPOINTS)
 

@@ -53,7 +53,7 @@ class RetimeConfig(RobotChoice):
 
     margin: float = option(0.9, "Safety margin scaling every limit (paper App. D.1).",
                            check=in_range(0.0, 1.0, lo_open=True))
-    gridpoints: int | None = option(DEFAULT_SETTINGS.gridpoints, "Number of gridpoints (default: 6 per waypoint + 1, "
+    gridpoints: int | None = option(DEFAULT_SETTINGS.gridpoints, "Number of gridpoints (default: 3 per waypoint + 1, "
                                     "at least 41).", check=optional(at_least(2, 10_000)))
     solver: str = option(DEFAULT_SETTINGS.solver, "fast (compiled, default) | toppra (the reference).",
                          choices="racecli.core.solvers:SOLVERS", kind="solver")
