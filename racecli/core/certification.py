@@ -3,9 +3,10 @@ method: an exact check, then the violated points added as constraint rows and th
 again).
 
 A plan is certified when, along every stage of its constant-``sddot`` time law, the joint
-velocities and accelerations (their exact maxima) and the torques (at ``TORQUE_POINTS`` + 1
-points per stage; at the two ends only on a stage where both ends are below ``SCREEN`` of every
-torque limit) are within the margin-scaled limits up to ``TOLERANCE``.
+velocities and accelerations (their exact maxima) and the torques (at ``torque_points`` + 1
+points per stage; at the two ends only on a stage where both ends are below ``screen`` of every
+torque limit) are within the margin-scaled limits up to ``tolerance`` (``CertifyMethod``'s
+fields; ``METHOD`` is the one race uses).
 """
 
 from __future__ import annotations
@@ -16,22 +17,12 @@ import numpy as np
 
 from racecli.core.plans import LimitRatios, Timing
 
-TOLERANCE = 1e-4  # a ratio up to 1 + this is within the limit
-MAX_SOLVES = 12  # the first solve and up to 11 re-solves (on a refined grid, or with added rows)
-TORQUE_POINTS = 4  # torque checked at s_i + (s_i+1 - s_i) m / 4, m = 0..4, on every stage
-CUT_ABOVE = 1.0 + 1e-7  # points over the limit by more than this become rows (not only those above TOLERANCE)
-SLACK = 2.5e-5  # a row's limit is the limit times (1 - SLACK): the re-solved maximum moves a little
-REFINE_ABOVE = 1.005  # a stage over a limit by more than this is split in two (a discretisation effect)
-REFINE_FACTOR = 8  # the grid grows to at most REFINE_FACTOR (G - 1) + 1 points
-SCREEN = 0.8  # torques inside a stage are checked once an end of the stage exceeds this fraction of a limit
-ROOM = 64  # rows a stage can take beyond its own 4 n
-
 # the answers (fast.certify uses the same numbers)
 CERTIFIED = 0
 NOT_CONTROLLABLE = 1  # an empty controllable set along the path
 START_NOT_CONTROLLABLE = 2  # the start's sdot_0^2 is outside K0
 FORWARD_FAILED = 3
-NOT_CERTIFIED = 4  # still over the limits after MAX_SOLVES solves
+NOT_CERTIFIED = 4  # still over the limits after max_solves solves
 STALLS = 5  # zero path velocity inside the path
 SOLVER_FAILED = 6  # the toppra solver raised
 
@@ -42,8 +33,9 @@ class Certification:
 
     ``timing``: the last plan solved (certified when ``status == CERTIFIED``), on the grid the
     loop ended with (the one asked for, with the stages split where a limit was exceeded by more
-    than ``REFINE_ABOVE``); None when no profile was solved. ``ratios``: its check; ``nominal``: the check of the chunk at its own
-    rate (sdot = 1) on the same points. ``solves``: profiles solved; ``rows``: rows added."""
+    than ``refine_above``); None when no profile was solved. ``ratios``: its check;
+    ``nominal``: the check of the chunk at its own rate (sdot = 1) on the same points.
+    ``solves``: profiles solved; ``rows``: cuts added."""
 
     status: int
     k0: tuple[float, float]
@@ -62,17 +54,17 @@ class Certification:
 
 @dataclass(frozen=True)
 class CertifyMethod:
-    """The constants of the method, as one value (what the compiled solver is called with)."""
+    """The constants of the method, as one value (what both solvers' loops are run with)."""
 
-    torque_points: int = TORQUE_POINTS
-    max_solves: int = MAX_SOLVES
-    tolerance: float = TOLERANCE
-    cut_above: float = CUT_ABOVE
-    slack: float = SLACK
-    screen: float = SCREEN
-    refine_above: float = REFINE_ABOVE
-    refine_factor: int = REFINE_FACTOR
-    room: int = ROOM
+    tolerance: float = 1e-4  # a ratio up to 1 + this is within the limit
+    max_solves: int = 12  # the first solve and up to 11 re-solves (on a refined grid, or with added rows)
+    torque_points: int = 4  # torque checked at s_i + (s_i+1 - s_i) m / 4, m = 0..4, on every stage
+    cut_above: float = 1.0 + 1e-7  # points over the limit by more than this become rows (not only those above tolerance)
+    slack: float = 2.5e-5  # a row's limit is the limit times (1 - slack): the re-solved maximum moves a little
+    screen: float = 0.8  # torques inside a stage are checked once an end of the stage exceeds this fraction of a limit
+    refine_above: float = 1.005  # a stage over a limit by more than this is split in two (a discretisation effect)
+    refine_factor: int = 8  # the grid grows to at most refine_factor (G - 1) + 1 points
+    room: int = 64  # rows a stage can take beyond its own 4 n
 
     def max_points(self, G: int) -> int:
         return self.refine_factor * (G - 1) + 1
@@ -81,7 +73,7 @@ class CertifyMethod:
 METHOD = CertifyMethod()
 
 
-def fine_points(s: np.ndarray, per_stage: int = TORQUE_POINTS) -> np.ndarray:
+def fine_points(s: np.ndarray, per_stage: int = METHOD.torque_points) -> np.ndarray:
     """``s_i + (s_i+1 - s_i) m / per_stage`` for every stage and m < per_stage, then ``s_N``."""
     s = np.asarray(s, dtype=float)
     frac = np.arange(per_stage) / per_stage

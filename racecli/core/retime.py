@@ -45,8 +45,8 @@ __all__ = [  # (the plan types, the settings and the toppra helpers are re-expor
 AT_REST_VELOCITY = 1e-6  # rad/s: below this (inf-norm) the start is treated as at rest (sdot_0 = 0)
 HOLD_MOTION = 1e-4  # rad: waypoints all within this of q0 (and at rest-ish) -> hold
 HOLD_VELOCITY = 1e-3  # rad/s
-CERTIFY_TOLERANCE = C.TOLERANCE  # a ratio accepted up to 1 + this
-SAMPLES_PER_SEGMENT = C.TORQUE_POINTS  # dense_ratios' torque points per segment (velocity and acceleration: exact)
+CERTIFY_TOLERANCE = C.METHOD.tolerance  # a ratio accepted up to 1 + this
+SAMPLES_PER_SEGMENT = C.METHOD.torque_points  # dense_ratios' torque points per segment (velocity and acceleration: exact)
 
 
 # ---------------------------------------------------------------------------- checking
