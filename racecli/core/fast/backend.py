@@ -74,7 +74,7 @@ def fast_certify(robot, chain, path, G: int, x0: float, terminal, method):
     status, solves, cuts, grid, K, _, sd, t, u, ratios, nominal = certify(
         coef, float(path.dt), maps.grid, m.torque_points, chain.args, vlim, alim, tlim, float(terminal[0]),
         float(terminal[1]), float(x0), m.max_solves, m.tolerance, m.cut_above, m.slack, m.screen, m.refine_above,
-        m.max_points(G), m.room)
+        m.max_points(G), m.room, True)
     return status, solves, cuts, grid, K, (sd, t, u), ratios, nominal
 
 

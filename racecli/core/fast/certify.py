@@ -8,10 +8,10 @@ velocity is linear in ``s``: ``x(s) = x_i + 2 u_i (s - s_i)``. On a cubic-spline
 * the joint velocity ``q'(s) sqrt(x(s))`` extreme only at an end or where the acceleration is zero
   (roots of that quadratic), found exactly;
 * the torque ``A(s) u_i + B(s) x(s) + C(s)`` (``A = M q'``, ``B = M q'' + q'^T C q'``, ``C = g``:
-  the coefficients depend on the path only) checked at ``D + 1`` points per stage whose
-  coefficients depend on the path only, so they are computed once per chunk: at the gridpoints
-  for every stage, inside a stage once a torque at either of its ends exceeds ``SCREEN`` of its
-  limit (below that, the stage's two ends are checked).
+  the coefficients depend on the path only) checked at ``D + 1`` points per stage, the
+  coefficients computed once per chunk: at the gridpoints for every stage, inside a stage once a
+  torque at either of its ends exceeds ``screen_above`` of its limit (below that, the stage's two
+  ends are checked).
 
 Each of these quantities, at any point ``s_i + sigma`` inside stage ``i``, is *linear* in the
 stage's variables ``(u_i, x_i)``: ``velocity^2 = q'^2 x_i + 2 sigma q'^2 u_i``, ``acceleration =
@@ -20,7 +20,7 @@ check finds a limit exceeded, that point becomes one more exact constraint row o
 cutting plane) and the problem is solved again with it: the solution then honours the limit at
 that point exactly, and nothing else is tightened (no slower plan elsewhere on the chunk).
 
-Where a stage exceeds a limit by more than ``REFINE_ABOVE`` (a discretisation effect: the stage is
+Where a stage exceeds a limit by more than ``refine_above`` (a discretisation effect: the stage is
 too long for the path's curvature), it is split in two instead, and the cuts found so far are
 kept as rows of the refined grid.
 
@@ -114,15 +114,16 @@ def path_coefficients(coef_map, Y, out):
 
 
 @njit(cache=True)
+def _piece(L, dt, s):
+    """(knot interval, offset into it) of path position s on a spline of L intervals dt long."""
+    kk = min(max(int(s / dt), 0), L - 1)
+    return kk, s - kk * dt
+
+
+@njit(cache=True)
 def _derivatives(coef, dt, s, j):
     """(q'_j, q''_j) at path position s."""
-    L = coef.shape[1]
-    kk = int(s / dt)
-    if kk > L - 1:
-        kk = L - 1
-    if kk < 0:
-        kk = 0
-    x = s - kk * dt
+    kk, x = _piece(coef.shape[1], dt, s)
     c0, c1, c2 = coef[0, kk, j], coef[1, kk, j], coef[2, kk, j]
     return (3.0 * c0 * x + 2.0 * c1) * x + c2, 6.0 * c0 * x + 2.0 * c1
 
@@ -303,29 +304,22 @@ def screen(TA, TB, TC, D, grid, sd, uu, tlim, threshold, have, new):
 @njit(cache=True)
 def _interior_coefficients(coef, dt, grid, D, chain_args, stages, count, T):
     """T[:, :, i D + m] for m = 1 .. D-1 on the given stages (one RNEA sweep for all of them)."""
-    L, n = coef.shape[1], coef.shape[2]
+    n = coef.shape[2]
     B_ = count * (D - 1)
     if B_ == 0:
         return
-    qT, dqT, ddqT = np.empty((n, B_)), np.empty((n, B_)), np.empty((n, B_))
-    AT, BT, CT = np.empty((n, B_)), np.empty((n, B_)), np.empty((n, B_))
+    s = np.empty(B_)
     b = 0
     for r in range(count):
         i = stages[r]
         for m in range(1, D):
-            s = grid[i] + (grid[i + 1] - grid[i]) * m / D
-            kk = int(s / dt)
-            if kk > L - 1:
-                kk = L - 1
-            x = s - kk * dt
-            for j in range(n):
-                c0, c1, c2, c3 = coef[0, kk, j], coef[1, kk, j], coef[2, kk, j], coef[3, kk, j]
-                qT[j, b] = ((c0 * x + c1) * x + c2) * x + c3
-                dqT[j, b] = (3.0 * c0 * x + 2.0 * c1) * x + c2
-                ddqT[j, b] = 6.0 * c0 * x + 2.0 * c1
+            s[b] = grid[i] + (grid[i + 1] - grid[i]) * m / D
             b += 1
+    P = np.empty((3, n, B_))
+    _path_at(coef, dt, s, P)
+    AT, BT, CT = np.empty((n, B_)), np.empty((n, B_)), np.empty((n, B_))
     Rp, pp, axes, mass, com, inertia, gravity, armature = chain_args
-    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, armature, qT, dqT, ddqT, AT, BT, CT, np.empty((23, B_)),
+    coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, armature, P[0], P[1], P[2], AT, BT, CT, np.empty((23, B_)),
                np.empty((n, 27, B_)))
     b = 0
     for r in range(count):
@@ -344,12 +338,7 @@ def _path_at(coef, dt, s, P):
     """P (3, n, G): q, q', q'' of the spline (coefficients ``coef``, knots dt apart) at positions s."""
     L, n = coef.shape[1], coef.shape[2]
     for g in range(s.shape[0]):
-        kk = int(s[g] / dt)
-        if kk > L - 1:
-            kk = L - 1
-        if kk < 0:
-            kk = 0
-        x = s[g] - kk * dt
+        kk, x = _piece(L, dt, s[g])
         for j in range(n):
             c0, c1, c2, c3 = coef[0, kk, j], coef[1, kk, j], coef[2, kk, j], coef[3, kk, j]
             P[0, j, g] = ((c0 * x + c1) * x + c2) * x + c3
@@ -429,13 +418,14 @@ def _add_rows(rows, count, CL, CU, S, cnt, box):
 
 @njit(cache=True)
 def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, x0, max_solves, tol, cut_above, slack,
-            screen_above, refine_above, max_points, room):
+            screen_above, refine_above, max_points, room, with_nominal):
     """One chunk, whole, on the spline with coefficients ``coef`` (4, L, n): solve on ``grid0``,
     check exactly, then either split the stages over ``refine_above`` (a discretisation effect;
     while the grid has fewer than ``max_points`` points; and, halfway through the solves, every
     stage still over the limits) or add the violated points as rows; solve again.
 
-    Returns (status, solves, cuts, grid, K, xs, sd, t, u, ratios (3,), nominal ratios (3,))."""
+    Returns (status, solves, cuts, grid, K, xs, sd, t, u, ratios (3,), nominal ratios (3,); NaN
+    unless ``with_nominal``)."""
     grid = grid0.copy()
     ncap = MAX_CUTS
     cuts = np.empty((ncap, CUT_FIELDS))
@@ -509,8 +499,9 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
             fits = _add_rows(rows, nr, CL, CU, S, cnt, box)
         if not fits:
             break
-    nominal = np.empty(3)
-    _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, screen_above, nominal)
+    nominal = np.full(3, np.nan)
+    if with_nominal:
+        _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, screen_above, nominal)
     return status, solves, ncuts, grid, K, xs, sd, t, u, ratios, nominal
 
 
@@ -540,7 +531,7 @@ def certify_batch(coef_map, Ys, dt, grid0, D, chain_args, vlim, alim, tlim, x0, 
         path_coefficients(coef_map, Ys[c], coef)
         st, _, _, grid, K, _, _, t, _, _, _ = certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, 0.0, 1.0, x0,
                                                       max_solves, tol, cut_above, slack, screen_above, refine_above,
-                                                      max_points, room)
+                                                      max_points, room, False)
         status[c] = st
         k0[c, 0] = K[0, 0]
         k0[c, 1] = K[0, 1]
