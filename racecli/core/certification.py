@@ -35,7 +35,7 @@ class Certification:
     loop ended with (the one asked for, with the stages split where a limit was exceeded by more
     than ``refine_above``); None when no profile was solved. ``ratios``: its check;
     ``nominal``: the check of the chunk at its own rate (sdot = 1) on the same points.
-    ``solves``: profiles solved; ``rows``: cuts added."""
+    ``solves``: profiles solved; ``rows``: cuts added; ``empty_stage`` a gridpoint of ``points``."""
 
     status: int
     k0: tuple[float, float]
@@ -44,6 +44,7 @@ class Certification:
     nominal: LimitRatios
     solves: int
     rows: int
+    points: int  # gridpoints of the last solve (the refined grid)
     empty_stage: int = -1  # NOT_CONTROLLABLE: the highest gridpoint whose set is empty
     detail: str = ""  # SOLVER_FAILED: what the solver said
 
@@ -78,6 +79,22 @@ def fine_points(s: np.ndarray, per_stage: int = METHOD.torque_points) -> np.ndar
     s = np.asarray(s, dtype=float)
     frac = np.arange(per_stage) / per_stage
     return np.append((s[:-1, None] + np.diff(s)[:, None] * frac[None, :]).ravel(), s[-1])
+
+
+def describe(status: int, x0: float, k0: tuple[float, float], empty: int, G: int) -> str:
+    """The words for a status of a profile or a certification that has no plan (the reasons a
+    fallback gives): NOT_CONTROLLABLE (``empty``: the gridpoint, of G), START_NOT_CONTROLLABLE
+    (``x0`` outside ``k0``), FORWARD_FAILED, STALLS; NOT_CERTIFIED is said by the caller, who
+    knows how many solves were made."""
+    if status == NOT_CONTROLLABLE:
+        return f"path not controllable: empty controllable set at gridpoint {empty}/{G - 1}"
+    if status == START_NOT_CONTROLLABLE:
+        return f"start state not controllable: sdot0^2={x0:g} not in K0=[{k0[0]:.4g}, {k0[1]:.4g}]"
+    if status == FORWARD_FAILED:
+        return "forward pass failed (numerical)"
+    if status == STALLS:
+        return "plan stalls (zero path velocity inside the path)"
+    raise ValueError(f"no words for status {status}")
 
 
 def empty_stage(K: np.ndarray) -> int:

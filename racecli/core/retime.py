@@ -8,9 +8,10 @@ by the robot's margin), and runs the forward pass itself from ``sdot_0 = 1`` (``
 Between gridpoints a TOPP-RA profile can exceed the limits it honours at the gridpoints. Every
 plan is therefore certified along its whole time law (``core.certification``): velocity and
 acceleration maxima found exactly per stage, torques at fixed points per stage; each point over a
-limit becomes one more exact constraint row of its stage and the chunk is solved again, usually
-once. Nothing else is tightened and the start boundary condition is kept. A plan that cannot be certified, or whose start state is not
-controllable, falls back to the chunk's nominal timing when that is within the limits, and else
+limit becomes constraint rows of its stage (a stage over a limit by more than 0.5 % is split in
+two instead) and the chunk is solved again. Nothing else is tightened and the start boundary
+condition is kept. A plan that cannot be certified, or whose start state is not controllable,
+falls back to the chunk's nominal timing when that is within the limits, and else
 (only the start is infeasible) to the certified plan entered at the top of K0, a lower start
 velocity; the result always says why.
 """
@@ -180,28 +181,22 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
             return result(STATUS_OK, "nominal timing is within limits and faster than the certified plan",
                           _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
         return result(STATUS_OK, "", timing, cert.k0, cert.ratios, cert.rows)
-    fallback = result(STATUS_FALLBACK, _why(cert, x0, G), _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
+    fallback = result(STATUS_FALLBACK, _why(cert, x0), _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
     if not slow_entry:
         return fallback
     return _slowed_entry(robot, (waypoints, q0, qd0, dt), settings, fallback, x0)
 
 
-def _why(cert: Certification, x0: float, G: int) -> str:
+def _why(cert: Certification, x0: float) -> str:
     """The reason a chunk has no certified plan, in words."""
-    status = cert.status
-    if status == C.NOT_CONTROLLABLE:
-        return f"path not controllable: empty controllable set at gridpoint {cert.empty_stage}/{G - 1}"
-    if status == C.START_NOT_CONTROLLABLE:
-        lo, hi = cert.k0
-        rows = " (rows added to certify between gridpoints)" if cert.rows else ""
-        return f"start state not controllable: sdot0^2={x0:g} not in K0=[{lo:.4g}, {hi:.4g}]{rows}"
-    if status == C.FORWARD_FAILED:
-        return "forward pass failed (numerical)"
-    if status == C.STALLS:
-        return "plan stalls (zero path velocity inside the path)"
-    if status == C.SOLVER_FAILED:
+    if cert.status == C.SOLVER_FAILED:
         return cert.detail
-    return f"could not certify the limits between gridpoints after {cert.solves} solves"
+    if cert.status == C.NOT_CERTIFIED:
+        return f"could not certify the limits between gridpoints after {cert.solves} solves"
+    reason = C.describe(cert.status, x0, cert.k0, cert.empty_stage, cert.points)
+    if cert.status == C.START_NOT_CONTROLLABLE and cert.rows:
+        reason += " (rows added to certify between gridpoints)"
+    return reason
 
 
 def _slowed_entry(robot, chunk: tuple[Any, Any, Any, float], settings: RetimeSettings, fallback: RetimeResult,

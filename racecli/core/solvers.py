@@ -220,17 +220,17 @@ def forward_pass(instance, K: np.ndarray, x0: float) -> np.ndarray:
 
 def _checked_profile(K: np.ndarray, grid, x0: float, xs_of) -> tuple[np.ndarray, Timing]:
     """The checks both solvers apply to controllable sets and a forward pass (``xs_of()``)."""
+    G, k0 = len(grid), (float(K[0, 0]), float(K[0, 1]))
     if np.isnan(K).any():
-        bad = int(np.flatnonzero(np.isnan(K).any(axis=1)).max())
-        raise ProfileError(f"path not controllable: empty controllable set at gridpoint {bad}/{len(grid) - 1}")
+        raise ProfileError(C.describe(C.NOT_CONTROLLABLE, x0, k0, C.empty_stage(K), G))
     if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
-        raise ProfileError(f"start state not controllable: sdot0^2={x0:g} not in K0=[{K[0, 0]:.4g}, {K[0, 1]:.4g}]", K[0])
+        raise ProfileError(C.describe(C.START_NOT_CONTROLLABLE, x0, k0, -1, G), K[0])
     xs = xs_of()
     if np.isnan(xs).any():
-        raise ProfileError("forward pass failed (numerical)", K[0])
+        raise ProfileError(C.describe(C.FORWARD_FAILED, x0, k0, -1, G), K[0])
     timing = Timing(s=np.asarray(grid, dtype=float), sd=np.sqrt(np.maximum(xs, 0.0)))
     if not np.isfinite(timing.duration):
-        raise ProfileError("plan stalls (zero path velocity inside the path)", K[0])
+        raise ProfileError(C.describe(C.STALLS, x0, k0, -1, G), K[0])
     return K, timing
 
 
@@ -320,7 +320,7 @@ class ToppraSolver:
                 have = np.zeros(len(grid) - 1, dtype=bool)
         nominal_timing = Timing(grid, np.ones_like(grid))
         nominal = _check_cuts(robot, path, nominal_timing, D, T, _screened(robot, nominal_timing, D, T, have), np.inf)[0]
-        return Certification(status, k0, timing, ratios, nominal, solves, len(cuts), empty, detail)
+        return Certification(status, k0, timing, ratios, nominal, solves, len(cuts), len(grid), empty, detail)
 
     def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
         from racecli.core.path import chunk_path
@@ -357,7 +357,7 @@ class FastSolver:
         if status == 0:
             timing = Timing._solved(np.asarray(grid, dtype=float), *law)
             if not np.isfinite(timing.duration):
-                raise ProfileError("plan stalls (zero path velocity inside the path)", K[0])
+                raise ProfileError(C.describe(C.STALLS, x0, (K[0, 0], K[0, 1]), -1, len(grid)), K[0])
             return K, timing
         return _checked_profile(K, grid, x0, lambda: xs)
 
@@ -377,7 +377,7 @@ class FastSolver:
         timing = Timing._solved(grid, *law) if solved else None
         return Certification(status, (float(K[0, 0]), float(K[0, 1])), timing,
                              LimitRatios(*(float(r) for r in ratios)) if solved else _INF_RATIOS,
-                             LimitRatios(*(float(r) for r in nominal)), int(solves), int(cuts),
+                             LimitRatios(*(float(r) for r in nominal)), int(solves), int(cuts), len(grid),
                              C.empty_stage(K) if status == C.NOT_CONTROLLABLE else -1)
 
     def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
