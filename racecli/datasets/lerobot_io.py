@@ -3,6 +3,7 @@ dataset classes and tools (``LeRobotDataset.create``, ``dataset_tools.modify_fea
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -12,8 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from racecli.datasets.config import ConvertConfig, RelabelConfig
+from racecli.datasets.images import HDF5_SUFFIX, feature_of
 from racecli.errors import DependencyError, FileFormatError, InputError
 from racecli.io.atomic import atomic_dir, check_output
+from racecli.io.quiet import native_stderr_silenced
 
 PANDA_ARM = [f"panda_joint{i}" for i in range(1, 8)]
 TASK_TEXT = {"Lift": "lift the cube", "Stack": "stack the red cube on the green cube",
@@ -43,9 +46,10 @@ def _lerobot():
 def open_lerobot(root: str | Path, repo_id: str | None = None):
     root = Path(root)
     check_info(root)
+    check_videos(root)
     LeRobotDataset = _lerobot()
     try:
-        ds = LeRobotDataset(repo_id or f"local/{root.name}", root=root)
+        ds = LeRobotDataset(repo_id or f"local/{root.name}", root=root, video_backend=VIDEO_BACKEND)
     except Exception as exc:
         raise FileFormatError(f"{root}: lerobot could not open it ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
     n = len(ds.hf_dataset)
@@ -75,6 +79,70 @@ def check_info(root: Path) -> dict:
     if not isinstance(doc.get("features"), dict):
         raise FileFormatError(f"{info}: features must be an object of feature specs; found {type(doc.get('features')).__name__}")
     return doc
+
+
+VIDEO_BACKEND = "pyav"  # lerobot's default, torchcodec, needs a system FFmpeg; PyAV ships its own
+
+
+def video_features(info: dict) -> tuple[str, ...]:
+    return tuple(k for k, v in info["features"].items() if isinstance(v, dict) and v.get("dtype") == "video")
+
+
+def video_files(root: Path, info: dict) -> list[tuple[str, Path]]:
+    """(feature, file) of every video file the episodes of a LeRobot v3 dataset refer to."""
+    keys = video_features(info)
+    if not keys:
+        return []
+    import pyarrow.parquet as pq
+
+    template = info.get("video_path")
+    if not isinstance(template, str):
+        raise FileFormatError(f"{root}/meta/info.json: has video features ({', '.join(keys)}) but no video_path")
+    files = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
+    if not files:
+        raise FileFormatError(f"{root}: no episode metadata (meta/episodes/*/*.parquet)")
+    out: dict[tuple[str, Path], None] = {}
+    for f in files:
+        try:
+            table = pq.read_table(f)
+        except Exception as exc:  # pyarrow raises several kinds for a damaged file
+            raise FileFormatError(f"{f}: not a readable parquet file ({type(exc).__name__})") from None
+        for k in keys:
+            cols = (f"videos/{k}/chunk_index", f"videos/{k}/file_index")
+            if any(c not in table.column_names for c in cols):
+                raise FileFormatError(f"{f}: no {cols[0]} / {cols[1]} columns for the video feature {k}")
+            for c, i in zip(table.column(cols[0]).to_pylist(), table.column(cols[1]).to_pylist()):
+                out[(k, root / template.format(video_key=k, chunk_index=int(c), file_index=int(i)))] = None
+    return list(out)
+
+
+def check_videos(root: str | Path) -> None:
+    """Every video file of a LeRobot dataset is there and decodes (its first frame, with the
+    feature's size); else an error naming the file."""
+    root = Path(root)
+    info = check_info(root)
+    pairs = video_files(root, info)
+    if not pairs:
+        return
+    try:
+        import av
+    except ImportError:
+        raise DependencyError("av", "learn") from None
+    for key, path in pairs:
+        if not path.is_file():
+            raise FileFormatError(f"{root}: the video file {path.relative_to(root)} of {key} is missing")
+        shape = info["features"][key].get("shape") or ()
+        try:
+            with native_stderr_silenced(), av.open(str(path)) as container:
+                frame = next(container.decode(video=0), None)
+        except (av.error.FFmpegError, ValueError, OSError) as exc:
+            raise FileFormatError(f"{path}: not a readable video of {key} ({type(exc).__name__}: "
+                                  f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+        if frame is None:
+            raise FileFormatError(f"{path}: the video of {key} holds no frames")
+        if len(shape) == 3 and (frame.height, frame.width) != tuple(shape[:2]):
+            raise FileFormatError(f"{path}: frames of {frame.height} x {frame.width}; meta/info.json says {key} is "
+                                  f"{shape[0]} x {shape[1]}")
 
 
 def _env_args(src, in_path) -> dict:
@@ -168,6 +236,10 @@ def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str
         if relabeled:
             cmd_names = ["dx", "dy", "dz", "dax", "day", "daz", "gripper"] if cmd_dim == 7 else [f"c{i}" for i in range(cmd_dim)]
             features["action_command"] = {"dtype": "float32", "shape": (cmd_dim,), "names": cmd_names}
+        cameras = _image_keys(g0["obs"], in_path, names[0])
+        for cam, key in cameras.items():
+            h, w = g0["obs"][key].shape[1:3]
+            features[feature_of(cam)] = {"dtype": "video", "shape": (int(h), int(w), 3), "names": ["height", "width", "channels"]}
         dims = {k: v.shape[1] for k, v in first.items()}
         # every demo is read and checked before anything is written
         for name in names[1:]:
@@ -175,8 +247,10 @@ def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str
             for k, v in d.items():
                 if v.shape[1] != dims[k]:
                     raise FileFormatError(f"{in_path}: {name}/{k} has {v.shape[1]} dims; {names[0]} has {dims[k]}")
+            _check_images(src["data"][name], name, cameras, features, len(d[action_source]), in_path)
+        _check_images(g0, names[0], cameras, features, len(first[action_source]), in_path)
         plan = _Conversion(str(in_path), tuple(names), keys, action_source, relabeled, features, fps, task,
-                           repo_id or f"local/{out_dir.name}")
+                           repo_id or f"local/{out_dir.name}", cameras)
         with atomic_dir(out_dir, overwrite, (in_path,), create=False) as staged:
             frames = _write_lerobot(LeRobotDataset, src, plan, staged, progress)
     finally:
@@ -197,6 +271,28 @@ class _Conversion:
     fps: int
     task: str
     repo_id: str
+    cameras: dict  # camera -> obs key of its frames (written as video features)
+
+
+def _image_keys(obs, in_path, name: str) -> dict:
+    """{camera: obs key} of the camera frames of a demo's obs (``NAME_image``, (T, H, W, 3) uint8)."""
+    out = {}
+    for k in sorted(obs.keys()):
+        if k.endswith(HDF5_SUFFIX) and getattr(obs[k], "ndim", 0) == 4:
+            out[k[: -len(HDF5_SUFFIX)]] = k
+    return out
+
+
+def _check_images(g, name: str, cameras: dict, features: dict, steps: int, in_path) -> None:
+    """Every camera of the first demo, in every demo: (steps, H, W, 3) uint8, the same size."""
+    for cam, key in cameras.items():
+        if key not in g["obs"]:
+            raise FileFormatError(f"{in_path}: {name}/obs lacks {key} (the first demo has camera {cam})")
+        ds = g["obs"][key]
+        want = (steps, *features[feature_of(cam)]["shape"])
+        if getattr(ds, "dtype", None) != np.uint8 or tuple(ds.shape) != want:
+            raise FileFormatError(f"{in_path}: {name}/obs/{key} must be uint8 frames of shape {want}; "
+                                  f"found {getattr(ds, 'dtype', type(ds).__name__)} {tuple(getattr(ds, 'shape', ()))}")
 
 
 def _write_lerobot(LeRobotDataset, src, plan: _Conversion, staged, progress) -> int:
@@ -205,7 +301,7 @@ def _write_lerobot(LeRobotDataset, src, plan: _Conversion, staged, progress) -> 
         plan.names, plan.keys, plan.action_source, plan.relabeled, plan.features, plan.fps, plan.task, plan.repo_id,
         plan.in_path)
     ds = LeRobotDataset.create(repo_id, fps=fps, features=features, root=staged,
-                               robot_type="panda", use_videos=False)
+                               robot_type="panda", use_videos=bool(plan.cameras))
     frames = 0
     for i, name in enumerate(names):
         d = _read_demo(src["data"][name], name, keys, action_source, in_path)
@@ -213,16 +309,21 @@ def _write_lerobot(LeRobotDataset, src, plan: _Conversion, staged, progress) -> 
         env = d["obs/object"].astype(np.float32)
         act = d[action_source].astype(np.float32)
         cmd = d["actions_command"].astype(np.float32) if relabeled else None
+        frames_of = {feature_of(cam): src["data"][name]["obs"][key][()] for cam, key in plan.cameras.items()}
         for t in range(act.shape[0]):
             fr = {"observation.state": state[t], "observation.environment_state": env[t], "action": act[t], "task": task}
             if relabeled:
                 fr["action_command"] = cmd[t]
+            for feat, video in frames_of.items():
+                fr[feat] = video[t]
             ds.add_frame(fr)
-        ds.save_episode()
+        with native_stderr_silenced() if plan.cameras else contextlib.nullcontext():  # the AV1 encoder's banner
+            ds.save_episode()
         frames += act.shape[0]
         if progress:
             progress(i + 1, len(names))
-    ds.finalize()
+    with native_stderr_silenced() if plan.cameras else contextlib.nullcontext():
+        ds.finalize()
     info_path = staged / "meta" / "info.json"
     info = json.loads(info_path.read_text())
     info["race"] = {"schema_version": 1, "race_version": _version(), "source": str(Path(in_path).resolve()),

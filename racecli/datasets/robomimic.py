@@ -78,7 +78,11 @@ class RobomimicWriter:
         for grp, d in (("obs", obs), ("next_obs", next_obs)):
             og = g.create_group(grp)
             for k, v in d.items():
-                og.create_dataset(k, data=np.asarray(v))
+                v = np.asarray(v)
+                if v.ndim == 4:  # camera frames (T, H, W, 3): one compressed chunk per frame
+                    og.create_dataset(k, data=v, chunks=(1, *v.shape[1:]), compression="gzip", compression_opts=4)
+                else:
+                    og.create_dataset(k, data=v)
         self.names.append(name)
         self.total += n
         return name

@@ -57,7 +57,7 @@ def caption(frame: np.ndarray, title: str, t: float, success_t: float | None) ->
     return np.asarray(img)
 
 
-def _gl_context_class():
+def gl_context_class():
     """robosuite's GL context for its MUJOCO_GL (EGL when headless on Linux)."""
     from robosuite.utils import binding_utils
 
@@ -78,7 +78,7 @@ class _Renderer:
         import mujoco
 
         self.model, self.width, self.height = model, width, height
-        self.ctx = _gl_context_class()(max_width=width, max_height=height, device_id=-1)
+        self.ctx = gl_context_class()(max_width=width, max_height=height, device_id=-1)
         self.ctx.make_current()
         self.scene = mujoco.MjvScene(model, maxgeom=10000)
         self.cam = mujoco.MjvCamera()

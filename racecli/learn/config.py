@@ -8,6 +8,16 @@ from dataclasses import dataclass
 from racecli.config import at_least, in_range, option, optional, validate
 
 
+def _kinds(v) -> str | None:
+    from racecli.learn.dataset_view import OBSERVATION_KINDS
+
+    if len(set(v)) != len(v) or any(k not in OBSERVATION_KINDS for k in v):
+        return f"a list of distinct observation kinds among {', '.join(OBSERVATION_KINDS)}"
+    if v and "state" not in v:
+        return "a list that includes state (the robot's joints: race's executors need them)"
+    return None
+
+
 @dataclass(frozen=True)
 class FinetuneConfig:
     """Train or fine-tune a lerobot policy on desired-state (or command) targets."""
@@ -18,13 +28,17 @@ class FinetuneConfig:
                          choices="racecli.learn.dataset_view:TARGETS", kind="target")
     steps: int = option(1000, "Training steps (with --resume: the total to reach).", check=at_least(1))
     batch_size: int = option(32, "Samples per step.", check=at_least(1))
-    preset: str = option("cpu-small", "Policy size and horizons: cpu-small|paper.")
+    preset: str = option("cpu-small", "Policy size and horizons: cpu-small|cpu-small-image|paper.")
     seed: int = option(0, "Seed of the initial weights and of the sampling order.")
     save_every: int = option(0, "Checkpoint every K steps (0: only at the end).", check=at_least(0))
+    observations: tuple[str, ...] = option((), "Observation kinds the policy sees, comma-separated: state, environment "
+                                           "(object state), images (every camera). Default: state and images for a "
+                                           "dataset with cameras, else state and environment.", check=_kinds)
     lr: float | None = option(None, "Learning rate (default: the policy's preset).", check=optional(in_range(0.0, 1.0, lo_open=True)),
                               cli=False)
 
     def __post_init__(self):
+        object.__setattr__(self, "observations", tuple(self.observations))
         validate(self)
         from racecli.learn.presets import preset
 

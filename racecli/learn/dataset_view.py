@@ -8,6 +8,33 @@ from racecli.errors import FileFormatError
 
 TARGETS = ("state", "command")
 NEEDED = ("observation.state", "action")
+OBSERVATION_KINDS = ("state", "environment", "images")
+
+
+def _kind_of(key: str, spec: dict) -> str | None:
+    if key == "observation.state":
+        return "state"
+    if key == "observation.environment_state":
+        return "environment"
+    if isinstance(spec, dict) and spec.get("dtype") in ("image", "video") and key.startswith("observation."):
+        return "images"
+    return None
+
+
+def observation_features(features: dict, kinds: tuple[str, ...] = (), where: str = "the dataset") -> tuple[str, ...]:
+    """The dataset features a policy sees for observation ``kinds`` (default: state and images if
+    the dataset has cameras, else state and environment), in the dataset's order; an error names
+    a kind the dataset lacks."""
+    have = {k: _kind_of(k, v) for k, v in features.items()}
+    present = {v for v in have.values() if v}
+    if not kinds:
+        kinds = ("state", "images") if "images" in present else ("state", "environment")
+    missing = [k for k in kinds if k not in present]
+    if missing:
+        found = ", ".join(k for k in OBSERVATION_KINDS if k in present) or "none"
+        raise FileFormatError(f"{where} has no {' or '.join(missing)} observations (--observations {','.join(kinds)}); "
+                              f"it has: {found}")
+    return tuple(k for k, v in have.items() if v in kinds)
 
 
 def _relabeled_hint(path) -> str:
@@ -53,6 +80,9 @@ def check_training_data(path: str | Path, target: str) -> tuple[str, bool]:
             isinstance(v, dict) and v.get("dtype") in ("image", "video") for v in feats.values()):
         raise FileFormatError(f"{path}: needs observation.environment_state or images; found {', '.join(feats)}; "
                               "`race convert` a robomimic file with obs/object")
+    from racecli.datasets.lerobot_io import check_videos
+
+    check_videos(path)
     relabeled = "action_command" in feats
     if target == "state" and not relabeled:
         raise FileFormatError(f"{path}: no desired-state targets (no action_command feature); {_relabeled_hint(path)}")

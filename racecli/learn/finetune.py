@@ -17,9 +17,11 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from racecli.datasets.lerobot_io import VIDEO_BACKEND
 from racecli.errors import DependencyError, FileFormatError, InputError, OutputExistsError
 from racecli.learn.config import FinetuneConfig
 from racecli.learn.dataset_view import check_training_data
+from racecli.learn.presets import RACE_KEYS
 
 CKPT_DIR = "checkpoints"
 TRAINING_STATE = "training_state.pt"
@@ -189,6 +191,31 @@ def finetune(dataset, out, settings: FinetuneConfig, *, from_ckpt=None, resume: 
         raise
 
 
+def _input_features(features: dict, kinds: tuple[str, ...], dataset) -> dict:
+    """lerobot PolicyFeatures of the observations the policy sees (``FinetuneConfig.observations``)."""
+    from lerobot.datasets.utils import dataset_to_policy_features
+
+    from racecli.learn.dataset_view import observation_features
+
+    policy_features = dataset_to_policy_features(features)
+    return {k: policy_features[k] for k in observation_features(features, kinds, str(dataset))}
+
+
+def _fit_crop(cfg, fraction: float | None) -> None:
+    """Diffusion's crop: ``fraction`` of the cameras' size (they must share one size)."""
+    from racecli.datasets.images import IMAGE_PREFIX
+
+    sizes = {tuple(f.shape[1:]) for k, f in cfg.input_features.items() if k.startswith(IMAGE_PREFIX)}
+    if not sizes:
+        return
+    if len(sizes) > 1:
+        raise InputError(f"the dataset's cameras have different sizes ({', '.join(f'{h}x{w}' for h, w in sorted(sizes))}); "
+                         "lerobot's policies need one size")
+    if fraction is not None and hasattr(cfg, "crop_shape"):
+        h, w = sizes.pop()
+        cfg.crop_shape = (max(8, int(h * fraction)), max(8, int(w * fraction)))
+
+
 def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progress, opts):
     policy_type, target, steps, preset_name = settings.policy, settings.target, settings.steps, settings.preset
     batch_size, seed, save_every, lr = settings.batch_size, settings.seed, settings.save_every, settings.lr
@@ -214,11 +241,20 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
         have = tuple(cfg.output_features["action"].shape) if "action" in cfg.output_features else None
         if have is not None and have != want:
             raise InputError(f"{start} predicts actions of shape {have}; the {target} targets of {dataset} have shape {want}")
+        lacking = [k for k in cfg.input_features if k not in meta.features]
+        if lacking:
+            raise InputError(f"{start} sees {', '.join(lacking)}, which {dataset} lacks; it has {', '.join(meta.features)}")
     else:
-        cfg = make_policy_config(policy_type, device="cpu", push_to_hub=False, **opts, **({"optimizer_lr": lr} if lr else {}))
+        lerobot_opts = {k: v for k, v in opts.items() if k not in RACE_KEYS}
+        cfg = make_policy_config(policy_type, device="cpu", push_to_hub=False, **lerobot_opts,
+                                 **({"optimizer_lr": lr} if lr else {}))
+        cfg.input_features = _input_features(meta.features, settings.observations, dataset)
+        _fit_crop(cfg, opts.get("crop_fraction"))
     cfg.device = "cpu"
+    if hasattr(cfg, "pretrained_backbone_weights"):
+        cfg.pretrained_backbone_weights = None  # never fetched: a checkpoint's weights replace them
     delta = resolve_delta_timestamps(cfg, meta)
-    ds = LeRobotDataset(repo_id, root=root, delta_timestamps=delta)
+    ds = LeRobotDataset(repo_id, root=root, delta_timestamps=delta, video_backend=VIDEO_BACKEND)
     policy = make_policy(cfg, ds_meta=meta)
     if start is not None:
         pre, post = make_pre_post_processors(cfg, pretrained_path=str(start))
@@ -241,7 +277,8 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
     loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=sampler is None, sampler=sampler,
                                          num_workers=0, drop_last=False, generator=gen if sampler is None else None)
     provenance = {"schema_version": 1, "race_version": __version__, "dataset": str(dataset), "training_root": str(root),
-                  "target": target, "policy": policy_type, "preset": preset_name, "from": str(from_ckpt) if from_ckpt else None,
+                  "target": target, "policy": policy_type, "preset": preset_name,
+                  "observations": sorted(cfg.input_features), "video_backend": VIDEO_BACKEND, "from": str(from_ckpt) if from_ckpt else None,
                   "seed": seed, "batch_size": batch_size, "steps": steps}
     (out / "race_config.json").write_text(json.dumps({**provenance, "policy_config": json.loads(json.dumps(cfg.__dict__, default=str))}, indent=1))
     log_path = out / "train_log.csv"

@@ -1,5 +1,10 @@
 """Sampling chunks from a lerobot checkpoint: ``sample_chunks(obs, n) -> (n, horizon, dim)``,
-the full prediction horizon in robot units, n samples for one observation in one batched call."""
+the full prediction horizon in robot units, n samples for one observation in one batched call.
+
+An observation is ``{feature: array}`` with the features the policy was trained on: 1-D vectors
+(``observation.state``, ``observation.environment_state``) and camera images
+``observation.images.NAME`` as (3, H, W) float32 in [0, 1] (``datasets.images.to_policy_image``
+of an upright (H, W, 3) uint8 frame)."""
 
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from racecli.datasets.images import IMAGE_PREFIX
 from racecli.errors import InputError
 
 
@@ -26,6 +32,8 @@ class PolicySampler:
         self.type = check_checkpoint(Path(checkpoint))
         cfg = PreTrainedConfig.from_pretrained(checkpoint)
         cfg.device = "cpu"
+        if hasattr(cfg, "pretrained_backbone_weights"):
+            cfg.pretrained_backbone_weights = None  # never fetched: the checkpoint holds the backbone's weights
         with contextlib.redirect_stdout(sys.stderr):  # lerobot prints "Loading weights ..." (would corrupt --json)
             self.policy = get_policy_class(self.type).from_pretrained(checkpoint, config=cfg)
         self.policy.eval()
@@ -34,9 +42,40 @@ class PolicySampler:
         self.n_obs = int(getattr(cfg, "n_obs_steps", 1))
         self.horizon = int(getattr(cfg, "horizon", getattr(cfg, "chunk_size", 1)))
         self.n_action_steps = int(cfg.n_action_steps)
+        self.features = tuple(cfg.input_features)  # the observations it sees
+        self.image_features = tuple(k for k in self.features if k.startswith(IMAGE_PREFIX))
         self.history: dict[str, deque] = {}
         self.gen = torch.Generator().manual_seed(seed) if seed is not None else None
         self.torch = torch
+
+    @property
+    def cameras(self):
+        """The cameras it sees (a ``sim.cameras.CameraSpec``; no names for a state-only policy)."""
+        from racecli.sim.cameras import CameraSpec
+
+        return CameraSpec.of_policy(self.cfg.input_features)
+
+    def _check_obs(self, obs: dict) -> None:
+        missing = [k for k in self.features if k not in obs]
+        if missing:
+            raise InputError(f"the policy sees {', '.join(self.features)}; the observation lacks {', '.join(missing)}")
+        for k in self.image_features:
+            shape = tuple(self.cfg.input_features[k].shape)
+            if np.shape(obs[k]) != shape:
+                raise InputError(f"observation {k} must be a (3, H, W) image of shape {shape} (floats in [0, 1]); "
+                                 f"found shape {np.shape(obs[k])}")
+
+    def _batch(self, last_only: bool):
+        """The observation history as a batch of one, normalised, with lerobot's stacked cameras."""
+        torch = self.torch
+        if last_only:
+            batch = {k: torch.from_numpy(q[-1][None]) for k, q in self.history.items()}
+        else:
+            batch = {k: torch.from_numpy(np.stack(list(q))[None]) for k, q in self.history.items()}
+        batch = {k: v for k, v in self.pre(batch).items() if k.startswith("observation.")}
+        if self.image_features and not last_only:  # Diffusion's layout: (B, n_obs, cameras, C, H, W)
+            batch["observation.images"] = torch.stack([batch[k] for k in self.image_features], dim=-4)
+        return batch
 
     def reseed(self, seed: int) -> None:
         self.gen = self.torch.Generator().manual_seed(int(seed))
@@ -54,14 +93,17 @@ class PolicySampler:
         obs = list(observations)[-self.n_obs :]
         obs = [obs[0]] * (self.n_obs - len(obs)) + obs
         for o in obs:
-            for k, v in o.items():
-                self.history.setdefault(k, deque(maxlen=self.n_obs)).append(np.asarray(v, dtype=np.float32))
+            self._check_obs(o)
+            for k in self.features:
+                self.history.setdefault(k, deque(maxlen=self.n_obs)).append(np.asarray(o[k], dtype=np.float32))
 
     def observe(self, obs: dict) -> None:
-        """Push one observation ({feature: 1-D array}); the first one fills the history."""
-        for k, v in obs.items():
+        """Push one observation ({feature: array}: 1-D vectors, (3, H, W) images in [0, 1]); the
+        first one fills the history. Features the policy does not see are ignored."""
+        self._check_obs(obs)
+        for k in self.features:
             q = self.history.setdefault(k, deque(maxlen=self.n_obs))
-            v = np.asarray(v, dtype=np.float32)
+            v = np.asarray(obs[k], dtype=np.float32)
             if not q:
                 q.extend([v] * self.n_obs)
             else:
@@ -84,8 +126,7 @@ class PolicySampler:
             raise InputError(f"{self.type} policies are deterministic in lerobot: Best-of-N needs n=1 or a diffusion policy")
         with torch.no_grad():
             if self.type == "diffusion":
-                batch = {k: torch.from_numpy(np.stack(list(q))[None]) for k, q in self.history.items()}
-                batch = {k: v for k, v in self.pre(batch).items() if k.startswith("observation.")}
+                batch = self._batch(last_only=False)
                 d = self.policy.diffusion
                 batch = {k: batch[k].expand(n, *batch[k].shape[1:]) for k in batch}
                 cond = d._prepare_global_conditioning(batch)
@@ -96,9 +137,7 @@ class PolicySampler:
             else:
                 if known is not None:
                     raise InputError(f"inpainting needs a diffusion policy; this checkpoint is {self.type}")
-                batch = {k: torch.from_numpy(q[-1][None]) for k, q in self.history.items()}
-                batch = {k: v for k, v in self.pre(batch).items() if k.startswith("observation.")}
-                actions = self.policy.predict_action_chunk(batch)
+                actions = self.policy.predict_action_chunk(self._batch(last_only=True))
             out = self.post(actions)
         return np.asarray(out.detach().cpu().numpy(), dtype=np.float64)
 

@@ -54,51 +54,68 @@ def generate_demos(out: str | Path, cfg: DemosConfig, *, overwrite: bool = False
     kw = env_kwargs(task)
     env = make_env(task, kw)
     horizon = kw["horizon"]
+    cameras = None
+    if cfg.cameras:
+        from racecli.datasets.images import hdf5_key
+        from racecli.sim.cameras import CameraSpec, SceneCameras, check_cameras
+
+        spec = CameraSpec(cfg.cameras, cfg.camera_size, cfg.camera_size)
+        check_cameras(env.sim.model._model, spec.names)  # before anything is written
+        cameras = SceneCameras(spec)
     t0 = time.perf_counter()
     attempts = kept = frames = 0
-    with atomic_path(out, overwrite, suffix=".tmp.hdf5") as tmp:
-        with h5py.File(tmp, "w") as f:
-            w = RobomimicWriter(f, env_args(task, kw))
-            f["data"].attrs["race"] = json.dumps({"race_version": __version__, "generator": "race demos generate",
-                                                  "task": task, "n": n, "seed": seed})
-            while kept < n and attempts < max_attempts:
-                ep_seed = seed * 100_003 + attempts
-                attempts += 1
-                rng = np.random.default_rng(ep_seed)
-                obs = reset_env(env, ep_seed)
-                script = SCRIPTS[task](rng)
-                acts, states, rews, obs_l, next_l = [], [], [], [], []
-                after = 0
-                for _ in range(horizon):
-                    states.append(np.array(env.sim.get_state().flatten()))
-                    a = script.step(obs)
-                    o0 = _obs(obs)
-                    obs, r, _, _ = env.step(a)
-                    acts.append(a)
-                    rews.append(float(r))
-                    obs_l.append(o0)
-                    next_l.append(_obs(obs))
-                    if env._check_success():
-                        after += 1
-                        if after >= 3:
-                            break
-                if after == 0:
-                    continue
-                T = len(acts)
-                dones = np.zeros(T, dtype=np.int64)
-                dones[-1] = 1
-                w.add_demo(
-                    np.array(acts), np.array(states), np.array(rews), dones,
-                    {k: np.stack([o[k] for o in obs_l]) for k in obs_l[0]},
-                    {k: np.stack([o[k] for o in next_l]) for k in next_l[0]},
-                    env.sim.model.get_xml(),
-                    {"seed": ep_seed, "script_speed": script.speed},
-                )
-                kept += 1
-                frames += T
-                if progress is not None:
-                    progress(kept, attempts)
-            w.finish(seed=seed)
+    try:
+        with atomic_path(out, overwrite, suffix=".tmp.hdf5") as tmp:
+            with h5py.File(tmp, "w") as f:
+                w = RobomimicWriter(f, env_args(task, kw))
+                f["data"].attrs["race"] = json.dumps({"race_version": __version__, "generator": "race demos generate",
+                                                      "task": task, "n": n, "seed": seed, "cameras": list(cfg.cameras),
+                                                      "camera_size": cfg.camera_size if cfg.cameras else None,
+                                                      "image_rows": "top-down" if cfg.cameras else None})
+                while kept < n and attempts < max_attempts:
+                    ep_seed = seed * 100_003 + attempts
+                    attempts += 1
+                    rng = np.random.default_rng(ep_seed)
+                    obs = reset_env(env, ep_seed)
+                    script = SCRIPTS[task](rng)
+                    acts, states, rews, obs_l, next_l = [], [], [], [], []
+                    after = 0
+                    for _ in range(horizon):
+                        states.append(np.array(env.sim.get_state().flatten()))
+                        a = script.step(obs)
+                        o0 = _obs(obs)
+                        if cameras is not None:
+                            # rendered from the recorded state, as eval sim renders a policy's observations
+                            o0.update({hdf5_key(c): im for c, im in cameras.frames_of(env, states[-1]).items()})
+                        obs, r, _, _ = env.step(a)
+                        acts.append(a)
+                        rews.append(float(r))
+                        obs_l.append(o0)
+                        next_l.append(_obs(obs))
+                        if env._check_success():
+                            after += 1
+                            if after >= 3:
+                                break
+                    if after == 0:
+                        continue
+                    T = len(acts)
+                    dones = np.zeros(T, dtype=np.int64)
+                    dones[-1] = 1
+                    w.add_demo(
+                        np.array(acts), np.array(states), np.array(rews), dones,
+                        {k: np.stack([o[k] for o in obs_l]) for k in obs_l[0]},  # images: obs only, as they are large
+                        {k: np.stack([o[k] for o in next_l]) for k in next_l[0]},
+                        env.sim.model.get_xml(),
+                        {"seed": ep_seed, "script_speed": script.speed},
+                    )
+                    kept += 1
+                    frames += T
+                    if progress is not None:
+                        progress(kept, attempts)
+                w.finish(seed=seed)
+    finally:
+        if cameras is not None:
+            cameras.close()
     if kept < n:
         Path(out).unlink(missing_ok=True)
         raise InputError(f"the {task} script succeeded {kept} times in {attempts} attempts; needed {n}")

@@ -7,6 +7,13 @@ from dataclasses import dataclass
 from racecli.config import at_least, option, validate
 
 
+def _cameras(v) -> str | None:
+    names = [c.strip() for c in v]
+    if any(not c for c in names) or len(set(names)) != len(names):
+        return "a list of distinct camera names, e.g. agentview,robot0_eye_in_hand"
+    return None
+
+
 @dataclass(frozen=True)
 class DemosConfig:
     """Scripted closed-loop demonstrations in robosuite (Panda, OSC_POSE deltas at 20 Hz)."""
@@ -15,6 +22,10 @@ class DemosConfig:
                        kind="task with a scripted demonstrator")
     n: int = option(50, "Successful demonstrations to keep.", check=at_least(1, 100_000))
     seed: int = option(0, "Seed of the first attempt's initial state.")
+    cameras: tuple[str, ...] = option((), "Comma-separated cameras to record at 20 Hz (e.g. agentview,robot0_eye_in_hand), "
+                                      "as obs/NAME_image (MuJoCo offscreen, EGL when headless).", check=_cameras)
+    camera_size: int = option(84, "Height and width of the camera images.", unit="px", check=at_least(8, 1024))
 
     def __post_init__(self):
+        object.__setattr__(self, "cameras", tuple(self.cameras))
         validate(self)

@@ -27,6 +27,26 @@ class SimWorld:
     sampler: object | None = None  # state-target policy (PolicySampler)
     command_sampler: object | None = None  # command-target policy, for action-ff methods
     envs: dict = field(default_factory=dict)
+    cameras: dict = field(default_factory=dict)  # id(sampler) -> its SceneCameras (None: a state-only policy)
+
+    def cameras_for(self, sampler):
+        """The renderer of the cameras ``sampler``'s policy sees, or None."""
+        key = id(sampler)
+        if key not in self.cameras:
+            spec = getattr(sampler, "cameras", None)
+            if spec is not None and spec.names:
+                from racecli.sim.cameras import SceneCameras
+
+                self.cameras[key] = SceneCameras(spec)
+            else:
+                self.cameras[key] = None
+        return self.cameras[key]
+
+    def close(self) -> None:
+        for c in self.cameras.values():
+            if c is not None:
+                c.close()
+        self.cameras.clear()
 
 
 @dataclass
@@ -76,6 +96,20 @@ def policy_obs(o) -> dict:
             "observation.environment_state": np.asarray(o["object-state"])}
 
 
+def _sim_state(env, cams) -> np.ndarray | None:
+    return np.array(env.sim.get_state().flatten()) if cams is not None else None
+
+
+def _with_images(env, cams, entry) -> dict:
+    """The observation of a history entry, with the camera frames of its state for a camera policy."""
+    _, obs, state = entry
+    if cams is None:
+        return obs
+    from racecli.datasets.images import feature_of, to_policy_image
+
+    return {**obs, **{feature_of(c): to_policy_image(im) for c, im in cams.frames_of(env, state).items()}}
+
+
 def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=None, timers: dict | None = None,
                 recorder=None) -> EpisodeResult:
     """One episode of method ``spec`` from the initial state ``seed``, with the settings of ``cfg``
@@ -117,7 +151,10 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
     h = 1.0 / hz
     t = 0.0
     res = EpisodeResult(spec, episode, seed, False, horizon_s)
-    history = [(0.0, policy_obs(obs))]
+    cams = world.cameras_for(sampler)
+    # (t, observation, simulator state): a camera policy's frames are rendered from the recorded
+    # state when an observation is used (the simulation itself is never touched)
+    history = [(0.0, policy_obs(obs), _sim_state(env, cams))]
     pending: PolicyChunk | None = None
     prev_chunk: PolicyChunk | None = None
     kd = 2.0 * np.sqrt(KP)
@@ -132,8 +169,11 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         qd = np.array(obs["robot0_joint_vel"])
         if ex.wants_inference(t, pending is not None):
             t_prev = t - dt / max(ex.pace, 1e-6)
-            prev = min(history, key=lambda p: abs(p[0] - t_prev))[1]
-            sampler.set_history([prev, history[-1][1]])
+            prev = min(history, key=lambda p: abs(p[0] - t_prev))
+            c0 = clock()
+            seen = [_with_images(env, cams, p) for p in (prev, history[-1])]
+            tm["rendering"] = tm.get("rendering", 0.0) + clock() - c0
+            sampler.set_history(seen)
             n = n_candidates if (ex.wants_candidates and sampler.stochastic) else 1
             c0 = clock()
             known = ex.unexecuted(t) if ex.inpaints else None
@@ -213,7 +253,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         t = round(t + h, 9)
         if recorder is not None:
             recorder.capture(env, t)
-        history.append((t, policy_obs(obs)))
+        history.append((t, policy_obs(obs), _sim_state(env, cams)))
         if len(history) > 200:
             history = history[-200:]
         if env._check_success():

@@ -1,0 +1,51 @@
+"""Camera images in race's datasets and policies: one home for the conventions.
+
+- a camera ``NAME`` is stored in robomimic HDF5 as ``obs/NAME_image`` (T, H, W, 3) uint8 and in
+  LeRobot as the video feature ``observation.images.NAME`` (lerobot's own naming);
+- frames are upright: row 0 is the top of the image (robosuite's own camera observations come in
+  OpenGL's bottom-up rows);
+- a policy sees a frame as (3, H, W) float32 in [0, 1], as lerobot's datasets give it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from racecli.errors import InputError
+
+IMAGE_PREFIX = "observation.images."
+HDF5_SUFFIX = "_image"
+DEFAULT_SIZE = 84  # robomimic's image datasets
+MAX_SIZE = 1024
+
+
+def feature_of(camera: str) -> str:
+    """The LeRobot / lerobot policy feature of ``camera``."""
+    return IMAGE_PREFIX + camera
+
+
+def camera_of(feature: str) -> str:
+    """The camera of a feature ``observation.images.NAME``."""
+    if not feature.startswith(IMAGE_PREFIX):
+        raise InputError(f"{feature!r} is not a camera feature (expected {IMAGE_PREFIX}NAME)")
+    return feature[len(IMAGE_PREFIX):]
+
+
+def hdf5_key(camera: str) -> str:
+    return camera + HDF5_SUFFIX
+
+
+def parse_cameras(text: str | tuple | list | None) -> tuple[str, ...]:
+    """``"agentview,robot0_eye_in_hand"`` -> the names, in order, without repeats."""
+    if text is None:
+        return ()
+    names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text)]
+    names = [n for n in names if n]
+    if len(set(names)) != len(names):
+        raise InputError(f"--cameras lists a camera twice: {', '.join(names)}")
+    return tuple(names)
+
+
+def to_policy_image(frame: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 -> (3, H, W) float32 in [0, 1], as lerobot's datasets give images to policies."""
+    return np.ascontiguousarray(np.moveaxis(np.asarray(frame), -1, 0), dtype=np.float32) / 255.0
