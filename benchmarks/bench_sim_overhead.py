@@ -1,8 +1,13 @@
-"""RACE's planning cost inside the simulated control loop, as a share of simulation time.
+"""RACE's planning cost inside the simulated control loop, beside simulation, camera rendering
+and policy inference.
 
 Runs episodes of each method in one process (robosuite Lift, the robosuite Panda profile,
 race at 100 Hz) and splits wall time into policy inference, the executor (planning: retiming and
-Best-of-N in on_chunk, plan sampling in setpoint) and simulation (env.step), per method.
+Best-of-N in on_chunk, plan sampling in setpoint), simulation (env.step) and, for a camera
+policy, rendering its observations' frames (MuJoCo offscreen), per method: totals, per control
+step and per policy call.
+
+    .venv/bin/python benchmarks/bench_sim_overhead.py --policy out/lift_image/policy --dataset out/lift_image/demos.hdf5
 
     .venv/bin/python benchmarks/bench_sim_overhead.py --policy runs/lift_state_policy_120 --episodes 5
     (without --policy, a tiny 5-step policy is trained on the shipped demos first: same planning
@@ -42,16 +47,18 @@ def main():
         run_episode(world, "race", 0, 999, EvalConfig(policy=policy, horizon=1.0))
         print(f"Lift, {a.episodes} episodes per method, delay {a.delay:g} s for the async method, smoothing {a.smoothing:g}, "
               f"look-ahead {a.lookahead}; seconds of wall time")
-        print(f"{'method':>11} | {'steps':>6} {'sim s':>7} {'planning s':>10} {'inference s':>11} | {'planning/sim':>12} {'per step us':>11}")
+        print(f"{'method':>11} | {'steps':>5} {'calls':>5} | {'sim':>6} {'plan':>6} {'render':>6} {'infer':>6} s | "
+              f"{'plan/step':>9} {'render/call':>11} {'infer/call':>10}")
         for m in a.methods.split(","):
             tm: dict = {}
             cfg = EvalConfig(policy=policy, methods=(m,), delay=a.delay if m.endswith("async") else 0.0,
                              smoothing=a.smoothing, lookahead=a.lookahead)
             for e in range(a.episodes):
                 run_episode(world, m, e, 1000 + e, cfg, timers=tm)
-            steps = tm["steps"]
-            print(f"{m:>11} | {steps:>6} {tm['simulation']:>7.2f} {tm['planning']:>10.2f} {tm['inference']:>11.2f} | "
-                  f"{tm['planning'] / tm['simulation']:>11.1%} {1e6 * tm['planning'] / max(steps, 1):>11.0f}")
+            steps, calls, render = tm["steps"], max(tm.get("calls", 1), 1), tm.get("rendering", 0.0)
+            print(f"{m:>11} | {steps:>5} {calls:>5} | {tm['simulation']:>6.2f} {tm['planning']:>6.2f} {render:>6.2f} "
+                  f"{tm['inference']:>6.2f} s | {1e6 * tm['planning'] / max(steps, 1):>7.0f}us "
+                  f"{1e3 * render / calls:>9.1f}ms {1e3 * tm['inference'] / calls:>8.1f}ms")
 
 
 if __name__ == "__main__":

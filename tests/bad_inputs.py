@@ -406,6 +406,9 @@ case("demos-n-negative", "demos generate --n -3 --out {d}/x.hdf5", needle="--n")
 case("demos-out-exists", "demos generate --n 1 --out {d}/x.hdf5", write("x.hdf5", "x"), needle="--overwrite")
 case("demos-out-folder", "demos generate --n 1 --out {d}/x --overwrite", mkdir("x"), needle="folder")
 case("demos-no-parent", "demos generate --n 1 --out {d}/no/x.hdf5", needle="does not exist")
+case("demos-camera-twice", "demos generate --n 1 --cameras agentview,agentview --out {d}/x.hdf5", needle="--cameras")
+case("demos-camera-size-small", "demos generate --n 1 --cameras agentview --camera-size 2 --out {d}/x.hdf5",
+     needle="--camera-size")
 
 # ----------------------------------------------------------------------------------- eval sim
 S = "eval sim --policy {d}/pol --dataset {d}/lift.hdf5 --methods race --episodes 1 --out {d}/run"
@@ -470,6 +473,11 @@ case("ft-save-every-negative", F + " --save-every -1", lerobot, needle="--save-e
 case("ft-from-not-checkpoint", F + " --from {d}/ck", both(lerobot, mkdir("ck")), needle="--from")
 case("ft-from-wrong-type", F + " --from {d}/ck", both(lerobot, lambda d: fake_policy(d, "ck", "act")), needle="act")
 case("ft-resume-nothing", F + " --resume", lerobot, needle="--resume")
+case("ft-observations-unknown", F + " --observations state,depth", lerobot, needle="--observations")
+case("ft-observations-no-state", F + " --observations environment", lerobot, needle="state")
+case("ft-observations-no-images", F + " --target command --observations state,images", lerobot, needle="no images")
+case("ft-observations-hdf5-no-images", "finetune {d}/lift_states.hdf5 --out {d}/ft --steps 1 --observations state,images",
+     relabeled_hdf5, needle="no images")
 case("ft-truncated-hdf5", "finetune {d}/lift_states.hdf5 --out {d}/ft --steps 1",
      truncated(relabeled_hdf5, "lift_states.hdf5", 0), needle="lift_states.hdf5")
 case("ft-not-relabeled", "finetune {d}/lift.hdf5 --out {d}/ft --steps 1", hdf5, needle="relabel")

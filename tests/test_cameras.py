@@ -211,3 +211,41 @@ def test_camera_demos_convert_train_and_roll_out(camera_demos, tmp_path):
     rows = list(csv.DictReader((out / "episodes.csv").open()))
     assert {row["method"] for row in rows} == {"state-ff@1", "race"}
     assert all(int(row["inference_calls"]) >= 1 for row in rows)
+
+
+def test_lerobot_train_trains_on_the_relabeled_video_dataset(relabeled_video, tmp_path):
+    """lerobot's own CLI on race's output (PyAV for decoding: docs/cameras.md), and race samples
+    the checkpoint it writes."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from racecli.datasets.images import to_policy_image
+    from racecli.learn.policy_adapter import PolicySampler
+
+    exe = Path(sys.executable).with_name("lerobot-train")
+    out = tmp_path / "lerobot_train"
+    cmd = [str(exe), "--dataset.repo_id=local/cam_rel", f"--dataset.root={relabeled_video}", "--dataset.video_backend=pyav",
+           "--policy.type=diffusion", "--policy.push_to_hub=false", "--policy.device=cpu", "--policy.n_obs_steps=1",
+           "--policy.horizon=16", "--policy.n_action_steps=8", "--policy.down_dims=[64,128,256]",
+           f"--policy.crop_shape=[{int(SIZE * 0.9)},{int(SIZE * 0.9)}]", "--steps=2", "--batch_size=4", "--num_workers=0",
+           "--save_freq=2", f"--output_dir={out}"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    s = PolicySampler(ckpt, seed=0)
+    assert s.cameras.names == ("front",)
+    chunks = s.sample_chunks({"observation.state": np.zeros(9), "observation.images.front": to_policy_image(_frame(1, 2))}, n=2)
+    assert chunks.shape == (2, 16, 8)
+
+
+def test_convert_back_to_robomimic_keeps_the_cameras(relabeled_video, tmp_path):
+    out = tmp_path / "back.hdf5"
+    r = runner.invoke(app, ["convert", str(relabeled_video), str(out)])
+    assert r.exit_code == 0, r.output
+    assert r.stderr == ""
+    with h5py.File(out) as f:
+        frames = f["data/demo_1/obs/front_image"][()]
+    assert frames.dtype == np.uint8 and frames.shape == (24, SIZE, SIZE, 3)
+    assert np.abs(frames[7].astype(float) - _frame(1, 7)).mean() < 15  # AV1 is lossy

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from racecli.datasets.config import ConvertConfig, RelabelConfig
-from racecli.datasets.images import HDF5_SUFFIX, feature_of
+from racecli.datasets.images import HDF5_SUFFIX, camera_of, feature_of, hdf5_key
 from racecli.errors import DependencyError, FileFormatError, InputError
 from racecli.io.atomic import atomic_dir, check_output
 from racecli.io.quiet import native_stderr_silenced
@@ -82,6 +82,17 @@ def check_info(root: Path) -> dict:
 
 
 VIDEO_BACKEND = "pyav"  # lerobot's default, torchcodec, needs a system FFmpeg; PyAV ships its own
+
+
+@contextlib.contextmanager
+def torchvision_video_warning_off():
+    """lerobot's PyAV path goes through torchvision.io, which warns of its own deprecation once per
+    process; kept off race's output (the filter is scoped to the block)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*video decoding and encoding capabilities of torchvision")
+        yield
 
 
 def video_features(info: dict) -> tuple[str, ...]:
@@ -432,7 +443,8 @@ def convert(src, out, cfg: ConvertConfig, *, overwrite: bool = False, progress=N
 
 def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
     """Back to HDF5: obs/robot0_joint_pos + robot0_gripper_qpos from observation.state (split by
-    names), obs/object from observation.environment_state, actions (+ actions_command)."""
+    names), obs/object from observation.environment_state, actions (+ actions_command), and each
+    video feature observation.images.NAME as obs/NAME_image (decoded frames, uint8)."""
     import h5py
 
     from racecli.datasets.robomimic import RobomimicWriter
@@ -440,6 +452,7 @@ def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
 
     check_output(out_path, overwrite, (in_dir,))
     ds = open_lerobot(in_dir)
+    info = check_info(Path(in_dir))
     hf = ds.hf_dataset.with_format("numpy")
     feats = ds.meta.features
     for k in ("observation.state", "action"):
@@ -468,12 +481,21 @@ def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
                 if env is not None:
                     o["object"] = env[idx]
                 nx = {k: np.concatenate([v[1:], v[-1:]]) for k, v in o.items()}
+                for key in video_features(info):  # camera frames back to obs/NAME_image (obs only, as race writes them)
+                    with torchvision_video_warning_off():
+                        o[hdf5_key(camera_of(key))] = np.stack([_frame_uint8(ds[int(i)][key]) for i in idx])
                 g_name = w.add_demo(action[idx], np.zeros((len(idx), 0)), np.zeros(len(idx)),
                                     np.eye(1, len(idx), len(idx) - 1, dtype=np.int64)[0], o, nx)
                 if cmd is not None:
                     f["data"][g_name].create_dataset("actions_command", data=cmd[idx])
             w.finish()
     return {"episodes": int(len(np.unique(ep))), "frames": int(len(ep)), "output": str(out_path)}
+
+
+def _frame_uint8(img) -> np.ndarray:
+    """A decoded frame as lerobot gives it, (3, H, W) floats in [0, 1], as (H, W, 3) uint8."""
+    a = np.asarray(img.numpy() if hasattr(img, "numpy") else img, dtype=np.float32)
+    return np.clip(np.rint(np.moveaxis(a, 0, -1) * 255.0), 0, 255).astype(np.uint8)
 
 
 def command_view(in_dir, out_dir) -> dict:

@@ -21,12 +21,9 @@ def _kind_of(key: str, spec: dict) -> str | None:
     return None
 
 
-def observation_features(features: dict, kinds: tuple[str, ...] = (), where: str = "the dataset") -> tuple[str, ...]:
-    """The dataset features a policy sees for observation ``kinds`` (default: state and images if
-    the dataset has cameras, else state and environment), in the dataset's order; an error names
-    a kind the dataset lacks."""
-    have = {k: _kind_of(k, v) for k, v in features.items()}
-    present = {v for v in have.values() if v}
+def _chosen(present: set, kinds: tuple[str, ...], where: str) -> tuple[str, ...]:
+    """``kinds`` (default: state and images if the dataset has cameras, else state and
+    environment), or an error naming a kind the dataset lacks."""
     if not kinds:
         kinds = ("state", "images") if "images" in present else ("state", "environment")
     missing = [k for k in kinds if k not in present]
@@ -34,7 +31,39 @@ def observation_features(features: dict, kinds: tuple[str, ...] = (), where: str
         found = ", ".join(k for k in OBSERVATION_KINDS if k in present) or "none"
         raise FileFormatError(f"{where} has no {' or '.join(missing)} observations (--observations {','.join(kinds)}); "
                               f"it has: {found}")
+    return kinds
+
+
+def observation_features(features: dict, kinds: tuple[str, ...] = (), where: str = "the dataset") -> tuple[str, ...]:
+    """The LeRobot features a policy sees for observation ``kinds`` (see ``_chosen``), in the
+    dataset's order."""
+    have = {k: _kind_of(k, v) for k, v in features.items()}
+    kinds = _chosen({v for v in have.values() if v}, kinds, where)
     return tuple(k for k, v in have.items() if v in kinds)
+
+
+def check_observations(path: str | Path, kinds: tuple[str, ...]) -> None:
+    """The observation kinds a policy is to see are in the dataset (before anything is trained)."""
+    from racecli.datasets.relabel import detect_format
+
+    path = Path(path)
+    if detect_format(path) == "robomimic":
+        from racecli.datasets.images import HDF5_SUFFIX
+        from racecli.datasets.robomimic import demo_names, open_robomimic
+
+        f = open_robomimic(path)
+        try:
+            obs = f["data"][demo_names(f)[0]]["obs"]
+            present = {"state"} | ({"environment"} if "object" in obs else set())
+            if any(k.endswith(HDF5_SUFFIX) and getattr(obs[k], "ndim", 0) == 4 for k in obs):
+                present.add("images")
+        finally:
+            f.close()
+        _chosen(present, kinds, str(path))
+        return
+    from racecli.datasets.lerobot_io import check_info
+
+    observation_features(check_info(path)["features"], kinds, str(path))
 
 
 def _relabeled_hint(path) -> str:

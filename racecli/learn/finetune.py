@@ -17,10 +17,10 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from racecli.datasets.lerobot_io import VIDEO_BACKEND
+from racecli.datasets.lerobot_io import VIDEO_BACKEND, torchvision_video_warning_off
 from racecli.errors import DependencyError, FileFormatError, InputError, OutputExistsError
 from racecli.learn.config import FinetuneConfig
-from racecli.learn.dataset_view import check_training_data
+from racecli.learn.dataset_view import check_observations, check_training_data
 from racecli.learn.presets import RACE_KEYS
 
 CKPT_DIR = "checkpoints"
@@ -172,6 +172,7 @@ def finetune(dataset, out, settings: FinetuneConfig, *, from_ckpt=None, resume: 
     elif resume:
         raise InputError(f"--resume: {out} does not exist (nothing to resume)")
     check_training_data(dataset, target)
+    check_observations(dataset, settings.observations)
     _imports()
     import torch
 
@@ -183,7 +184,8 @@ def finetune(dataset, out, settings: FinetuneConfig, *, from_ckpt=None, resume: 
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     try:
-        return _train(dataset, out, settings, from_ckpt, resume_dir, progress, opts)
+        with torchvision_video_warning_off():
+            return _train(dataset, out, settings, from_ckpt, resume_dir, progress, opts)
     except BaseException as exc:
         started = (out / "train_log.csv").exists() and len((out / "train_log.csv").read_text().splitlines()) > 1
         if created and not (started and isinstance(exc, KeyboardInterrupt)):

@@ -180,6 +180,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
             # (n, horizon, dim); inpainting: the running chunk's rest fixed from the current step on
             raw = sampler.sample_chunks(None, n, known=known, known_at=sampler.n_obs - 1)
             tm["inference"] += clock() - c0
+            tm["calls"] = tm.get("calls", 0) + 1
             res.inference_calls += 1
             start = sampler.n_obs - 1
             T_a = sampler.n_action_steps
