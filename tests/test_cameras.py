@@ -249,3 +249,26 @@ def test_convert_back_to_robomimic_keeps_the_cameras(relabeled_video, tmp_path):
         frames = f["data/demo_1/obs/front_image"][()]
     assert frames.dtype == np.uint8 and frames.shape == (24, SIZE, SIZE, 3)
     assert np.abs(frames[7].astype(float) - _frame(1, 7)).mean() < 15  # AV1 is lossy
+
+
+def _green_share(img) -> float:
+    """Share of pixels in robosuite's collision-mesh green (the visual scene has none)."""
+    i = img.astype(int)
+    return float(np.mean((i[..., 1] > i[..., 0] + 60) & (i[..., 1] > i[..., 2] + 60)))
+
+
+def test_frames_show_the_visual_scene_not_the_collision_meshes(camera_demos):
+    from racecli.io.video import FrameRecorder
+    from racecli.sim.robosuite_env import make_env, reset_env
+
+    with h5py.File(camera_demos) as f:
+        frames = f["data/demo_0/obs/agentview_image"][()]
+    assert _green_share(frames[0]) < 0.001
+    env = make_env("Lift")
+    reset_env(env, 0)
+    rec = FrameRecorder("x")
+    try:
+        rec.capture(env, 0.0)
+    finally:
+        rec.close()
+    assert _green_share(rec.frames[0]) < 0.001

@@ -87,6 +87,7 @@ class _Renderer:
         if self.cam.fixedcamid < 0:
             raise FileFormatError(f"the scene has no camera {camera!r}")
         self.option, self.perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
+        self.option.geomgroup[0] = 0  # robosuite's collision meshes (green), drawn over the visual ones
         self.con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.con)
 

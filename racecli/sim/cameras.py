@@ -146,8 +146,7 @@ class CameraRig:
 
 class SceneCameras:
     """A :class:`CameraRig` that follows an environment across hard resets (robosuite builds a
-    new model at each): ``frames(env)`` renders the current scene, ``frames_of(env, state)`` a
-    recorded state of the current model."""
+    new model at each): ``frames_of(env, state)`` renders a recorded state of the current model."""
 
     def __init__(self, spec: CameraSpec):
         self.spec = spec
@@ -159,9 +158,6 @@ class SceneCameras:
             self.close()
             self._rig = CameraRig(model, self.spec)
         return self._rig
-
-    def frames(self, env) -> dict[str, np.ndarray]:
-        return self._rig_for(env).render(env.sim.data._data)
 
     def frames_of(self, env, state: np.ndarray) -> dict[str, np.ndarray]:
         return self._rig_for(env).render_state(state)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from racecli.datasets.images import feature_of, to_policy_image
 from racecli.sim.robosuite_env import make_env, reset_env
 
 POLICY_DT = 0.05  # s between a policy's actions (robomimic's 20 Hz)
@@ -105,8 +106,6 @@ def _with_images(env, cams, entry) -> dict:
     _, obs, state = entry
     if cams is None:
         return obs
-    from racecli.datasets.images import feature_of, to_policy_image
-
     return {**obs, **{feature_of(c): to_policy_image(im) for c, im in cams.frames_of(env, state).items()}}
 
 
