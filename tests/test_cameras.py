@@ -4,6 +4,7 @@ demos, convert, finetune and eval sim."""
 
 import json
 import shutil
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -14,6 +15,7 @@ from typer.testing import CliRunner
 from racecli.cli import app
 
 runner = CliRunner()
+ROOT = Path(__file__).resolve().parents[1]
 SIZE = 32
 STATE_NAMES = [f"panda_joint{i}" for i in range(1, 8)] + ["gripper_left", "gripper_right"]
 
@@ -108,6 +110,11 @@ def test_vision_policy_trains_offline_and_samples_from_an_image(relabeled_video,
         s.sample_chunks({"observation.state": np.zeros(9)})
     with pytest.raises(InputError, match=r"\(3, 32, 32\)"):
         s.sample_chunks({"observation.state": np.zeros(9), "observation.images.front": np.zeros((SIZE, SIZE, 3))})
+    if policy == "diffusion":  # a camera the simulated scene lacks is refused before anything runs
+        r = runner.invoke(app, ["eval", "sim", "--policy", str(out), "--dataset", str(ROOT / "sample_data" / "lift_ph.hdf5"),
+                                "--episodes", "1", "--methods", "race", "--out", str(tmp_path / "ev")])
+        assert_one_line_error(r, "--policy", "camera front", "agentview")
+        assert not (tmp_path / "ev").exists()
 
 
 def test_observation_kinds_are_checked(relabeled_video, tmp_path):
@@ -219,7 +226,6 @@ def test_lerobot_train_trains_on_the_relabeled_video_dataset(relabeled_video, tm
     import os
     import subprocess
     import sys
-    from pathlib import Path
 
     from racecli.datasets.images import to_policy_image
     from racecli.learn.policy_adapter import PolicySampler

@@ -208,6 +208,25 @@ def demos_of(cfg: EvalConfig) -> Path:
     return Path(dataset)
 
 
+def _check_policy_cameras(policy: Path, task: str, option: str) -> None:
+    """A camera policy's cameras are in the task's scene (before any worker starts)."""
+    from racecli.datasets.images import IMAGE_PREFIX, camera_of
+
+    doc = json.loads((Path(policy) / "config.json").read_text(encoding="utf-8"))
+    feats = doc.get("input_features") if isinstance(doc, dict) else None
+    wanted = [camera_of(k) for k in (feats or {}) if k.startswith(IMAGE_PREFIX)]
+    if not wanted:
+        return
+    from racecli.sim.cameras import scene_cameras
+    from racecli.sim.robosuite_env import make_env
+
+    have = scene_cameras(make_env(task).sim.model._model)
+    lacking = [c for c in wanted if c not in have]
+    if lacking:
+        raise InputError(f"{option} {policy} sees the camera{'s' if len(lacking) > 1 else ''} {', '.join(lacking)}, "
+                         f"which the {task} scene lacks; its cameras: {', '.join(have)}")
+
+
 def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool = False, progress=None) -> dict:
     """Run every (method, episode) of ``cfg`` and write results.json / episodes.csv into ``out_dir``.
 
@@ -230,8 +249,10 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
     check_not_input(out_dir, inputs_given, what="--out")
     if cfg.policy:
         check_checkpoint(cfg.policy, "--policy")
+        _check_policy_cameras(cfg.policy, cfg.task, "--policy")
     if cfg.command_policy:
         check_checkpoint(cfg.command_policy, "--command-policy")
+        _check_policy_cameras(cfg.command_policy, cfg.task, "--command-policy")
     Robot.load(cfg.robot, margin=DEFAULT_MARGIN if cfg.margin is None else cfg.margin, limits_toml=cfg.limits)
     dataset = demos_of(cfg)
     if cfg.dataset is None:  # inferred from the policy: not checked above
