@@ -1,6 +1,7 @@
 """race run: a tiny pipeline end to end, skipping, --force, and validation before anything runs."""
 
 import json
+from pathlib import Path
 
 import pytest
 from conftest import HOME
@@ -94,3 +95,12 @@ def test_bad_pipelines_fail_before_running(tiny, edit, needle):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], r.stderr
     assert not (tiny / "out").exists()
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (Path(__file__).resolve().parents[1] / "pipelines").glob("*.toml")))
+def test_shipped_pipelines_are_valid(name, monkeypatch):
+    """Every pipeline in pipelines/ plans (its stages and options check) without running anything."""
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)
+    r = runner.invoke(app, ["run", f"pipelines/{name}", "--dry-run", "--json"])
+    assert r.exit_code == 0, r.output
