@@ -170,7 +170,8 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
             t_prev = t - dt / max(ex.pace, 1e-6)
             prev = min(history, key=lambda p: abs(p[0] - t_prev))
             c0 = clock()
-            seen = [_with_images(env, cams, p) for p in (prev, history[-1])]
+            # only the observations the policy keeps (its last n_obs_steps) are rendered
+            seen = [_with_images(env, cams, p) for p in [prev, history[-1]][-max(1, sampler.n_obs):]]
             tm["rendering"] = tm.get("rendering", 0.0) + clock() - c0
             sampler.set_history(seen)
             n = n_candidates if (ex.wants_candidates and sampler.stochastic) else 1
