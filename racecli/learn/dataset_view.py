@@ -12,13 +12,15 @@ OBSERVATION_KINDS = ("state", "environment", "images")
 
 
 def _kind_of(key: str, spec: dict) -> str | None:
-    if key == "observation.state":
-        return "state"
+    """environment: observation.environment_state; images: image and video features; state: every
+    other observation.* vector (lerobot's own split of a dataset's features)."""
+    if not key.startswith("observation."):
+        return None
     if key == "observation.environment_state":
         return "environment"
-    if isinstance(spec, dict) and spec.get("dtype") in ("image", "video") and key.startswith("observation."):
+    if isinstance(spec, dict) and spec.get("dtype") in ("image", "video"):
         return "images"
-    return None
+    return "state"
 
 
 def _chosen(present: set, kinds: tuple[str, ...], where: str) -> tuple[str, ...]:
