@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from racecli.errors import InputError
@@ -44,6 +46,39 @@ def parse_cameras(text: str | tuple | list | None) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise InputError(f"--cameras lists a camera twice: {', '.join(names)}")
     return tuple(names)
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Which cameras, at which size (every camera the same size, as lerobot's policies need)."""
+
+    names: tuple[str, ...]
+    height: int = DEFAULT_SIZE
+    width: int = DEFAULT_SIZE
+
+    def __post_init__(self):
+        object.__setattr__(self, "names", parse_cameras(self.names))
+        for k in ("height", "width"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or not 8 <= v <= MAX_SIZE:
+                raise InputError(f"camera {k} must be a whole number of pixels in [8, {MAX_SIZE}]; found {v!r}")
+
+    @classmethod
+    def of_policy(cls, input_features: dict) -> CameraSpec:
+        """The cameras a lerobot policy's ``input_features`` ask for (``observation.images.NAME``
+        with shape (3, H, W)); none for a state-only policy."""
+        names, shapes = [], set()
+        for key, feat in input_features.items():
+            if key.startswith(IMAGE_PREFIX):
+                shape = tuple(getattr(feat, "shape", None) or feat["shape"])
+                if len(shape) != 3 or shape[0] != 3:
+                    raise InputError(f"policy input {key} has shape {shape}; expected (3, H, W) RGB")
+                names.append(camera_of(key))
+                shapes.add(shape[1:])
+        if len(shapes) > 1:
+            raise InputError(f"the policy's cameras have different sizes {sorted(shapes)}; race renders one size")
+        h, w = shapes.pop() if shapes else (DEFAULT_SIZE, DEFAULT_SIZE)
+        return cls(tuple(names), int(h), int(w))
 
 
 def to_policy_image(frame: np.ndarray) -> np.ndarray:

@@ -452,7 +452,6 @@ def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
 
     check_output(out_path, overwrite, (in_dir,))
     ds = open_lerobot(in_dir)
-    info = check_info(Path(in_dir))
     hf = ds.hf_dataset.with_format("numpy")
     feats = ds.meta.features
     for k in ("observation.state", "action"):
@@ -481,7 +480,7 @@ def lerobot_to_robomimic(in_dir, out_path, overwrite: bool = False) -> dict:
                 if env is not None:
                     o["object"] = env[idx]
                 nx = {k: np.concatenate([v[1:], v[-1:]]) for k, v in o.items()}
-                for key in video_features(info):  # camera frames back to obs/NAME_image (obs only, as race writes them)
+                for key in ds.meta.video_keys:  # camera frames back to obs/NAME_image (obs only, as race writes them)
                     with torchvision_video_warning_off():
                         o[hdf5_key(camera_of(key))] = np.stack([_frame_uint8(ds[int(i)][key]) for i in idx])
                 g_name = w.add_demo(action[idx], np.zeros((len(idx), 0)), np.zeros(len(idx)),

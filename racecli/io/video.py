@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,57 +58,6 @@ def caption(frame: np.ndarray, title: str, t: float, success_t: float | None) ->
     return np.asarray(img)
 
 
-def gl_context_class():
-    """robosuite's GL context for its MUJOCO_GL (EGL when headless on Linux)."""
-    from robosuite.utils import binding_utils
-
-    gl = binding_utils._MUJOCO_GL
-    if gl == "egl":
-        from robosuite.renderers.context.egl_context import EGLGLContext as GLContext
-    elif gl == "osmesa":
-        from robosuite.renderers.context.osmesa_context import OSMesaGLContext as GLContext
-    else:
-        from robosuite.renderers.context.glfw_context import GLFWGLContext as GLContext
-    return GLContext
-
-
-class _Renderer:
-    """One camera of one MuJoCo model rendered offscreen in a GL context of its own."""
-
-    def __init__(self, model, width: int, height: int, camera: str):
-        import mujoco
-
-        self.model, self.width, self.height = model, width, height
-        self.ctx = gl_context_class()(max_width=width, max_height=height, device_id=-1)
-        self.ctx.make_current()
-        self.scene = mujoco.MjvScene(model, maxgeom=10000)
-        self.cam = mujoco.MjvCamera()
-        self.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        self.cam.fixedcamid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-        if self.cam.fixedcamid < 0:
-            raise FileFormatError(f"the scene has no camera {camera!r}")
-        self.option, self.perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
-        self.option.geomgroup[0] = 0  # robosuite's collision meshes (green), drawn over the visual ones
-        self.con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.con)
-
-    def render(self, data) -> np.ndarray:
-        import mujoco
-
-        self.ctx.make_current()
-        mujoco.mjv_updateScene(self.model, data, self.option, self.perturb, self.cam, mujoco.mjtCatBit.mjCAT_ALL, self.scene)
-        viewport = mujoco.MjrRect(0, 0, self.width, self.height)
-        mujoco.mjr_render(viewport, self.scene, self.con)
-        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
-        mujoco.mjr_readPixels(rgb, None, viewport, self.con)
-        return rgb[::-1].copy()  # OpenGL's rows are bottom-up
-
-    def close(self) -> None:
-        self.ctx.make_current()  # the buffers are freed in their own context
-        self.con.free()
-        self.ctx.free()
-
-
 @dataclass
 class FrameRecorder:
     """Collects one episode's frames: ``capture(env, t)`` after every simulation step keeps a
@@ -120,7 +70,7 @@ class FrameRecorder:
     camera: str = CAMERA
     frames: list = field(default_factory=list)
     times: list = field(default_factory=list)
-    _renderer: _Renderer | None = field(default=None, repr=False)
+    _renderer: Any = field(default=None, repr=False)  # a sim.cameras.CameraRig, made at the first frame
 
     def capture(self, env, t: float, last: bool = False) -> None:
         """Keep a frame at ``t`` if 1 / FPS s passed since the last one, or ``last`` (the episode's end)."""
@@ -134,11 +84,14 @@ class FrameRecorder:
         # robosuite's: an environment's offscreen context is replaced at every hard reset, and the
         # replaced one, freed by the garbage collector while another context is current, deletes
         # that context's buffers (the frames turn to noise).
+        from racecli.datasets.images import CameraSpec
+        from racecli.sim.cameras import CameraRig
+
         model, data = env.sim.model._model, env.sim.data._data
         if self._renderer is None or self._renderer.model is not model:
             self.close()
-            self._renderer = _Renderer(model, self.width, self.height, self.camera)
-        return self._renderer.render(data)
+            self._renderer = CameraRig(model, CameraSpec((self.camera,), self.height, self.width), look="video")
+        return self._renderer.render(data)[self.camera]
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -204,18 +204,13 @@ def _input_features(features: dict, kinds: tuple[str, ...], dataset) -> dict:
 
 
 def _fit_crop(cfg, fraction: float | None) -> None:
-    """Diffusion's crop: ``fraction`` of the cameras' size (they must share one size)."""
-    from racecli.datasets.images import IMAGE_PREFIX
+    """Diffusion's crop: ``fraction`` of the cameras' size (``CameraSpec`` refuses cameras of
+    different sizes)."""
+    from racecli.datasets.images import CameraSpec
 
-    sizes = {tuple(f.shape[1:]) for k, f in cfg.input_features.items() if k.startswith(IMAGE_PREFIX)}
-    if not sizes:
-        return
-    if len(sizes) > 1:
-        raise InputError(f"the dataset's cameras have different sizes ({', '.join(f'{h}x{w}' for h, w in sorted(sizes))}); "
-                         "lerobot's policies need one size")
-    if fraction is not None and hasattr(cfg, "crop_shape"):
-        h, w = sizes.pop()
-        cfg.crop_shape = (max(8, int(h * fraction)), max(8, int(w * fraction)))
+    spec = CameraSpec.of_policy(cfg.input_features)
+    if spec.names and fraction is not None and hasattr(cfg, "crop_shape"):
+        cfg.crop_shape = (max(8, int(spec.height * fraction)), max(8, int(spec.width * fraction)))
 
 
 def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progress, opts):

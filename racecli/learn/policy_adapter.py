@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from racecli.datasets.images import IMAGE_PREFIX
+from racecli.datasets.images import IMAGE_PREFIX, CameraSpec
 from racecli.errors import InputError
 
 
@@ -50,9 +50,7 @@ class PolicySampler:
 
     @property
     def cameras(self):
-        """The cameras it sees (a ``sim.cameras.CameraSpec``; no names for a state-only policy)."""
-        from racecli.sim.cameras import CameraSpec
-
+        """The cameras it sees (a ``datasets.images.CameraSpec``; no names for a state-only policy)."""
         return CameraSpec.of_policy(self.cfg.input_features)
 
     def _check_obs(self, obs: dict) -> None:

@@ -8,14 +8,10 @@ headless), the same way for the demonstrations race records and for the policies
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from racecli.datasets.images import DEFAULT_SIZE, IMAGE_PREFIX, camera_of, feature_of, parse_cameras
-from racecli.errors import InputError, UnknownNameError
-
-MAX_SIZE = 1024
+from racecli.datasets.images import CameraSpec
+from racecli.errors import UnknownNameError
 
 
 def scene_cameras(model) -> tuple[str, ...]:
@@ -31,76 +27,62 @@ def check_cameras(model, cameras: tuple[str, ...]) -> None:
             raise UnknownNameError("camera", c, have)
 
 
-@dataclass(frozen=True)
-class CameraSpec:
-    """Which cameras, at which size (every camera the same size, as lerobot's policies need)."""
+def gl_context_class():
+    """robosuite's GL context for its MUJOCO_GL (EGL when headless on Linux)."""
+    from robosuite.utils import binding_utils
 
-    names: tuple[str, ...]
-    height: int = DEFAULT_SIZE
-    width: int = DEFAULT_SIZE
+    gl = binding_utils._MUJOCO_GL
+    if gl == "egl":
+        from robosuite.renderers.context.egl_context import EGLGLContext as GLContext
+    elif gl == "osmesa":
+        from robosuite.renderers.context.osmesa_context import OSMesaGLContext as GLContext
+    else:
+        from robosuite.renderers.context.glfw_context import GLFWGLContext as GLContext
+    return GLContext
 
-    def __post_init__(self):
-        object.__setattr__(self, "names", parse_cameras(self.names))
-        for k in ("height", "width"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, int) or not 8 <= v <= MAX_SIZE:
-                raise InputError(f"camera {k} must be a whole number of pixels in [8, {MAX_SIZE}]; found {v!r}")
 
-    @property
-    def features(self) -> tuple[str, ...]:
-        return tuple(feature_of(c) for c in self.names)
-
-    @classmethod
-    def of_policy(cls, input_features: dict) -> CameraSpec:
-        """The cameras a lerobot policy's ``input_features`` ask for (``observation.images.NAME``
-        with shape (3, H, W)); none for a state-only policy."""
-        names, shapes = [], set()
-        for key, feat in input_features.items():
-            if key.startswith(IMAGE_PREFIX):
-                shape = tuple(getattr(feat, "shape", None) or feat["shape"])
-                if len(shape) != 3 or shape[0] != 3:
-                    raise InputError(f"policy input {key} has shape {shape}; expected (3, H, W) RGB")
-                names.append(camera_of(key))
-                shapes.add(shape[1:])
-        if len(shapes) > 1:
-            raise InputError(f"the policy's cameras have different sizes {sorted(shapes)}; race renders one size")
-        h, w = shapes.pop() if shapes else (DEFAULT_SIZE, DEFAULT_SIZE)
-        return cls(tuple(names), int(h), int(w))
+LOOKS = ("observation", "video")
 
 
 class CameraRig:
     """Renders the cameras of ``spec`` for one MuJoCo model in a GL context of its own.
 
     ``render(data)`` -> {camera: (H, W, 3) uint8}; ``render_state(state)`` renders a state vector
-    (``sim.get_state().flatten()``) in a scratch ``MjData``, leaving the simulation untouched."""
+    (``sim.get_state().flatten()``) in a scratch ``MjData``, leaving the simulation untouched.
+    ``look``: ``observation`` (a policy's frames: no reflections, an offscreen buffer of the
+    frame's size without multisampling) or ``video`` (the model's reflections, buffer and
+    multisampling). Both hide robosuite's collision meshes."""
 
-    def __init__(self, model, spec: CameraSpec):
+    def __init__(self, model, spec: CameraSpec, look: str = "observation"):
         import mujoco
 
-        from racecli.io.video import gl_context_class
-
+        if look not in LOOKS:
+            raise UnknownNameError("camera look", look, LOOKS)
         check_cameras(model, spec.names)
         self.model, self.spec = model, spec
         self.ctx = gl_context_class()(max_width=spec.width, max_height=spec.height, device_id=-1)
         self.ctx.make_current()
         self.scene = mujoco.MjvScene(model, maxgeom=10000)
-        self.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self.option, self.perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
-        self.option.geomgroup[0] = 0  # collision meshes
+        self.option.geomgroup[0] = 0  # robosuite's collision meshes (green), drawn over the visual ones
         self.cams = []
         for name in spec.names:
             cam = mujoco.MjvCamera()
             cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
             cam.fixedcamid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
             self.cams.append(cam)
-        # an offscreen buffer of the frame's size, without multisampling (the model's own is 640 x 480, 4x)
-        vis = model.vis
-        saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples)
-        vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = max(spec.width, 8), max(spec.height, 8), 0
-        try:
-            self.con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
-        finally:
-            vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
+        if look == "video":
+            self.con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        else:
+            self.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            # an offscreen buffer of the frame's size, without multisampling (the model's own is 640 x 480, 4x)
+            vis = model.vis
+            saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples)
+            vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = spec.width, spec.height, 0
+            try:
+                self.con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+            finally:
+                vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.con)
         self._scratch = None
 

@@ -56,8 +56,8 @@ def generate_demos(out: str | Path, cfg: DemosConfig, *, overwrite: bool = False
     horizon = kw["horizon"]
     cameras = None
     if cfg.cameras:
-        from racecli.datasets.images import hdf5_key
-        from racecli.sim.cameras import CameraSpec, SceneCameras, check_cameras
+        from racecli.datasets.images import CameraSpec, hdf5_key
+        from racecli.sim.cameras import SceneCameras, check_cameras
 
         spec = CameraSpec(cfg.cameras, cfg.camera_size, cfg.camera_size)
         check_cameras(env.sim.model._model, spec.names)  # before anything is written

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from racecli.config import at_least, option, validate
+from racecli.datasets.images import MAX_SIZE
 
 
 def _cameras(v) -> str | None:
@@ -24,7 +25,7 @@ class DemosConfig:
     seed: int = option(0, "Seed of the first attempt's initial state.")
     cameras: tuple[str, ...] = option((), "Comma-separated cameras to record at 20 Hz (e.g. agentview,robot0_eye_in_hand), "
                                       "as obs/NAME_image (MuJoCo offscreen, EGL when headless).", check=_cameras)
-    camera_size: int = option(84, "Height and width of the camera images.", unit="px", check=at_least(8, 1024))
+    camera_size: int = option(84, "Height and width of the camera images.", unit="px", check=at_least(8, MAX_SIZE))
 
     def __post_init__(self):
         object.__setattr__(self, "cameras", tuple(self.cameras))

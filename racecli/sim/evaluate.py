@@ -210,11 +210,11 @@ def demos_of(cfg: EvalConfig) -> Path:
 
 def _check_policy_cameras(policy: Path, task: str, option: str) -> None:
     """A camera policy's cameras are in the task's scene (before any worker starts)."""
-    from racecli.datasets.images import IMAGE_PREFIX, camera_of
+    from racecli.datasets.images import CameraSpec
 
     doc = json.loads((Path(policy) / "config.json").read_text(encoding="utf-8"))
     feats = doc.get("input_features") if isinstance(doc, dict) else None
-    wanted = [camera_of(k) for k in (feats or {}) if k.startswith(IMAGE_PREFIX)]
+    wanted = CameraSpec.of_policy(feats if isinstance(feats, dict) else {}).names
     if not wanted:
         return
     from racecli.sim.cameras import scene_cameras

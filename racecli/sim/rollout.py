@@ -43,12 +43,6 @@ class SimWorld:
                 self.cameras[key] = None
         return self.cameras[key]
 
-    def close(self) -> None:
-        for c in self.cameras.values():
-            if c is not None:
-                c.close()
-        self.cameras.clear()
-
 
 @dataclass
 class EpisodeResult:
