@@ -81,6 +81,13 @@ class CameraSpec:
         return cls(tuple(names), int(h), int(w))
 
 
+def hdf5_cameras(obs) -> dict[str, str]:
+    """{camera: obs key} of the camera frames in a robomimic demo's ``obs`` group (``NAME_image``,
+    (T, H, W, 3))."""
+    return {k[: -len(HDF5_SUFFIX)]: k for k in sorted(obs.keys())
+            if k.endswith(HDF5_SUFFIX) and getattr(obs[k], "ndim", 0) == 4}
+
+
 def to_policy_image(frame: np.ndarray) -> np.ndarray:
     """(H, W, 3) uint8 -> (3, H, W) float32 in [0, 1], as lerobot's datasets give images to policies."""
     return np.ascontiguousarray(np.moveaxis(np.asarray(frame), -1, 0), dtype=np.float32) / 255.0

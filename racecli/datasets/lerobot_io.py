@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from racecli.datasets.config import ConvertConfig, RelabelConfig
-from racecli.datasets.images import HDF5_SUFFIX, camera_of, feature_of, hdf5_key
+from racecli.datasets.images import camera_of, feature_of, hdf5_cameras, hdf5_key
 from racecli.errors import DependencyError, FileFormatError, InputError
 from racecli.io.atomic import atomic_dir, check_output
 from racecli.io.quiet import native_stderr_silenced
@@ -45,8 +45,7 @@ def _lerobot():
 
 def open_lerobot(root: str | Path, repo_id: str | None = None):
     root = Path(root)
-    check_info(root)
-    check_videos(root)
+    check_videos(root, check_info(root))
     LeRobotDataset = _lerobot()
     try:
         ds = LeRobotDataset(repo_id or f"local/{root.name}", root=root, video_backend=VIDEO_BACKEND)
@@ -127,11 +126,10 @@ def video_files(root: Path, info: dict) -> list[tuple[str, Path]]:
     return list(out)
 
 
-def check_videos(root: str | Path) -> None:
-    """Every video file of a LeRobot dataset is there and decodes (its first frame, with the
-    feature's size); else an error naming the file."""
+def check_videos(root: str | Path, info: dict) -> None:
+    """Every video file of a LeRobot dataset (``info``: its checked meta/info.json) is there and
+    decodes (its first frame, with the feature's size); else an error naming the file."""
     root = Path(root)
-    info = check_info(root)
     pairs = video_files(root, info)
     if not pairs:
         return
@@ -247,7 +245,7 @@ def robomimic_to_lerobot(in_path, out_dir, repo_id: str | None = None, task: str
         if relabeled:
             cmd_names = ["dx", "dy", "dz", "dax", "day", "daz", "gripper"] if cmd_dim == 7 else [f"c{i}" for i in range(cmd_dim)]
             features["action_command"] = {"dtype": "float32", "shape": (cmd_dim,), "names": cmd_names}
-        cameras = _image_keys(g0["obs"], in_path, names[0])
+        cameras = hdf5_cameras(g0["obs"])
         for cam, key in cameras.items():
             h, w = g0["obs"][key].shape[1:3]
             features[feature_of(cam)] = {"dtype": "video", "shape": (int(h), int(w), 3), "names": ["height", "width", "channels"]}
@@ -283,15 +281,6 @@ class _Conversion:
     task: str
     repo_id: str
     cameras: dict  # camera -> obs key of its frames (written as video features)
-
-
-def _image_keys(obs, in_path, name: str) -> dict:
-    """{camera: obs key} of the camera frames of a demo's obs (``NAME_image``, (T, H, W, 3) uint8)."""
-    out = {}
-    for k in sorted(obs.keys()):
-        if k.endswith(HDF5_SUFFIX) and getattr(obs[k], "ndim", 0) == 4:
-            out[k[: -len(HDF5_SUFFIX)]] = k
-    return out
 
 
 def _check_images(g, name: str, cameras: dict, features: dict, steps: int, in_path) -> None:

@@ -50,14 +50,14 @@ def check_observations(path: str | Path, kinds: tuple[str, ...]) -> None:
 
     path = Path(path)
     if detect_format(path) == "robomimic":
-        from racecli.datasets.images import HDF5_SUFFIX
+        from racecli.datasets.images import hdf5_cameras
         from racecli.datasets.robomimic import demo_names, open_robomimic
 
         f = open_robomimic(path)
         try:
             obs = f["data"][demo_names(f)[0]]["obs"]
             present = {"state"} | ({"environment"} if "object" in obs else set())
-            if any(k.endswith(HDF5_SUFFIX) and getattr(obs[k], "ndim", 0) == 4 for k in obs):
+            if hdf5_cameras(obs):
                 present.add("images")
         finally:
             f.close()
@@ -103,7 +103,8 @@ def check_training_data(path: str | Path, target: str) -> tuple[str, bool]:
         return kind, relabeled
     from racecli.datasets.lerobot_io import check_info
 
-    feats = check_info(path)["features"]
+    info = check_info(path)
+    feats = info["features"]
     missing = [k for k in NEEDED if k not in feats]
     if missing:
         raise FileFormatError(f"{path}: LeRobot dataset lacks {missing}; found {', '.join(feats)}")
@@ -113,7 +114,7 @@ def check_training_data(path: str | Path, target: str) -> tuple[str, bool]:
                               "`race convert` a robomimic file with obs/object")
     from racecli.datasets.lerobot_io import check_videos
 
-    check_videos(path)
+    check_videos(path, info)
     relabeled = "action_command" in feats
     if target == "state" and not relabeled:
         raise FileFormatError(f"{path}: no desired-state targets (no action_command feature); {_relabeled_hint(path)}")

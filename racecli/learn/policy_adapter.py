@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from racecli.datasets.images import IMAGE_PREFIX, CameraSpec
+from racecli.datasets.images import CameraSpec, feature_of
 from racecli.errors import InputError
 
 
@@ -43,7 +43,8 @@ class PolicySampler:
         self.horizon = int(getattr(cfg, "horizon", getattr(cfg, "chunk_size", 1)))
         self.n_action_steps = int(cfg.n_action_steps)
         self.features = tuple(cfg.input_features)  # the observations it sees
-        self.image_features = tuple(k for k in self.features if k.startswith(IMAGE_PREFIX))
+        self._cameras = CameraSpec.of_policy(cfg.input_features)
+        self.image_features = tuple(feature_of(c) for c in self._cameras.names)
         self.history: dict[str, deque] = {}
         self.gen = torch.Generator().manual_seed(seed) if seed is not None else None
         self.torch = torch
@@ -51,7 +52,7 @@ class PolicySampler:
     @property
     def cameras(self):
         """The cameras it sees (a ``datasets.images.CameraSpec``; no names for a state-only policy)."""
-        return CameraSpec.of_policy(self.cfg.input_features)
+        return self._cameras
 
     def _check_obs(self, obs: dict) -> None:
         missing = [k for k in self.features if k not in obs]
