@@ -6,15 +6,18 @@ STAMP := $(VENV)/.race-installed
 
 .PHONY: demo test venv bench clean
 
-$(STAMP): pyproject.toml
+PLUGIN := plugins/lerobot_robot_race_sim_so101
+
+$(STAMP): pyproject.toml $(PLUGIN)/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q -e '.[all,dev]'
+	$(BIN)/python -m pip install -q -e '.[all,dev]' -e $(PLUGIN)
+	$(BIN)/python -m pip check
 	touch $(STAMP)
 
 venv: $(STAMP)
 
 test: venv
-	$(BIN)/ruff check racecli tests benchmarks scripts
+	$(BIN)/ruff check racecli tests benchmarks scripts plugins
 	$(BIN)/mypy
 	HF_HUB_OFFLINE=1 $(BIN)/python -m pytest
 

@@ -53,6 +53,42 @@ def _generate_command():
 demos_app.command("generate")(_generate_command())
 
 
+def _so101(*, out: Path, overwrite=False, json_out=False, **settings):
+    """Record scripted so101-transfer demonstrations on the simulated SO-101 as a LeRobot dataset (lerobot's own writer)."""
+    from racecli.config import as_dict, from_cli
+    from racecli.io.atomic import check_output
+    from racecli.sim.demos_config import SO101DemosConfig
+    from racecli.sim.so101_record import record_so101
+
+    cfg = from_cli(SO101DemosConfig, settings)
+    check_output(out, overwrite, kind="dir")
+    with _bar("demos so101-transfer") as bar:
+        t = bar.add_task("demos", total=cfg.n)
+        rep = record_so101(out, cfg.n, cfg.seed, camera_height=cfg.camera_height, overwrite=overwrite,
+                           progress=lambda k, a: bar.update(t, completed=k))
+    doc = {**provenance({}, as_dict(cfg)), **rep.as_dict()}
+    if json_out:
+        print_json(doc)
+        return
+    table = Table(title="demos so101-transfer")
+    for c in ("kept", "attempts", "script success", "frames", "mean success s", "seconds", "out"):
+        table.add_column(c)
+    table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames),
+                  f"{rep.mean_success_time:.2f}", f"{rep.seconds:.1f}", rep.out)
+    print_table(table)
+
+
+def _so101_command():
+    from racecli.config import cli_parameters
+    from racecli.sim.demos_config import SO101DemosConfig
+
+    return command(_so101, cli_parameters(SO101DemosConfig), opt("out", Path, ..., "--out", help="Output LeRobot dataset folder."),
+                   overwrite_opt(), json_opt())
+
+
+demos_app.command("so101")(_so101_command())
+
+
 def _relabel(src: Path, out: Path, *, overwrite=False, dry_run=False, json_out=False, **settings):
     """Turn action commands into desired-next-state targets (paper §3.1); the original actions are kept."""
     from racecli.config import as_dict, from_cli

@@ -25,6 +25,9 @@ class Profile:
     gripper_mount: str = "right_hand"  # the arm body robosuite attaches it to
 
 
+# Feetech STS3215 (SO-101's servos): the largest velocity x torque box inside the datasheet's envelope.
+SO101_VEL, SO101_EFFORT = 2.0, 1.1
+
 PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 # Franka Emika Panda datasheet ("Robot and interface specifications"), max joint acceleration.
 PANDA_ACCEL = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
@@ -58,12 +61,21 @@ PROFILES: dict[str, Profile] = {
     ),
     "so101": Profile(
         name="so101",
-        description="SO-101 (LeRobot arm), example-robot-data URDF, gripper locked",
+        description="SO-101 (LeRobot arm), example-robot-data URDF, gripper locked; Feetech STS3215 servo limits",
         source="erd:so_arm_description/urdf/so101.urdf",
         arm_joints=("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll"),
-        # Feetech STS3215 servos: ~10 rad/s no-load speed; acceleration set conservatively.
         acceleration=(20.0, 20.0, 20.0, 30.0, 30.0),
-        acceleration_source="race default for STS3215 servos; override with a limits TOML",
+        acceleration_source="race default for STS3215 servos (none published); override with a limits TOML",
+        # The URDF says 10 rad/s and 10 N m on every joint (placeholders). An STS3215 (7.4 V, 1:345)
+        # stalls at 1.91 N m and runs at most 4.72 rad/s unloaded, its torque falling linearly with
+        # speed; 2 rad/s and 1.1 N m is the largest box inside that envelope (racecli.sim.so101.ServoSpec).
+        velocity=(SO101_VEL,) * 5,
+        effort=(SO101_EFFORT,) * 5,
+        notes=(
+            "velocity and effort: Feetech STS3215 datasheet (7.4 V, 1:345): stall 19.5 kg cm, no-load 0.222 s/60 deg; "
+            "the box 2 rad/s x 1.1 N m lies inside its torque-speed line",
+            "the simulated SO-101 (robot type race_sim_so101) models the same servo; docs/lerobot.md",
+        ),
     ),
     "robosuite_panda": Profile(
         name="robosuite_panda",

@@ -30,3 +30,17 @@ class DemosConfig:
     def __post_init__(self):
         object.__setattr__(self, "cameras", tuple(self.cameras))
         validate(self)
+
+
+@dataclass(frozen=True)
+class SO101DemosConfig:
+    """Scripted so101-transfer demonstrations on the simulated SO-101, recorded as a LeRobot dataset
+    through lerobot's own LeRobotDataset.create / add_frame (30 fps)."""
+
+    n: int = option(100, "Successful demonstrations to keep.", check=at_least(1, 100_000))
+    seed: int = option(0, "Seed of the first attempt's start pose (episode seeds: seed*1000 + attempt).")
+    camera_height: int = option(0, "Record the 'front' camera at this height (width 4/3 of it) as an image feature; 0: none.",
+                                unit="px", check=at_least(0, MAX_SIZE))
+
+    def __post_init__(self):
+        validate(self)

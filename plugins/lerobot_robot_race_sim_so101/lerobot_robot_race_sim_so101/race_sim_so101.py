@@ -1,0 +1,109 @@
+"""The robot: lerobot's ``Robot`` interface over ``racecli.sim.so101.SO101Sim``."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from lerobot.robots.robot import Robot
+
+from lerobot_robot_race_sim_so101.config_race_sim_so101 import RaceSimSO101Config
+
+
+class RaceSimSO101(Robot):
+    config_class = RaceSimSO101Config
+    name = "race_sim_so101"
+
+    def __init__(self, config: RaceSimSO101Config):
+        super().__init__(config)
+        self.config = config
+        self.sim = None
+        self._t0 = 0.0
+
+    @property
+    def _motors_ft(self) -> dict[str, type]:
+        from racecli.sim.so101 import MOTORS
+
+        return {f"{m}.pos": float for m in MOTORS}
+
+    @property
+    def _cameras_ft(self) -> dict[str, tuple]:
+        h = self.config.camera_height
+        return {"front": (h, h * 4 // 3, 3)} if h > 0 else {}
+
+    @property
+    def observation_features(self) -> dict:
+        return {**self._motors_ft, **self._cameras_ft}
+
+    @property
+    def action_features(self) -> dict:
+        return self._motors_ft
+
+    @property
+    def is_connected(self) -> bool:
+        return self.sim is not None
+
+    def connect(self, calibrate: bool = True) -> None:
+        from racecli.sim.so101 import SO101Sim
+
+        self.sim = SO101Sim()
+        self.reset(self.config.seed)
+
+    def reset(self, seed: int) -> None:
+        """Start an episode: the start pose of ``seed``, the clock at zero."""
+        from racecli.sim.so101 import start_pose
+
+        self.sim.reset(start_pose(seed))
+        self._t0 = time.perf_counter()
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def calibrate(self) -> None:
+        """Nothing to calibrate: the simulated encoders read the URDF's joint angles."""
+
+    def configure(self) -> None:
+        """The simulated servos are configured when the simulation is built."""
+
+    def _advance(self) -> None:
+        if self.config.realtime:
+            self.sim.advance_to(time.perf_counter() - self._t0)
+
+    def get_observation(self) -> dict:
+        from racecli.sim.so101 import MOTORS, rad_to_percent
+
+        self._require()
+        self._advance()
+        q = self.sim.joint_positions()
+        obs = {f"{m}.pos": float(np.degrees(q[i])) for i, m in enumerate(MOTORS[:5])}
+        obs["gripper.pos"] = float(rad_to_percent(q[5], self.sim.lower[5], self.sim.upper[5]))
+        if self.config.camera_height > 0:
+            h = self.config.camera_height
+            obs["front"] = self.sim.render("front", h, h * 4 // 3)
+        return obs
+
+    def send_action(self, action: dict) -> dict:
+        from racecli.sim.so101 import MOTORS, percent_to_rad
+
+        self._require()
+        self._advance()
+        missing = [f"{m}.pos" for m in MOTORS if f"{m}.pos" not in action]
+        if missing:
+            raise ValueError(f"race_sim_so101: the action lacks {', '.join(missing)}; it needs {list(self.action_features)}")
+        goal = np.radians([float(action[f"{m}.pos"]) for m in MOTORS[:5]])
+        goal = np.clip(goal, self.sim.lower[:5], self.sim.upper[:5])
+        g = float(np.clip(float(action["gripper.pos"]), 0.0, 100.0))
+        self.sim.command(np.append(goal, percent_to_rad(g, self.sim.lower[5], self.sim.upper[5])))
+        if not self.config.realtime:
+            self.sim.advance_to(self.sim.time + 1.0 / self.config.fps)
+        return {**{f"{m}.pos": float(np.degrees(goal[i])) for i, m in enumerate(MOTORS[:5])}, "gripper.pos": g}
+
+    def disconnect(self) -> None:
+        self.sim = None
+
+    def _require(self) -> None:
+        if self.sim is None:
+            from lerobot.utils.errors import DeviceNotConnectedError
+
+            raise DeviceNotConnectedError(f"{self} is not connected")

@@ -1,0 +1,140 @@
+"""The simulated SO-101: servo model against the so101 profile, lerobot's plugin discovery,
+recording the lerobot way, relabeling, and lerobot-replay driving the simulated robot."""
+
+import inspect
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from racecli.cli import app
+
+pytest.importorskip("lerobot")
+pytest.importorskip("mujoco")
+
+runner = CliRunner()
+MOTOR_FEATURES = ["shoulder_pan.pos", "shoulder_lift.pos", "elbow_flex.pos", "wrist_flex.pos", "wrist_roll.pos",
+                  "gripper.pos"]
+
+
+@given(st.floats(0.0, 1.0))
+def test_profile_box_lies_inside_the_servo_envelope(frac):
+    """At every speed up to the profile's velocity limit the servo can still give the profile's torque
+    (both directions), and the profile's limits are not the URDF's placeholders."""
+    from racecli.robots import Robot
+    from racecli.sim.so101 import ServoSpec
+
+    lim = Robot.load("so101", margin=1.0).limits
+    servo = ServoSpec()
+    for w in (frac * lim.velocity, -frac * lim.velocity):
+        lo, hi = servo.torque_bounds(w)
+        assert np.all(hi >= lim.effort - 1e-9) and np.all(lo <= -lim.effort + 1e-9)
+    assert np.all(lim.velocity < servo.no_load_speed) and np.all(lim.effort < servo.stall_torque)
+    assert np.all(lim.velocity < 10.0) and np.all(lim.effort < 10.0)
+
+
+def test_servo_torque_follows_the_envelope():
+    """A large goal step: the torque never leaves the envelope, speed stays near the no-load speed."""
+    from racecli.sim.so101 import HOME, SO101Sim
+
+    sim = SO101Sim()
+    sim.reset(HOME)
+    sim.command(HOME + np.array([1.0, -0.3, 0.3, 0.6, 1.5, 0.0]))
+    sim.advance_to(1.0)
+    tr = sim.trajectory()
+    qd_before = np.vstack([np.zeros((1, 5)), tr.qd[:-1]])  # the envelope is set from each step's start velocity
+    lo, hi = sim.servo.torque_bounds(qd_before)
+    assert np.all(tr.tau <= np.maximum(hi, 0) + 1e-6) and np.all(tr.tau >= np.minimum(lo, 0) - 1e-6)
+    assert np.abs(tr.tau).max() > 1.8  # it did saturate
+    assert np.abs(tr.qd).max() < sim.servo.no_load_speed * 1.25
+    # it got there (the arm joints, to within the gravity droop of a P servo)
+    assert np.abs(sim.joint_positions()[:5] - np.clip(HOME[:5] + [1.0, -0.3, 0.3, 0.6, 1.5], sim.lower[:5],
+                                                          sim.upper[:5])).max() < 0.05
+
+
+def test_plugin_is_a_lerobot_robot_with_so101_follower_features():
+    from lerobot.robots import RobotConfig, make_robot_from_config
+    from lerobot.robots.so_follower import SO101Follower
+
+    from racecli.sim.so101_record import make_sim_robot
+
+    robot = make_sim_robot(seed=3)  # registers the plugin through lerobot's own discovery
+    assert type(robot).__name__ == "RaceSimSO101" and robot.name == "race_sim_so101"
+    assert type(make_robot_from_config(RobotConfig.get_choice_class("race_sim_so101")())) is type(robot)
+    # so101_follower's motors as its source lists them (building one needs the Feetech SDK)
+    src = Path(inspect.getsourcefile(SO101Follower)).read_text()
+    assert [f"{m}.pos" for m in re.findall(r'"(\w+)": Motor\(\d', src)] == MOTOR_FEATURES
+    assert list(robot.observation_features) == list(robot.action_features) == MOTOR_FEATURES
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        assert list(obs) == MOTOR_FEATURES
+        from racecli.sim.so101 import start_pose
+
+        q0 = start_pose(3)
+        assert np.allclose([obs[f] for f in MOTOR_FEATURES[:5]], np.degrees(q0[:5]), atol=5.0)  # degrees (less the P servo's gravity droop)
+        assert 60 < obs["gripper.pos"] < 80  # 0-100
+        with pytest.raises(ValueError, match="gripper.pos"):
+            robot.send_action({f: 0.0 for f in MOTOR_FEATURES[:5]})
+    finally:
+        robot.disconnect()
+
+
+@pytest.fixture(scope="module")
+def so101_demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("so101") / "demos"
+    r = runner.invoke(app, ["demos", "so101", "--n", "2", "--seed", "7", "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    return out, json.loads(r.stdout)
+
+
+def test_demos_are_a_lerobot_dataset_of_successes(so101_demos):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out, doc = so101_demos
+    assert doc["kept"] == 2 and doc["schema_version"] and doc["task"] == "so101-transfer"
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert info["robot_type"] == "race_sim_so101" and info["fps"] == 30
+    assert info["features"]["observation.state"]["names"] == MOTOR_FEATURES
+    assert info["features"]["action"]["names"] == MOTOR_FEATURES
+    ds = LeRobotDataset("local/so101_transfer", root=out)
+    assert ds.num_episodes == 2
+    state = np.stack([ds[i]["observation.state"].numpy() for i in range(0, len(ds), 10)])
+    assert np.all(np.abs(state[:, :5]) < 180) and np.all((state[:, 5] >= -1) & (state[:, 5] <= 101))
+    meta = json.loads((out / "meta" / "race_demos.json").read_text())
+    assert 5.0 < meta["mean_success_time_s"] < 20.0
+
+
+def test_demos_relabel(so101_demos, tmp_path):
+    out, _ = so101_demos
+    rel = tmp_path / "rel"
+    r = runner.invoke(app, ["relabel", str(out), str(rel)])
+    assert r.exit_code == 0, r.output
+    assert (rel / "meta" / "info.json").is_file()
+
+
+def test_demos_refuse_an_existing_output(so101_demos):
+    out, _ = so101_demos
+    before = sorted(p.name for p in out.iterdir())
+    r = runner.invoke(app, ["demos", "so101", "--n", "1", "--out", str(out)])
+    assert r.exit_code == 2 and "--overwrite" in r.output
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_lerobot_replay_drives_the_simulated_robot(so101_demos, tmp_path):
+    """lerobot's own replay CLI finds the robot type through its plugin discovery and runs an episode."""
+    out, _ = so101_demos
+    exe = Path(sys.executable).parent / "lerobot-replay"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_CALIBRATION": str(tmp_path / "calib")}
+    r = subprocess.run([str(exe), "--robot.type=race_sim_so101", "--robot.id=sim", "--dataset.repo_id=local/so101_transfer",
+                        f"--dataset.root={out}", "--dataset.episode=0", "--play_sounds=false"],
+                       capture_output=True, text=True, timeout=240, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
