@@ -138,3 +138,41 @@ def test_lerobot_replay_drives_the_simulated_robot(so101_demos, tmp_path):
                         f"--dataset.root={out}", "--dataset.episode=0", "--play_sounds=false"],
                        capture_output=True, text=True, timeout=240, env=env)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+@given(st.lists(st.floats(-170, 170), min_size=5, max_size=5), st.lists(st.sampled_from([1.0, -1.0]), min_size=5, max_size=5),
+       st.lists(st.floats(-90, 90), min_size=5, max_size=5))
+def test_calibration_round_trip(deg, signs, offsets):
+    from racecli.robots.calibration import Calibration, JointMap
+    from racecli.sim.so101 import ARM
+
+    cal = Calibration(tuple(JointMap(j, f"{j}.pos", s, o) for j, s, o in zip(ARM, signs, offsets)), "gripper.pos")
+    obs = {**{f"{j}.pos": d for j, d in zip(ARM, deg)}, "gripper.pos": 42.0}
+    q, g = cal.to_profile(obs)
+    assert np.allclose(q, np.radians(np.array(signs) * deg + offsets)) and g == 42.0
+    back = cal.to_robot(q, g)
+    assert np.allclose([back[f"{j}.pos"] for j in ARM], deg) and back["gripper.pos"] == 42.0
+
+
+def test_calibration_toml(tmp_path):
+    from racecli.errors import RaceError
+    from racecli.robots import Robot
+    from racecli.robots.calibration import Calibration
+
+    joints = Robot.load("so101").joint_names
+    ident = Calibration.identity(joints)
+    p = tmp_path / "cal.toml"
+    p.write_text('[joints.elbow_flex]\nsign = -1\noffset_deg = 12.5\n')
+    cal = Calibration.from_toml(p, joints)
+    assert cal.joints[2].sign == -1.0 and cal.joints[2].offset_deg == 12.5 and cal.joints[0] == ident.joints[0]
+    p.write_text(cal.to_toml())
+    assert Calibration.from_toml(p, joints) == cal
+    cal.check(joints, MOTOR_FEATURES)
+    for text, msg in (('[joints.elbow]\nsign = 1\n', "elbow_flex"), ('[joints.elbow_flex]\nsign = 2\n', "sign must be 1 or -1"),
+                      ('[joints.elbow_flex]\noffset = 1\n', "offset_deg"), ("colour = 1\n", "valid keys"),
+                      ("[joints\n", "not valid TOML")):
+        p.write_text(text)
+        with pytest.raises(RaceError, match=msg):
+            Calibration.from_toml(p, joints)
+    with pytest.raises(RaceError, match="no feature elbow_flex.pos"):
+        ident.check(joints, [f for f in MOTOR_FEATURES if f != "elbow_flex.pos"])
