@@ -407,6 +407,11 @@ case("demos-out-exists", "demos generate --n 1 --out {d}/x.hdf5", write("x.hdf5"
 case("demos-out-folder", "demos generate --n 1 --out {d}/x --overwrite", mkdir("x"), needle="folder")
 case("demos-no-parent", "demos generate --n 1 --out {d}/no/x.hdf5", needle="does not exist")
 case("demos-camera-twice", "demos generate --n 1 --cameras agentview,agentview --out {d}/x.hdf5", needle="--cameras")
+case("so101-n-zero", "demos so101 --n 0 --out {d}/x", needle="--n")
+case("so101-camera-negative", "demos so101 --n 1 --camera-height -4 --out {d}/x", needle="--camera-height")
+case("so101-out-exists", "demos so101 --n 1 --out {d}/x", mkdir("x"), needle="--overwrite")
+case("so101-out-file", "demos so101 --n 1 --out {d}/x --overwrite", write("x", "x"), needle="folder")
+case("so101-no-parent", "demos so101 --n 1 --out {d}/no/x", needle="does not exist")
 case("demos-camera-size-small", "demos generate --n 1 --cameras agentview --camera-size 2 --out {d}/x.hdf5",
      needle="--camera-size")
 

@@ -34,7 +34,7 @@ def test_corpus_covers_every_command():
     assert len(CASES) >= 150
     commands = {c.argv[0] if c.argv[0] not in ("eval", "robots", "demos") else " ".join(c.argv[:2]) for c in CASES}
     assert commands >= {"retime", "retime-log", "eval log", "eval sim", "relabel", "convert", "report", "run", "finetune",
-                        "robots show", "demos generate"}
+                        "robots show", "demos generate", "demos so101"}
     assert len({c.id for c in CASES}) == len(CASES)
 
 
