@@ -18,28 +18,37 @@ def _bar(label: str):
                     console=console, transient=True, disable=not console.is_terminal)
 
 
+def _run_demos(title: str, cfg, out: Path, overwrite: bool, json_out: bool, kind: str, record, extra) -> None:
+    """The demos commands' shared part: check the output, record with a progress bar, print the
+    report (``extra``: (column, format of the report) of the command's own figure)."""
+    from racecli.config import as_dict
+    from racecli.io.atomic import check_output
+
+    check_output(out, overwrite, kind=kind)
+    with _bar(title) as bar:
+        t = bar.add_task("demos", total=cfg.n)
+        rep = record(lambda k, a: bar.update(t, completed=k))
+    if json_out:
+        print_json({**provenance({}, as_dict(cfg)), **rep.as_dict()})
+        return
+    table = Table(title=title)
+    for c in ("kept", "attempts", "script success", "frames", extra[0], "seconds", "out"):
+        table.add_column(c)
+    table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames), extra[1](rep),
+                  f"{rep.seconds:.1f}", rep.out)
+    print_table(table)
+
+
 def _generate(*, out: Path, overwrite=False, json_out=False, **settings):
     """Run scripted closed-loop demonstrations (Panda, OSC_POSE deltas at 20 Hz) and keep the successes."""
-    from racecli.config import as_dict, from_cli
-    from racecli.io.atomic import check_output
+    from racecli.config import from_cli
     from racecli.sim.demos import generate_demos
     from racecli.sim.demos_config import DemosConfig
 
     cfg = from_cli(DemosConfig, settings)
-    check_output(out, overwrite)
-    with _bar(f"demos {cfg.task}") as bar:
-        t = bar.add_task("demos", total=cfg.n)
-        rep = generate_demos(out, cfg, overwrite=overwrite, progress=lambda k, a: bar.update(t, completed=k))
-    doc = {**provenance({}, as_dict(cfg)), **rep.as_dict()}
-    if json_out:
-        print_json(doc)
-        return
-    table = Table(title=f"demos {cfg.task}")
-    for c in ("kept", "attempts", "script success", "frames", "mean length", "seconds", "out"):
-        table.add_column(c)
-    table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames),
-                  f"{rep.mean_length:.1f}", f"{rep.seconds:.1f}", rep.out)
-    print_table(table)
+    _run_demos(f"demos {cfg.task}", cfg, out, overwrite, json_out, "file",
+               lambda progress: generate_demos(out, cfg, overwrite=overwrite, progress=progress),
+               ("mean length", lambda r: f"{r.mean_length:.1f}"))
 
 
 def _generate_command():
@@ -55,27 +64,15 @@ demos_app.command("generate")(_generate_command())
 
 def _so101(*, out: Path, overwrite=False, json_out=False, **settings):
     """Record scripted so101-transfer demonstrations on the simulated SO-101 as a LeRobot dataset (lerobot's own writer)."""
-    from racecli.config import as_dict, from_cli
-    from racecli.io.atomic import check_output
+    from racecli.config import from_cli
     from racecli.sim.demos_config import SO101DemosConfig
     from racecli.sim.so101_record import record_so101
 
     cfg = from_cli(SO101DemosConfig, settings)
-    check_output(out, overwrite, kind="dir")
-    with _bar("demos so101-transfer") as bar:
-        t = bar.add_task("demos", total=cfg.n)
-        rep = record_so101(out, cfg.n, cfg.seed, camera_height=cfg.camera_height, overwrite=overwrite,
-                           progress=lambda k, a: bar.update(t, completed=k))
-    doc = {**provenance({}, as_dict(cfg)), **rep.as_dict()}
-    if json_out:
-        print_json(doc)
-        return
-    table = Table(title="demos so101-transfer")
-    for c in ("kept", "attempts", "script success", "frames", "mean success s", "seconds", "out"):
-        table.add_column(c)
-    table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames),
-                  f"{rep.mean_success_time:.2f}", f"{rep.seconds:.1f}", rep.out)
-    print_table(table)
+    _run_demos("demos so101-transfer", cfg, out, overwrite, json_out, "dir",
+               lambda progress: record_so101(out, cfg.n, cfg.seed, camera_height=cfg.camera_height, overwrite=overwrite,
+                                             progress=progress),
+               ("mean success s", lambda r: f"{r.mean_success_time:.2f}"))
 
 
 def _so101_command():

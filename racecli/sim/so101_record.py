@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from racecli.errors import InputError
 from racecli.io.atomic import atomic_dir
+from racecli.sim.demos import DemoReport
 
 FPS = 30
 ROBOT_TYPE = "race_sim_so101"
@@ -28,19 +29,8 @@ MAX_SECONDS = 30.0
 
 
 @dataclass(frozen=True)
-class SO101Report:
-    task: str
-    kept: int
-    attempts: int
-    script_success_rate: float
-    frames: int
-    mean_length: float
-    mean_success_time: float
-    seconds: float
-    out: str
-
-    def as_dict(self):
-        return asdict(self)
+class SO101Report(DemoReport):
+    mean_success_time: float = float("nan")  # s, simulator time
 
 
 def make_sim_robot(seed: int = 0, realtime: bool = True, camera_height: int = 0):
@@ -123,5 +113,5 @@ def record_so101(out: str | Path, n: int, seed: int = 0, *, camera_height: int =
                 "mean_success_time_s": float(np.mean(success_times))}, indent=2))
     finally:
         robot.disconnect()
-    return SO101Report(TransferTask.name, kept, attempts, kept / attempts, frames, frames / kept,
-                       float(np.mean(success_times)), time.perf_counter() - t0, str(out))
+    return SO101Report(TransferTask.name, kept, attempts, kept / attempts, frames, frames / kept, time.perf_counter() - t0,
+                       str(out), mean_success_time=float(np.mean(success_times)))
