@@ -13,6 +13,7 @@ from racecli.cli import data as _data
 from racecli.cli import learn as _learn
 from racecli.cli import logs as _logs
 from racecli.cli import retime as _retime
+from racecli.cli import robot_client as _robot_client
 from racecli.cli import robots as _robots
 from racecli.cli import run as _run
 
@@ -120,6 +121,7 @@ app.command("convert")(_data.convert)
 app.command("report")(_data.report)
 app.command("run")(_run.run)
 app.command("finetune")(_learn.finetune)
+app.command("robot-client")(_robot_client.robot_client)
 
 
 def main() -> None:

@@ -8,6 +8,9 @@ headless), the same way for the demonstrations race records and for the policies
 
 from __future__ import annotations
 
+import atexit
+import weakref
+
 import numpy as np
 
 from racecli.datasets.images import CameraSpec
@@ -28,16 +31,22 @@ def check_cameras(model, cameras: tuple[str, ...]) -> None:
 
 
 def gl_context_class():
-    """robosuite's GL context for its MUJOCO_GL (EGL when headless on Linux)."""
-    from robosuite.utils import binding_utils
+    """MuJoCo's own GL context class for ``MUJOCO_GL`` (unset: EGL on a Linux machine without a
+    display, GLFW otherwise). Called with (max_width, max_height)."""
+    import os
+    import sys
 
-    gl = binding_utils._MUJOCO_GL
+    gl = os.environ.get("MUJOCO_GL", "").lower().strip()
+    if not gl:
+        gl = "egl" if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") else "glfw"
     if gl == "egl":
-        from robosuite.renderers.context.egl_context import EGLGLContext as GLContext
+        from mujoco.egl import GLContext
     elif gl == "osmesa":
-        from robosuite.renderers.context.osmesa_context import OSMesaGLContext as GLContext
+        from mujoco.osmesa import GLContext
+    elif sys.platform == "darwin":
+        from mujoco.cgl import GLContext
     else:
-        from robosuite.renderers.context.glfw_context import GLFWGLContext as GLContext
+        from mujoco.glfw import GLContext
     return GLContext
 
 
@@ -60,7 +69,7 @@ class CameraRig:
             raise UnknownNameError("camera look", look, LOOKS)
         check_cameras(model, spec.names)
         self.model, self.spec = model, spec
-        self.ctx = gl_context_class()(max_width=spec.width, max_height=spec.height, device_id=-1)
+        self.ctx = gl_context_class()(spec.width, spec.height)
         self.ctx.make_current()
         self.scene = mujoco.MjvScene(model, maxgeom=10000)
         self.option, self.perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
@@ -85,6 +94,11 @@ class CameraRig:
                 vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.con)
         self._scratch = None
+        # freed by close(), or when the rig is collected, or at exit: registered after the GL
+        # module's own exit hook (eglTerminate), so it runs before it
+        self._free = weakref.finalize(self, _free_gl, self.ctx, self.con)
+        self._free.atexit = False
+        atexit.register(self._free)
 
     def render(self, data) -> dict[str, np.ndarray]:
         import mujoco
@@ -121,9 +135,15 @@ class CameraRig:
         return self.render(d)
 
     def close(self) -> None:
-        self.ctx.make_current()  # the buffers are freed in their own context
-        self.con.free()
-        self.ctx.free()
+        self._free()
+        atexit.unregister(self._free)
+
+
+def _free_gl(ctx, con) -> None:
+    """Free a rig's buffers in their own context, then the context (once: ``weakref.finalize``)."""
+    ctx.make_current()
+    con.free()
+    ctx.free()
 
 
 class SceneCameras:

@@ -75,11 +75,11 @@ def _compiled(servo: ServoSpec, markers: tuple[tuple[float, ...], ...]):
     spec = mujoco.MjSpec.from_string(_mjcf_ready_urdf())
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.timestep = PHYSICS_DT
-    for g in spec.geoms:  # the arm touches the floor, not itself
-        g.contype, g.conaffinity = 2, 0
+    for g in spec.geoms:  # the arm's collision meshes (group 0) touch the floor, not each other; visual ones nothing
+        g.contype, g.conaffinity = (2 if g.group == 0 else 0), 0
     floor = spec.worldbody.add_geom()
     floor.name, floor.type, floor.size = "floor", mujoco.mjtGeom.mjGEOM_PLANE, [1.0, 1.0, 0.01]
-    floor.contype, floor.conaffinity, floor.rgba, floor.group = 0, 2, [0.82, 0.8, 0.75, 1.0], 1
+    floor.contype, floor.conaffinity, floor.rgba, floor.group = 0, 2, [0.82, 0.8, 0.75, 1.0], 2
     for name, pos, rgba in zip(("marker_a", "marker_b"), markers, ([0.9, 0.2, 0.2, 0.6], [0.2, 0.4, 0.9, 0.6])):
         s = spec.worldbody.add_site()
         s.name, s.type, s.size, s.pos, s.rgba = name, mujoco.mjtGeom.mjGEOM_SPHERE, [0.012, 0, 0], list(pos), rgba
@@ -181,15 +181,29 @@ class SO101Sim:
             a = np.asarray(self._log) if self._log else np.zeros((0, 21))
         return Trajectory(a[:, 0], a[:, 1:6], a[:, 6:11], a[:, 11:16], a[:, 16:21])
 
+    def close(self) -> None:
+        """Free the camera's GL context (if a frame was rendered)."""
+        rig, self._rig = getattr(self, "_rig", None), None
+        if rig is not None:
+            rig.close()
+
     def render(self, camera: str, height: int, width: int) -> np.ndarray:
-        """The camera's frame (H, W, 3) uint8, upright (offscreen, EGL when headless)."""
+        """The camera's frame (H, W, 3) uint8, upright (offscreen, EGL when headless). The arm is
+        drawn as its collision meshes' convex hulls (group 0), not its visual meshes (group 1,
+        322k triangles), and without shadows: 22 ms a frame on a software renderer instead of 110."""
+        import mujoco
+
         from racecli.datasets.images import CameraSpec
         from racecli.sim.cameras import CameraRig
 
         with self.lock:
             spec = CameraSpec((camera,), height, width)
             if getattr(self, "_rig", None) is None or self._rig.spec != spec:
+                self.close()
                 self._rig = CameraRig(self.model, spec)
+                self._rig.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+                self._rig.option.flags[mujoco.mjtVisFlag.mjVIS_CONVEXHULL] = 1
+                self._rig.option.geomgroup[0], self._rig.option.geomgroup[1] = 1, 0
             return self._rig.render(self.data)[camera]
 
 

@@ -19,6 +19,7 @@ class RaceSimSO101(Robot):
         self.config = config
         self.sim = None
         self._t0 = 0.0
+        self._frame_t, self._last_frame = None, None
 
     @property
     def _motors_ft(self) -> dict[str, type]:
@@ -54,6 +55,7 @@ class RaceSimSO101(Robot):
         from racecli.sim.so101 import start_pose
 
         self.sim.reset(start_pose(seed))
+        self._frame_t = None
         self._t0 = time.perf_counter()
 
     @property
@@ -79,9 +81,17 @@ class RaceSimSO101(Robot):
         obs = {f"{m}.pos": float(np.degrees(q[i])) for i, m in enumerate(MOTORS[:5])}
         obs["gripper.pos"] = float(rad_to_percent(q[5], self.sim.lower[5], self.sim.upper[5]))
         if self.config.camera_height > 0:
-            h = self.config.camera_height
-            obs["front"] = self.sim.render("front", h, h * 4 // 3)
+            obs["front"] = self._frame()
         return obs
+
+    def _frame(self):
+        """The camera's latest frame: a new one once per 1/fps of simulator time, as a camera
+        delivers them (lerobot's cameras' ``read_latest``)."""
+        t = self.sim.time
+        if self._frame_t is None or t - self._frame_t >= 1.0 / self.config.fps - 1e-9 or t < self._frame_t:
+            h = self.config.camera_height
+            self._last_frame, self._frame_t = self.sim.render("front", h, h * 4 // 3), t
+        return self._last_frame
 
     def send_action(self, action: dict) -> dict:
         from racecli.sim.so101 import MOTORS, percent_to_rad
@@ -100,6 +110,8 @@ class RaceSimSO101(Robot):
         return {**{f"{m}.pos": float(np.degrees(goal[i])) for i, m in enumerate(MOTORS[:5])}, "gripper.pos": g}
 
     def disconnect(self) -> None:
+        if self.sim is not None:
+            self.sim.close()
         self.sim = None
 
     def _require(self) -> None:

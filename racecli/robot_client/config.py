@@ -1,0 +1,59 @@
+"""`RobotClientConfig`: the settings of `race robot-client`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from racecli.config import at_least, in_range, option, positive, validate
+
+
+def _address(v) -> str | None:
+    host, sep, port = str(v).rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return "HOST:PORT (e.g. 127.0.0.1:8080)"
+    return None
+
+
+def _method(v) -> str | None:
+    from racecli.runtime import METHODS, parse_method
+
+    try:
+        name, _ = parse_method(v)
+    except Exception:
+        return f"one of {', '.join(METHODS)} (baselines as NAME@k)"
+    if name in ("action-ff-async", "action-ff-inpaint"):
+        return "race, race-async, state-ff@k or action-ff@k"
+    return None
+
+
+@dataclass(frozen=True)
+class RobotClientConfig:
+    """race's executors on a lerobot robot, chunks from lerobot's PolicyServer."""
+
+    robot: str = option("race_sim_so101", "lerobot robot type (lerobot's own or a plugin's, e.g. so101_follower).")
+    robot_config: Path | None = option(None, "TOML of the robot config's fields (e.g. port, id, seed).")
+    server: str = option("127.0.0.1:8080", "Address of lerobot's PolicyServer.", check=_address)
+    policy: Path | None = option(None, "The policy checkpoint the server loads (a lerobot pretrained_model folder).")
+    method: str = option("race-async", "Executor: race-async, race, state-ff@k or action-ff@k.", check=_method)
+    duration: float = option(30.0, "Seconds to run, then hold position.", unit="s", check=positive)
+    profile: str = option("so101", "Robot profile the chunks are planned and checked with (see `race robots`).")
+    margin: float = option(0.9, "Planner limits = the profile's limits x margin.", check=in_range(0.0, 1.0, lo_open=True))
+    calibration: Path | None = option(None, "Calibration TOML (features to the profile's joints); default: identity.")
+    control_hz: float = option(100.0, "Rate of the control loop (setpoints sent to the robot).", unit="Hz",
+                               check=in_range(1.0, 1000.0))
+    fps: float = option(30.0, "The policy's rate (its dataset's fps): waypoints are 1/fps apart.", unit="Hz",
+                        check=in_range(1.0, 500.0))
+    n_samples: int = option(1, "Best-of-N: chunks asked of the server per observation (race methods).",
+                            check=at_least(1, 64))
+    smoothing: float = option(0.0, "Denoising strength applied to each chunk before it is retimed (race methods).",
+                              check=in_range(0.0, 1e6))
+    lookahead: int = option(0, "Predicted states after the executed part that race plans through.", check=at_least(0, 256))
+    actions_per_chunk: int = option(0, "Actions the server returns per chunk (0: the policy's n_action_steps; the last --lookahead of them are planned through, not executed).",
+                                    check=at_least(0, 1024))
+    task: str = option("", "Task text sent with each observation (language-conditioned policies).")
+    server_timeout: float = option(10.0, "Seconds to wait for the server before it counts as lost.", unit="s",
+                                   check=positive)
+
+    def __post_init__(self):
+        validate(self)

@@ -1,0 +1,299 @@
+"""`ClientRun`: the control loop of `race robot-client`.
+
+Two threads. The control thread reads the robot, feeds race's executor and sends its setpoints at
+``control_hz``; the inference thread sends the observation the executor asked for to the policy
+server and hands the chunk back with its timestamps (``t_obs`` when the observation was read,
+``t_ready`` when the chunk arrived). All times come from one monotonic clock.
+
+Safety, in this order:
+- every chunk is checked before it runs. For ``race`` and ``race-async`` that is the plan: it
+  must be certified (``ok``) or the certified fallback, and the independent verifier
+  (``core.verify``) must find it within the profile's margin-scaled limits; for ``state-ff@k`` and
+  ``action-ff@k``, the waypoints must lie in the joint limits and be reachable at the executed
+  rate within the velocity limits. A chunk that fails is refused: the arm holds where it is and the
+  next chunk is asked for. ``refused`` counts them, with their reasons;
+- a lost server (no answer within ``server_timeout``) stops inference: the running plan finishes
+  and the arm holds its last setpoint; the run ends with ``ServerLostError``;
+- Ctrl-C (KeyboardInterrupt) and the end of ``duration`` hold the current setpoint's position;
+  the log is closed in every case.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from racecli.robot_client.server import ServerLostError
+from racecli.runtime import EXECUTED, PolicyChunk, make_executor
+
+VERIFY_HZ = 500.0
+VERIFY_TOL = 1.0 + 1e-3  # the verifier samples; a plan may touch its limits
+
+
+@dataclass
+class ClientReport:
+    seconds: float = 0.0
+    chunks: int = 0
+    executed: int = 0
+    refused: int = 0
+    refusals: list[str] = field(default_factory=list)
+    fallbacks: int = 0
+    plan_ms: list[float] = field(default_factory=list)
+    inference_ms: list[float] = field(default_factory=list)
+    ticks: int = 0
+    late_ticks: int = 0
+    max_ratio: float = 0.0  # the largest verified limit ratio of any executed plan
+    seams: list[float] = field(default_factory=list)  # when each executed chunk took over (s since the start)
+    stopped_by: str = "duration"
+
+    def as_dict(self) -> dict:
+        pm, im = np.asarray(self.plan_ms or [np.nan]), np.asarray(self.inference_ms or [np.nan])
+        return {"seconds": self.seconds, "chunks": self.chunks, "executed": self.executed, "refused": self.refused,
+                "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "ticks": self.ticks,
+                "late_ticks": self.late_ticks, "max_verified_ratio": self.max_ratio, "stopped_by": self.stopped_by,
+                "plan_ms_mean": float(np.nanmean(pm)), "plan_ms_p95": float(np.nanpercentile(pm, 95)),
+                "inference_ms_mean": float(np.nanmean(im))}
+
+
+class ClientRun:
+    """One run: ``robot`` a connected lerobot Robot, ``link`` a started ``PolicyServerLink``,
+    ``profile`` race's planner Robot, ``calibration`` its ``Calibration``, ``log`` a
+    ``RaceLogWriter`` or None. ``stop()`` (any thread) or ``until()`` returning True ends it."""
+
+    def __init__(self, cfg, robot, link, profile, calibration, log=None, until=None, clock=time.perf_counter):
+        self.cfg, self.robot, self.link, self.profile, self.cal, self.log = cfg, robot, link, profile, calibration, log
+        self.until = until
+        self.clock = clock
+        self.dt = 1.0 / cfg.fps
+        self.ex = make_executor(cfg.method, dt=self.dt, robot=profile, best_of="smoothness" if cfg.n_samples > 1 else None,
+                                lookahead=cfg.lookahead, smoothing=cfg.smoothing)
+        self.action_names = list(robot.action_features)
+        self.report = ClientReport()
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._lock = threading.Lock()
+        self._request = None  # (t_obs, raw observation, q, qd) the inference thread works on
+        self._ready: PolicyChunk | None = None
+        self._ready_meta = None
+        self._lost: Exception | None = None
+        self._step = 0
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+
+    # ------------------------------------------------------------------ inference thread
+    def _infer_loop(self) -> None:
+        n = self.cfg.n_samples if self.ex.retimes else 1
+        while not self._stop.is_set():
+            self._wake.wait(0.05)
+            self._wake.clear()
+            with self._lock:
+                req, self._request = self._request, None
+            if req is None:
+                continue
+            t_obs, raw, q, qd = req
+            t0 = self.clock()
+            try:
+                acts = self.link.infer(raw, self._step, n, timeout=self.cfg.server_timeout)
+            except ServerLostError as exc:
+                self._lost = exc
+                return
+            self._step += acts.shape[1]
+            t_ready = self.clock() - self._t0
+            self.report.inference_ms.append((self.clock() - t0) * 1e3)
+            chunk = self._chunk(acts, t_obs, t_ready)
+            with self._lock:
+                self._ready, self._ready_meta = chunk, (q, qd, acts)
+
+    def _chunk(self, acts: np.ndarray, t_obs: float, t_ready: float) -> PolicyChunk:
+        """Actions (N, L, a) in the robot's units -> the executor's chunk in the profile's joints."""
+        N, L, _ = acts.shape
+        q = np.empty((N, L, len(self.cal.joints)))
+        g = np.zeros((N, L))
+        for i in range(N):
+            for k in range(L):
+                q[i, k], gk = self.cal.to_profile(dict(zip(self.action_names, acts[i, k])))
+                g[i, k] = 0.0 if gk is None else gk
+        M = self.cfg.lookahead if self.ex.retimes else 0
+        E = max(1, L - M) if M else L
+        ahead = q[:, E:] if M and E < L else None
+        return PolicyChunk(q[0, :E], g[0, :E], t_obs, t_ready,
+                           candidates=q[:, :E] if N > 1 else None, gripper_candidates=g[:, :E] if N > 1 else None,
+                           lookahead=ahead[0] if ahead is not None else None,
+                           lookahead_candidates=ahead if (ahead is not None and N > 1) else None)
+
+    # ------------------------------------------------------------------ checks
+    def _check_plan(self) -> str | None:
+        from racecli.core.verify import verify_trajectory
+
+        plan = self.ex.last_plan
+        if plan is None:
+            return "no plan"
+        rep = verify_trajectory(self.profile, plan, VERIFY_HZ)
+        self.report.max_ratio = max(self.report.max_ratio, rep.max_ratio)
+        if rep.position_violation > 1e-6:
+            return f"plan leaves the joint limits by {rep.position_violation:.3f} rad"
+        if rep.max_ratio > VERIFY_TOL:
+            return f"plan exceeds the limits: {rep.worst} at {rep.max_ratio:.3f} x the limit"
+        return None
+
+    def _check_waypoints(self, chunk: PolicyChunk, q_now) -> str | None:
+        lim = self.profile.limits
+        w = np.asarray(chunk.waypoints, float)
+        out = np.flatnonzero(np.any((w < lim.lower - 1e-9) | (w > lim.upper + 1e-9), axis=0))
+        if len(out):
+            return f"waypoint outside the joint limits of {self.profile.joint_names[out[0]]}"
+        step = self.ex.step_dt()
+        v = np.abs(np.diff(np.vstack([q_now, w]), axis=0)) / step
+        ratio = v / self.profile.velocity_limit
+        if ratio.max() > 1.0:
+            j = int(np.unravel_index(np.argmax(ratio), ratio.shape)[1])
+            return f"needs {v.max():.2f} rad/s at {self.profile.joint_names[j]} at the executed rate, {ratio.max():.2f} x its limit"
+        return None
+
+    # ------------------------------------------------------------------ control thread
+    def run(self) -> ClientReport:
+        hz = self.cfg.control_hz
+        period = 1.0 / hz
+        obs = self.robot.get_observation()  # (a first observation may take long: cameras start)
+        self._warm_up(self.cal.to_profile(obs)[0])
+        self._t0 = self.clock()
+        worker = threading.Thread(target=self._infer_loop, name="race-inference", daemon=True)
+        worker.start()
+        q, g = self.cal.to_profile(obs)
+        hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
+        q_prev, qd = q.copy(), np.zeros_like(q)
+        pending = False
+        running = False  # a checked chunk is being executed
+        next_tick = self._t0
+        try:
+            while True:
+                now = self.clock()
+                t = now - self._t0
+                if self._stop.is_set():
+                    self.report.stopped_by = "stop"
+                    break
+                if t >= self.cfg.duration:
+                    break
+                if self.until is not None and self.until():
+                    self.report.stopped_by = "until"
+                    break
+                obs = self.robot.get_observation()
+                q, g = self.cal.to_profile(obs)
+                qd = 0.7 * qd + 0.3 * (q - q_prev) * hz
+                q_prev = q
+                if self._lost is not None:
+                    if not running or self.ex.remaining(t) <= 0:
+                        raise ServerLostError(f"{self._lost}; the arm holds its last setpoint") from None
+                elif not pending and (self.ex.wants_inference(t, False) if running else True):
+                    with self._lock:
+                        self._request = (t, obs, q.copy(), qd.copy())
+                    pending = True
+                    self._wake.set()
+                with self._lock:
+                    chunk, meta, self._ready = self._ready, self._ready_meta, None
+                if chunk is not None:
+                    pending = False
+                    running = self._take(chunk, meta, t, q, qd, running) or running
+                    if not running:
+                        hold_q = q.copy()
+                if running:
+                    sp = self.ex.setpoint(t, q, qd)
+                    target, grip = sp.q, sp.gripper
+                    hold_q, hold_g = target, grip
+                else:
+                    target, grip = hold_q, hold_g
+                self.robot.send_action(self.cal.to_robot(target, grip))
+                if self.log is not None:
+                    self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
+                self.report.ticks += 1
+                next_tick += period
+                delay = next_tick - self.clock()
+                if delay > 0:
+                    time.sleep(delay)
+                else:
+                    self.report.late_ticks += 1
+                    next_tick = self.clock()
+        finally:
+            self._stop.set()
+            self._wake.set()
+            self._hold(hold_q, hold_g)
+            self.report.seconds = self.clock() - self._t0
+        return self.report
+
+    def _warm_up(self, q) -> None:
+        """Plan a made-up chunk at ``q`` with a throwaway executor of the same settings, so the
+        compiled solver is ready (the first call compiles or loads it: seconds on a cold cache)
+        before the clock starts and the arm waits on it."""
+        if not self.ex.retimes:
+            return
+        ex = make_executor(self.cfg.method, dt=self.dt, robot=self.profile,
+                           best_of="smoothness" if self.cfg.n_samples > 1 else None,
+                           lookahead=self.cfg.lookahead, smoothing=self.cfg.smoothing)
+        lim = self.profile.limits
+        q = np.clip(q, lim.lower + 0.05, lim.upper - 0.05)
+        L = 8
+        w = q + 0.02 * np.sin(np.linspace(0.3, 2.0, L))[:, None]
+        n = max(1, self.cfg.n_samples)
+        cands = np.stack([w + 0.001 * i for i in range(n)]) if n > 1 else None
+        ahead = w[-self.cfg.lookahead:] if self.cfg.lookahead else None
+        ex.on_chunk(PolicyChunk(w, np.zeros(L), 0.0, 0.0, candidates=cands,
+                                gripper_candidates=np.zeros((n, L)) if n > 1 else None, lookahead=ahead,
+                                lookahead_candidates=np.stack([ahead] * n) if (ahead is not None and n > 1) else None),
+                    q, np.zeros_like(q))
+
+    def _take(self, chunk: PolicyChunk, meta, t: float, q, qd, running: bool) -> bool:
+        """Offer a chunk to the executor after its check; True when it runs."""
+        from racecli.io.log_schema import ChunkEvent
+
+        self.report.chunks += 1
+        q_obs, qd_obs, acts = meta
+        if self.log is not None:
+            self.log.chunk(ChunkEvent(self.report.chunks - 1, chunk.t_obs, chunk.t_ready, self.dt, q_obs, qd_obs,
+                                      chunk.waypoints, chunk.candidates, chunk.gripper, None, None, acts.shape[0]))
+        if not self.ex.retimes:
+            why = self._check_waypoints(chunk, q if not running else self.ex.setpoint(t, q, qd).q)
+            if why is not None:
+                return self._refuse(why)
+            self.ex.on_chunk(chunk, q, qd)
+            self.report.executed += 1
+            self.report.seams.append(self.ex.t_start)
+            return True
+        saved = (self.ex.plan, self.ex.chunk, self.ex.t_start, self.ex.plan_offset, self.ex.t_handover,
+                 self.ex.chunk_id, self.ex.replan_at, len(self.ex.plans))
+        t0 = self.clock()
+        status = self.ex.on_chunk(chunk, q, qd)
+        self.report.plan_ms.append((self.clock() - t0) * 1e3)
+        if status != EXECUTED:
+            return running
+        why = self._check_plan()
+        if why is not None:
+            (self.ex.plan, self.ex.chunk, self.ex.t_start, self.ex.plan_offset, self.ex.t_handover,
+             self.ex.chunk_id, self.ex.replan_at, n) = saved
+            while len(self.ex.plans) > n:
+                self.ex.plans.pop()
+            return self._refuse(why) if self.ex.plan is None else running
+        plan = self.ex.last_plan
+        if not plan.ok:
+            self.report.fallbacks += 1
+        self.report.executed += 1
+        self.report.seams.append(self.ex.t_start)
+        if self.log is not None:
+            self.log.plan(self.ex.chunk_id, self.ex.t_start, plan)
+        return True
+
+    def _refuse(self, why: str) -> bool:
+        self.report.refused += 1
+        self.report.refusals.append(why)
+        return False
+
+    def _hold(self, q, g) -> None:
+        """Hold position: the setpoint the arm was last sent, once more."""
+        try:
+            self.robot.send_action(self.cal.to_robot(q, g))
+        except Exception:  # the robot may be gone already; nothing more can be done for it here
+            pass

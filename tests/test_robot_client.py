@@ -1,0 +1,190 @@
+"""`race robot-client` against lerobot's unchanged PolicyServer on the simulated SO-101: the MCAP
+log (chunks, plans, joint states) and an independent check of every executed plan; a lost server
+and Ctrl-C hold position; bad input is refused."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from racecli.cli import app
+
+pytest.importorskip("lerobot")
+pytest.importorskip("grpc")
+
+runner = CliRunner()
+BIN = Path(sys.executable).parent
+ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "TQDM_DISABLE": "1"}
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start_server(port, log):
+    p = subprocess.Popen([sys.executable, "-m", "lerobot.async_inference.policy_server", "--host=127.0.0.1",
+                          f"--port={port}", "--fps=30", "--inference_latency=0", "--obs_queue_timeout=2"],
+                         stdout=open(log, "w"), stderr=subprocess.STDOUT, env=ENV,
+                         cwd=Path(log).parent)  # (lerobot writes logs/ in its working folder)
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return p
+        assert p.poll() is None, Path(log).read_text()[-2000:]
+        time.sleep(0.2)
+    p.kill()
+    pytest.fail("PolicyServer did not start within 60 s")
+
+
+@pytest.fixture(scope="module")
+def act_policy(tmp_path_factory):
+    """A tiny ACT camera + state policy, trained for a few steps by lerobot-train on relabeled demos."""
+    d = tmp_path_factory.mktemp("rc")
+    demos, rel, out = d / "demos", d / "rel", d / "train"
+    assert runner.invoke(app, ["demos", "so101", "--n", "2", "--seed", "3", "--camera-height", "24", "--out", str(demos)]).exit_code == 0
+    assert runner.invoke(app, ["relabel", str(demos), str(rel)]).exit_code == 0
+    r = subprocess.run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/so101_transfer", f"--dataset.root={rel}",
+                        "--policy.type=act", "--policy.device=cpu", "--policy.push_to_hub=false",
+                        "--policy.pretrained_backbone_weights=null", "--policy.chunk_size=8", "--policy.n_action_steps=8",
+                        "--policy.dim_model=32", "--policy.dim_feedforward=64", "--policy.n_heads=2",
+                        "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1", "--policy.latent_dim=8",
+                        "--steps=3", "--batch_size=4", "--num_workers=0", "--save_freq=3", "--eval_freq=0",
+                        "--wandb.enable=false", f"--output_dir={out}"], capture_output=True, text=True, env=ENV, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    pol = out / "checkpoints" / "last" / "pretrained_model"
+    assert (pol / "config.json").is_file()
+    cam = d / "robot.toml"
+    cam.write_text("camera_height = 24\n")
+    return pol, cam
+
+
+@pytest.fixture()
+def server(tmp_path):
+    port = _free_port()
+    p = _start_server(port, tmp_path / "server.log")
+    yield f"127.0.0.1:{port}", p
+    p.kill()
+    p.wait(10)
+
+
+def _read_log(path):
+    from mcap.reader import make_reader
+
+    out = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for _schema, channel, message in reader.iter_messages():
+            out.setdefault(channel.topic, []).append(json.loads(message.data))
+    return out
+
+
+def test_robot_client_runs_and_logs_certified_plans(act_policy, server, tmp_path):
+    from racecli.robots import Robot
+
+    pol, cam = act_policy
+    addr, _ = server
+    log = tmp_path / "run.mcap"
+    r = runner.invoke(app, ["robot-client", "--robot", "race_sim_so101", "--robot-config", str(cam), "--server", addr,
+                            "--policy", str(pol), "--method", "race-async", "--duration", "4", "--log", str(log), "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["chunks"] >= 3 and doc["executed"] + doc["refused"] <= doc["chunks"] and doc["schema_version"]
+    topics = _read_log(log)
+    assert len(topics["/race/joint_state"]) >= 100 and len(topics["/race/chunk"]) == doc["chunks"]
+    assert len(topics.get("/race/plan", [])) == doc["executed"]
+    # the independent check, on the log alone: every plan's sampled positions (100 Hz) within the
+    # margin-scaled velocity and acceleration limits and the joint limits
+    robot = Robot.load("so101", margin=0.9)
+    for p in topics.get("/race/plan", []):
+        q, t = np.asarray(p["q"]), np.asarray(p["t"])
+        assert np.all(q >= robot.limits.lower - 1e-6) and np.all(q <= robot.limits.upper + 1e-6)
+        if len(t) > 2:
+            v = np.diff(q, axis=0) / np.diff(t)[:, None]
+            assert np.all(np.abs(v) <= robot.velocity_limit * 1.01)
+            a = np.diff(v, axis=0) / np.diff(t)[1:, None]
+            assert np.all(np.abs(a) <= robot.acceleration_limit * 1.05)
+    # every setpoint sent lies within the joint limits
+    q_des = np.array([m["q_des"] for m in topics["/race/joint_state"]])
+    assert np.all(q_des >= robot.limits.lower - 1e-6) and np.all(q_des <= robot.limits.upper + 1e-6)
+
+
+def _client_process(pol, cam, addr, log, duration):
+    return subprocess.Popen([str(BIN / "race"), "robot-client", "--robot-config", str(cam), "--server", addr, "--policy",
+                             str(pol), "--duration", str(duration), "--log", str(log)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+
+
+def _wait_for_chunks(log_dir: Path, proc, seconds=90):
+    """Until the client has run a while (its partial log grows)."""
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        parts = list(log_dir.glob(".*partial*"))
+        if parts and parts[0].stat().st_size > 20_000:
+            return
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.2)
+    pytest.fail("the client wrote no log")
+
+
+def test_ctrl_c_holds_and_keeps_the_log(act_policy, server, tmp_path):
+    pol, cam = act_policy
+    addr, _ = server
+    log = tmp_path / "run.mcap"
+    p = _client_process(pol, cam, addr, log, 60)
+    _wait_for_chunks(tmp_path, p)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err
+    assert "holds its last setpoint" in err and "Traceback" not in err
+    assert log.is_file() and len(_read_log(log)["/race/joint_state"]) > 10
+
+
+def test_lost_server_holds_and_says_so(act_policy, server, tmp_path):
+    pol, cam = act_policy
+    addr, proc = server
+    log = tmp_path / "run.mcap"
+    p = _client_process(pol, cam, addr, log, 60)
+    _wait_for_chunks(tmp_path, p)
+    proc.kill()
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "policy server" in lines[0] and "holds its last setpoint" in lines[0]
+    assert log.is_file()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--server", "localhost"], "--server"),
+    (["--method", "fly"], "--method"),
+    (["--method", "action-ff-async@2"], "--method"),
+    (["--duration", "0"], "--duration"),
+    (["--robot", "no_such_robot", "--policy", "{pol}"], "no_such_robot"),
+    (["--policy", "{tmp}"], "config.json"),
+])
+def test_bad_input(argv, needle, act_policy, tmp_path):
+    pol, _ = act_policy
+    argv = [a.replace("{pol}", str(pol)).replace("{tmp}", str(tmp_path)) for a in argv]
+    r = runner.invoke(app, ["robot-client", *argv, "--server-timeout", "2"] if "--server" in argv else
+                      ["robot-client", "--server", f"127.0.0.1:{_free_port()}", "--server-timeout", "2", *argv])
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle.lower() in lines[0].lower(), r.stderr
+
+
+def test_no_server(act_policy, tmp_path):
+    pol, cam = act_policy
+    r = runner.invoke(app, ["robot-client", "--server", f"127.0.0.1:{_free_port()}", "--server-timeout", "1",
+                            "--robot-config", str(cam), "--policy", str(pol), "--log", str(tmp_path / "x.mcap")])
+    assert r.exit_code == 2 and "no policy server answers" in r.stderr
+    assert not list(tmp_path.iterdir())
