@@ -188,3 +188,30 @@ def test_no_server(act_policy, tmp_path):
                             "--robot-config", str(cam), "--policy", str(pol), "--log", str(tmp_path / "x.mcap")])
     assert r.exit_code == 2 and "no policy server answers" in r.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_robot_config_toml_builds_a_real_so101_follower_with_a_camera(tmp_path, monkeypatch):
+    """The TOML of a real arm (port, id, a camera) becomes lerobot's own so101_follower config."""
+    import lerobot.robots.so_follower.so_follower as so
+
+    from racecli.errors import FileFormatError, InputError, UnknownNameError
+    from racecli.robot_client.run import make_robot
+
+    toml = tmp_path / "follower.toml"
+    toml.write_text('port = "/dev/ttyACM0"\nid = "f"\nuse_degrees = true\n'
+                    '[cameras.front]\ntype = "opencv"\nindex_or_path = 0\nwidth = 640\nheight = 480\nfps = 30\n')
+    try:
+        import scservo_sdk  # noqa: F401
+    except ImportError:
+        with pytest.raises(InputError, match="lerobot\\[feetech\\]"):
+            make_robot("so101_follower", toml)
+    monkeypatch.setattr(so, "FeetechMotorsBus", lambda *a, **k: None)  # no serial port here
+    r = make_robot("so101_follower", toml)
+    assert r.config.port == "/dev/ttyACM0" and r.config.use_degrees
+    assert type(r.config.cameras["front"]).__name__ == "OpenCVCameraConfig" and r.config.cameras["front"].width == 640
+    toml.write_text('[cameras.front]\ntype = "webcam"\n')
+    with pytest.raises(UnknownNameError, match="opencv"):
+        make_robot("so101_follower", toml)
+    toml.write_text("speed = 3\n")
+    with pytest.raises(FileFormatError, match="no field speed"):
+        make_robot("so101_follower", toml)

@@ -38,6 +38,7 @@ class RobotClientConfig:
     method: str = option("race-async", "Executor: race-async, race, state-ff@k or action-ff@k.", check=_method)
     duration: float = option(30.0, "Seconds to run, then hold position.", unit="s", check=positive)
     profile: str = option("so101", "Robot profile the chunks are planned and checked with (see `race robots`).")
+    limits: Path | None = option(None, "Limits TOML overriding the profile's (velocity, acceleration, effort, lower, upper).")
     margin: float = option(0.9, "Planner limits = the profile's limits x margin.", check=in_range(0.0, 1.0, lo_open=True))
     calibration: Path | None = option(None, "Calibration TOML (features to the profile's joints); default: identity.")
     control_hz: float = option(100.0, "Rate of the control loop (setpoints sent to the robot).", unit="Hz",

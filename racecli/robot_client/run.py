@@ -22,6 +22,7 @@ def make_robot(robot_type: str, config_toml: Path | None = None):
 
         raise DependencyError("lerobot", "learn") from None
     register_third_party_plugins()
+    _import_lerobot_robots()
     try:
         cls = RobotConfig.get_choice_class(robot_type)
     except (KeyError, ValueError):
@@ -40,10 +41,53 @@ def make_robot(robot_type: str, config_toml: Path | None = None):
     unknown = [k for k in fields if k not in names]
     if unknown:
         raise FileFormatError(f"--robot-config: {robot_type} has no field {', '.join(unknown)}; its fields: {', '.join(names)}")
+    if isinstance(fields.get("cameras"), dict):
+        fields["cameras"] = _cameras(fields["cameras"])
     try:
         return make_robot_from_config(cls(**fields))
     except TypeError as exc:
         raise FileFormatError(f"--robot-config: {exc}") from None
+    except ModuleNotFoundError as exc:  # the robot's hardware SDK, one of lerobot's extras
+        hint = {"scservo_sdk": "lerobot[feetech]", "dynamixel_sdk": "lerobot[dynamixel]"}.get(exc.name or "", "its SDK")
+        raise InputError(f"robot type {robot_type} needs the Python module {exc.name} (pip install '{hint}')") from None
+
+
+def _import_lerobot_robots() -> None:
+    """Import lerobot's own robot packages so that their configs register (as lerobot-record does);
+    one whose hardware SDK is missing is left out."""
+    import importlib
+    import pkgutil
+
+    import lerobot.robots as pkg
+
+    for m in pkgutil.iter_modules(pkg.__path__):
+        if m.ispkg:
+            try:
+                importlib.import_module(f"lerobot.robots.{m.name}")
+            except Exception:  # an optional SDK (e.g. a vendor's) is not installed: that type is not offered
+                continue
+
+
+def _cameras(tables: dict) -> dict:
+    """``[cameras.NAME]`` tables (``type = "opencv"``, then that camera config's fields) -> lerobot
+    camera configs."""
+    from lerobot.cameras import CameraConfig
+
+    out = {}
+    for name, t in tables.items():
+        if not isinstance(t, dict) or "type" not in t:
+            raise FileFormatError(f"--robot-config: [cameras.{name}] needs a type (one of {', '.join(sorted(CameraConfig.get_known_choices()))})")
+        t = dict(t)
+        kind = t.pop("type")
+        try:
+            cls = CameraConfig.get_choice_class(kind)
+        except (KeyError, ValueError):
+            raise UnknownNameError("camera type", kind, sorted(CameraConfig.get_known_choices())) from None
+        try:
+            out[name] = cls(**t)
+        except (TypeError, ValueError) as exc:
+            raise FileFormatError(f"--robot-config: [cameras.{name}]: {exc}") from None
+    return out
 
 
 def policy_info(policy: Path) -> dict:
@@ -80,7 +124,7 @@ def run_robot_client(cfg, *, robot=None, until=None, log_path: Path | None = Non
     if cfg.policy is None:
         raise InputError("--policy is required: the checkpoint folder the server loads")
     info = policy_info(cfg.policy)
-    profile = Robot.load(cfg.profile, margin=cfg.margin)
+    profile = Robot.load(cfg.profile, margin=cfg.margin, limits_toml=cfg.limits)
     cal = (Calibration.from_toml(cfg.calibration, profile.joint_names) if cfg.calibration
            else Calibration.identity(profile.joint_names))
     own = robot is None
