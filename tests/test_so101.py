@@ -88,6 +88,25 @@ def test_plugin_is_a_lerobot_robot_with_so101_follower_features():
         robot.disconnect()
 
 
+def test_camera_frames_from_any_thread():
+    """lerobot's RobotClient reads frames in its control thread and disconnects from the main one:
+    the camera's GL context must serve both (an EGL context is current in one thread at a time)."""
+    import threading
+
+    from racecli.sim.so101_record import make_sim_robot
+
+    robot = make_sim_robot(seed=2, realtime=False, camera_height=24)
+    robot.connect()
+    frames = []
+    th = threading.Thread(target=lambda: frames.append(robot.get_observation()["front"]))
+    th.start()
+    th.join()
+    frames.append(robot.sim.render("front", 24, 32))
+    assert frames[0].shape == (24, 32, 3) and frames[0].std() > 5  # the arm and the floor, not a blank
+    assert np.array_equal(frames[0], frames[1])
+    robot.disconnect()  # frees the context in this thread
+
+
 @pytest.fixture(scope="module")
 def so101_demos(tmp_path_factory):
     out = tmp_path_factory.mktemp("so101") / "demos"
@@ -176,3 +195,11 @@ def test_calibration_toml(tmp_path):
             Calibration.from_toml(p, joints)
     with pytest.raises(RaceError, match="no feature elbow_flex.pos"):
         ident.check(joints, [f for f in MOTOR_FEATURES if f != "elbow_flex.pos"])
+
+
+def test_the_plugin_does_not_import_robosuite():
+    code = ("import sys; from racecli.sim.so101_record import make_sim_robot; r = make_sim_robot(1, realtime=False, "
+            "camera_height=24); r.connect(); r.get_observation(); r.disconnect(); print('robosuite' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "False", r.stderr[-2000:]
+    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr  # the GL context freed cleanly at exit

@@ -93,6 +93,7 @@ class CameraRig:
             finally:
                 vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.con)
+        _release(self.ctx)
         self._scratch = None
         # freed by close(), or when the rig is collected, or at exit: registered after the GL
         # module's own exit hook (eglTerminate), so it runs before it
@@ -104,14 +105,17 @@ class CameraRig:
         import mujoco
 
         self.ctx.make_current()
-        viewport = mujoco.MjrRect(0, 0, self.spec.width, self.spec.height)
-        out = {}
-        for name, cam in zip(self.spec.names, self.cams):
-            mujoco.mjv_updateScene(self.model, data, self.option, self.perturb, cam, mujoco.mjtCatBit.mjCAT_ALL, self.scene)
-            mujoco.mjr_render(viewport, self.scene, self.con)
-            rgb = np.empty((self.spec.height, self.spec.width, 3), dtype=np.uint8)
-            mujoco.mjr_readPixels(rgb, None, viewport, self.con)
-            out[name] = rgb[::-1].copy()  # OpenGL's rows are bottom-up
+        try:
+            viewport = mujoco.MjrRect(0, 0, self.spec.width, self.spec.height)
+            out = {}
+            for name, cam in zip(self.spec.names, self.cams):
+                mujoco.mjv_updateScene(self.model, data, self.option, self.perturb, cam, mujoco.mjtCatBit.mjCAT_ALL, self.scene)
+                mujoco.mjr_render(viewport, self.scene, self.con)
+                rgb = np.empty((self.spec.height, self.spec.width, 3), dtype=np.uint8)
+                mujoco.mjr_readPixels(rgb, None, viewport, self.con)
+                out[name] = rgb[::-1].copy()  # OpenGL's rows are bottom-up
+        finally:
+            _release(self.ctx)
         return out
 
     def render_state(self, state: np.ndarray, mocap: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, np.ndarray]:
@@ -137,6 +141,18 @@ class CameraRig:
     def close(self) -> None:
         self._free()
         atexit.unregister(self._free)
+
+
+def _release(ctx) -> None:
+    """Make no context current in this thread, so that another thread may render with ``ctx`` or
+    free it next (an EGL context is current in one thread at a time: a lerobot robot's frames are
+    read in its client's control thread and the robot is disconnected from the main one)."""
+    import sys
+
+    egl = sys.modules.get("mujoco.egl")  # (imported only where the context is EGL's)
+    if egl is not None and isinstance(ctx, egl.GLContext):
+        E = egl.EGL
+        E.eglMakeCurrent(egl.EGL_DISPLAY, E.EGL_NO_SURFACE, E.EGL_NO_SURFACE, E.EGL_NO_CONTEXT)
 
 
 def _free_gl(ctx, con) -> None:

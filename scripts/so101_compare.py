@@ -1,0 +1,242 @@
+"""race's robot client against lerobot's own RobotClient on the simulated SO-101, same policy,
+same lerobot PolicyServer, same seeded start poses; results.json (resumable: finished episodes
+are kept in episodes.jsonl).
+
+    .venv/bin/python scripts/so101_compare.py --policy DIR --episodes 30 --out docs/results/so101/RUN
+
+Each episode runs in real time (the simulated arm follows the wall clock) until success or
+``--limit`` seconds. Metrics come from the simulator's own record of every 2 ms physics step:
+time to success (simulator time), limit violations against the so101 profile's unscaled limits
+(velocity, acceleration as the mean over 10 ms, servo torque), jerk around chunk seams (third
+differences of the joint positions at 100 Hz, within 0.1 s of each seam), and race's planning time
+per chunk.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+LEROBOT_METHODS = ("lerobot-weighted_average", "lerobot-latest_only")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(port: int, log: Path):
+    exe = [sys.executable, "-m", "lerobot.async_inference.policy_server", "--host=127.0.0.1", f"--port={port}",
+           "--fps=30", "--inference_latency=0", "--obs_queue_timeout=2"]
+    p = subprocess.Popen(exe, stdout=open(log, "w"), stderr=subprocess.STDOUT,
+                         env={**os.environ, "HF_HUB_OFFLINE": "1"}, cwd=log.parent)
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return p
+        time.sleep(0.3)
+    p.kill()
+    raise RuntimeError("the PolicyServer did not start")
+
+
+def metrics(tr, success_time, seams, limit_s) -> dict:
+    from racecli.robots import Robot
+
+    lim = Robot.load("so101", margin=1.0).limits
+    keep = tr.t <= (success_time if success_time is not None else limit_s)
+    t, q, qd, tau = tr.t[keep], tr.q[keep], tr.qd[keep], tr.tau[keep]
+    # 100 Hz resampling (every 5th physics step)
+    q100, qd100, t100 = q[::5], qd[::5], t[::5]
+    acc = np.diff(qd100, axis=0) / 0.01
+    jerk = np.diff(q100, n=3, axis=0) / 0.01**3
+    v_ratio = float(np.max(np.abs(qd) / lim.velocity)) if len(qd) else 0.0
+    a_ratio = float(np.max(np.abs(acc) / lim.acceleration)) if len(acc) else 0.0
+    t_ratio = float(np.max(np.abs(tau) / lim.effort)) if len(tau) else 0.0
+    seam_jerk = []
+    for s in seams:
+        w = (t100[3:] > s - 0.1) & (t100[3:] < s + 0.1)
+        if w.any():
+            seam_jerk.append(float(np.max(np.abs(jerk[w[: len(jerk)]]))))
+    return {"velocity_ratio": v_ratio, "acceleration_ratio": a_ratio, "torque_ratio": t_ratio,
+            "violation": bool(max(v_ratio, a_ratio, t_ratio) > 1.0),
+            "velocity_violation_s": float(np.sum(np.any(np.abs(qd) > lim.velocity, axis=1)) * 0.002),
+            "torque_violation_s": float(np.sum(np.any(np.abs(tau) > lim.effort, axis=1)) * 0.002),
+            "seam_jerk": float(np.mean(seam_jerk)) if seam_jerk else None,
+            "jerk_p95": float(np.percentile(np.abs(jerk), 95)) if len(jerk) else None}
+
+
+def run_lerobot(method, seed, port, policy, limit_s, camera_height):
+    from lerobot.async_inference.configs import RobotClientConfig
+    from lerobot.async_inference.robot_client import RobotClient
+    from lerobot_robot_race_sim_so101 import RaceSimSO101Config
+
+    agg = method.split("-", 1)[1]
+    cfg = RobotClientConfig(policy_type="act", pretrained_name_or_path=str(policy),
+                            robot=RaceSimSO101Config(seed=seed, camera_height=camera_height, id="sim"),
+                            actions_per_chunk=8, server_address=f"127.0.0.1:{port}", policy_device="cpu",
+                            chunk_size_threshold=0.5, aggregate_fn_name=agg, fps=30, task="")
+    client = RobotClient(cfg)
+    robot = client.robot
+    sim = robot.sim
+    seams = []
+    orig = client._aggregate_action_queues
+
+    def aggregate(actions, fn=None):  # instrumentation only: when each chunk is merged into the queue
+        seams.append(time.perf_counter() - robot._t0)
+        return orig(actions, fn)
+
+    client._aggregate_action_queues = aggregate
+    if not client.start():
+        raise RuntimeError("lerobot's client could not start")
+    robot.reset(seed)  # the clock starts now, as for race's client
+    rx = threading.Thread(target=client.receive_actions, daemon=True)
+    ctl = threading.Thread(target=client.control_loop, kwargs={"task": ""}, daemon=True)
+    rx.start()
+    ctl.start()
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < limit_s and not sim.task.success:
+        time.sleep(0.02)
+    client.shutdown_event.set()
+    ctl.join(5)
+    rx.join(5)
+    tr = sim.trajectory()
+    success_time = sim.task.success_time
+    client.stop()
+    return {"success": success_time is not None, "time": success_time, **metrics(tr, success_time, seams, limit_s),
+            "chunks": len(seams), "plan_ms": None}
+
+
+def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra):
+    from racecli.robot_client.config import RobotClientConfig
+    from racecli.robot_client.run import run_robot_client
+
+    robot.config.seed = seed
+    robot.reset(seed)
+    sim = robot.sim
+    cfg = RobotClientConfig(robot="race_sim_so101", server=f"127.0.0.1:{port}", policy=Path(policy), method=method,
+                            duration=limit_s, **extra)
+    report, _ = run_robot_client(cfg, robot=robot, until=lambda: sim.task.success)
+    tr = sim.trajectory()
+    st = sim.task.success_time
+    return {"success": st is not None, "time": st, **metrics(tr, st, report.seams, limit_s), "chunks": report.chunks,
+            "refused": report.refused, "fallbacks": report.fallbacks,
+            "plan_ms": float(np.mean(report.plan_ms)) if report.plan_ms else None,
+            "plan_ms_p95": float(np.percentile(report.plan_ms, 95)) if report.plan_ms else None}
+
+
+def wilson(k, n, z=1.96):
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (float(c - h), float(c + h))
+
+
+def summarize(rows, methods):
+    out = {}
+    for m in methods:
+        r = [x for x in rows if x["method"] == m]
+        if not r:
+            continue
+        succ = [x for x in r if x["success"]]
+        out[m] = {
+            "episodes": len(r), "sr": len(succ) / len(r), "sr_wilson95": wilson(len(succ), len(r)),
+            "time_to_success_mean": float(np.mean([x["time"] for x in succ])) if succ else None,
+            "episodes_with_violation": sum(x["violation"] for x in r),
+            "velocity_ratio_max": max(x["velocity_ratio"] for x in r),
+            "acceleration_ratio_max": max(x["acceleration_ratio"] for x in r),
+            "torque_ratio_max": max(x["torque_ratio"] for x in r),
+            "torque_violation_s_mean": float(np.mean([x["torque_violation_s"] for x in r])),
+            "seam_jerk_mean": float(np.nanmean([x["seam_jerk"] if x["seam_jerk"] is not None else np.nan for x in r])),
+            "plan_ms_mean": (float(np.mean([x["plan_ms"] for x in r if x["plan_ms"] is not None]))
+                             if any(x["plan_ms"] is not None for x in r) else None),
+        }
+    # paired over the seeds every method solved
+    solved = None
+    for m in out:
+        s = {x["seed"] for x in rows if x["method"] == m and x["success"]}
+        solved = s if solved is None else solved & s
+    for m in out:
+        ts = [x["time"] for x in rows if x["method"] == m and x["seed"] in (solved or set())]
+        out[m]["time_paired_mean"] = float(np.mean(ts)) if ts else None
+    return out, sorted(solved or [])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--policy", required=True)
+    ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--seed0", type=int, default=0)
+    ap.add_argument("--limit", type=float, default=30.0)
+    ap.add_argument("--camera-height", type=int, default=48)
+    ap.add_argument("--methods", default=",".join(LEROBOT_METHODS + ("race-async",)))
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    a.policy = str(Path(a.policy).resolve())  # the server runs in the output folder
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    import logging
+
+    logging.disable(logging.WARNING)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ep_file = out / "episodes.jsonl"
+    rows = [json.loads(line) for line in ep_file.read_text().splitlines()] if ep_file.exists() else []
+    done = {(r["method"], r["seed"]) for r in rows}
+    methods = a.methods.split(",")
+    port = free_port()
+    server = start_server(port, out / "server.log")
+    from racecli.sim.so101_record import make_sim_robot
+
+    robot = make_sim_robot(0, realtime=True, camera_height=a.camera_height)
+    robot.connect()
+    extra = {"n_samples": 1}
+    try:
+        for seed in range(a.seed0, a.seed0 + a.episodes):
+            for m in methods:
+                if (m, seed) in done:
+                    continue
+                t0 = time.time()
+                if m.startswith("lerobot-"):
+                    r = run_lerobot(m, seed, port, a.policy, a.limit, a.camera_height)
+                else:
+                    r = run_race(m, seed, port, a.policy, a.limit, a.camera_height, robot, extra)
+                r.update(method=m, seed=seed, wall_s=time.time() - t0)
+                rows.append(r)
+                with open(ep_file, "a") as f:
+                    f.write(json.dumps(r) + "\n")
+                print(f"{m:26s} seed {seed:3d} success {r['success']!s:5s} t {r['time']} viol {r['violation']} "
+                      f"tau {r['torque_ratio']:.2f} wall {r['wall_s']:.1f}", flush=True)
+    finally:
+        robot.disconnect()
+        server.kill()
+    summary, solved = summarize(rows, methods)
+    import racecli
+
+    doc = {"schema_version": 1, "race_version": racecli.__version__,
+           "commit": subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip(),
+           "date": time.strftime("%Y-%m-%d"), "task": "so101-transfer", "robot": "race_sim_so101", "profile": "so101",
+           "inputs": {"policy": str(a.policy)},
+           "config": {"episodes": a.episodes, "seed0": a.seed0, "limit_s": a.limit, "camera_height": a.camera_height,
+                      "methods": methods, "race_client": {"margin": 0.9, "control_hz": 100, **extra},
+                      "lerobot_client": {"actions_per_chunk": 8, "chunk_size_threshold": 0.5, "fps": 30}},
+           "paired_seeds": solved, "methods": summary}
+    (out / "results.json").write_text(json.dumps(doc, indent=2))
+    print(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()
