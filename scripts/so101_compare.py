@@ -6,10 +6,12 @@ are kept in episodes.jsonl).
 
 Each episode runs in real time (the simulated arm follows the wall clock) until success or
 ``--limit`` seconds. Metrics come from the simulator's own record of every 2 ms physics step:
-time to success (simulator time), limit violations against the so101 profile's unscaled limits
-(velocity, acceleration as the mean over 10 ms, servo torque), jerk around chunk seams (third
-differences of the joint positions at 100 Hz, within 0.1 s of each seam), and race's planning time
-per chunk.
+time to success (simulator time); limits against the so101 profile's unscaled limits, of the
+executed motion (joint velocity and servo torque every step, acceleration as the mean over 10 ms)
+and of the goal stream the client sent (velocity and acceleration as means over 100 ms of the
+held goal); jerk around chunk seams (third differences of the joint positions at 100 Hz, within
+0.1 s of each seam); and race's planning time per chunk. An episode has a violation when the
+executed velocity or torque, or the commanded velocity or acceleration, passes its limit.
 """
 
 from __future__ import annotations
@@ -51,11 +53,28 @@ def start_server(port: int, log: Path):
     raise RuntimeError("the PolicyServer did not start")
 
 
-def metrics(tr, success_time, seams, limit_s) -> dict:
+def commanded(sim, t_end, window=0.1):
+    """Velocity and acceleration of the goal stream a client sent, as means over ``window``
+    seconds of the held goal (sampled every 10 ms): robust to the jitter of a client's ticks,
+    which a per-command difference turns into spurious speed."""
+    t, g = sim.commands()
+    if len(t) < 2 or t_end <= t[0] + 2 * window:
+        return np.zeros((0, 5)), np.zeros((0, 5))
+    grid = np.arange(t[0], t_end, 0.01)
+    held = g[np.searchsorted(t, grid, side="right") - 1]
+    k = int(round(window / 0.01))
+    v = (held[k:] - held[:-k]) / window
+    a = (v[k:] - v[:-k]) / window
+    return v, a
+
+
+def metrics(sim, success_time, seams, limit_s) -> dict:
     from racecli.robots import Robot
 
     lim = Robot.load("so101", margin=1.0).limits
-    keep = tr.t <= (success_time if success_time is not None else limit_s)
+    tr = sim.trajectory()
+    t_end = success_time if success_time is not None else limit_s
+    keep = tr.t <= t_end
     t, q, qd, tau = tr.t[keep], tr.q[keep], tr.qd[keep], tr.tau[keep]
     # 100 Hz resampling (every 5th physics step)
     q100, qd100, t100 = q[::5], qd[::5], t[::5]
@@ -64,13 +83,17 @@ def metrics(tr, success_time, seams, limit_s) -> dict:
     v_ratio = float(np.max(np.abs(qd) / lim.velocity)) if len(qd) else 0.0
     a_ratio = float(np.max(np.abs(acc) / lim.acceleration)) if len(acc) else 0.0
     t_ratio = float(np.max(np.abs(tau) / lim.effort)) if len(tau) else 0.0
+    cv, ca = commanded(sim, t_end)
+    cv_ratio = float(np.max(np.abs(cv) / lim.velocity)) if len(cv) else 0.0
+    ca_ratio = float(np.max(np.abs(ca) / lim.acceleration)) if len(ca) else 0.0
     seam_jerk = []
     for s in seams:
         w = (t100[3:] > s - 0.1) & (t100[3:] < s + 0.1)
         if w.any():
             seam_jerk.append(float(np.max(np.abs(jerk[w[: len(jerk)]]))))
     return {"velocity_ratio": v_ratio, "acceleration_ratio": a_ratio, "torque_ratio": t_ratio,
-            "violation": bool(max(v_ratio, a_ratio, t_ratio) > 1.0),
+            "commanded_velocity_ratio": cv_ratio, "commanded_acceleration_ratio": ca_ratio,
+            "violation": bool(max(v_ratio, t_ratio, cv_ratio, ca_ratio) > 1.0),
             "velocity_violation_s": float(np.sum(np.any(np.abs(qd) > lim.velocity, axis=1)) * 0.002),
             "torque_violation_s": float(np.sum(np.any(np.abs(tau) > lim.effort, axis=1)) * 0.002),
             "seam_jerk": float(np.mean(seam_jerk)) if seam_jerk else None,
@@ -111,10 +134,10 @@ def run_lerobot(method, seed, port, policy, limit_s, camera_height):
     client.shutdown_event.set()
     ctl.join(5)
     rx.join(5)
-    tr = sim.trajectory()
     success_time = sim.task.success_time
+    m = metrics(sim, success_time, seams, limit_s)
     client.stop()
-    return {"success": success_time is not None, "time": success_time, **metrics(tr, success_time, seams, limit_s),
+    return {"success": success_time is not None, "time": success_time, **m,
             "chunks": len(seams), "plan_ms": None}
 
 
@@ -128,9 +151,8 @@ def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra):
     cfg = RobotClientConfig(robot="race_sim_so101", server=f"127.0.0.1:{port}", policy=Path(policy), method=method,
                             duration=limit_s, **extra)
     report, _ = run_robot_client(cfg, robot=robot, until=lambda: sim.task.success)
-    tr = sim.trajectory()
     st = sim.task.success_time
-    return {"success": st is not None, "time": st, **metrics(tr, st, report.seams, limit_s), "chunks": report.chunks,
+    return {"success": st is not None, "time": st, **metrics(sim, st, report.seams, limit_s), "chunks": report.chunks,
             "refused": report.refused, "fallbacks": report.fallbacks,
             "plan_ms": float(np.mean(report.plan_ms)) if report.plan_ms else None,
             "plan_ms_p95": float(np.percentile(report.plan_ms, 95)) if report.plan_ms else None}
@@ -160,6 +182,8 @@ def summarize(rows, methods):
             "velocity_ratio_max": max(x["velocity_ratio"] for x in r),
             "acceleration_ratio_max": max(x["acceleration_ratio"] for x in r),
             "torque_ratio_max": max(x["torque_ratio"] for x in r),
+            "commanded_velocity_ratio_max": max(x["commanded_velocity_ratio"] for x in r),
+            "commanded_acceleration_ratio_max": max(x["commanded_acceleration_ratio"] for x in r),
             "torque_violation_s_mean": float(np.mean([x["torque_violation_s"] for x in r])),
             "seam_jerk_mean": float(np.nanmean([x["seam_jerk"] if x["seam_jerk"] is not None else np.nan for x in r])),
             "plan_ms_mean": (float(np.mean([x["plan_ms"] for x in r if x["plan_ms"] is not None]))

@@ -58,6 +58,11 @@ def test_servo_torque_follows_the_envelope():
     # it got there (the arm joints, to within the gravity droop of a P servo)
     assert np.abs(sim.joint_positions()[:5] - np.clip(HOME[:5] + [1.0, -0.3, 0.3, 0.6, 1.5], sim.lower[:5],
                                                           sim.upper[:5])).max() < 0.05
+    t, goals = sim.commands()  # what was sent, when (clipped to the ranges)
+    assert t.tolist() == [0.0] and np.allclose(goals[0], np.clip(HOME[:5] + [1.0, -0.3, 0.3, 0.6, 1.5], sim.lower[:5],
+                                                                 sim.upper[:5]))
+    sim.reset(HOME)
+    assert len(sim.commands()[0]) == 0
 
 
 def test_plugin_is_a_lerobot_robot_with_so101_follower_features():

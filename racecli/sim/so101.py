@@ -128,6 +128,7 @@ class SO101Sim:
         self.tip_id = self.model.body(TIP_BODY).id
         self.lower, self.upper = self.model.jnt_range[:, 0].copy(), self.model.jnt_range[:, 1].copy()
         self._log: list[np.ndarray] = []
+        self._cmds: list[np.ndarray] = []
         self.reset(np.zeros(len(MOTORS)))
 
     @property
@@ -147,13 +148,15 @@ class SO101Sim:
                 self._mj.mj_step(self.model, self.data)
             self.data.time = 0.0
             self._mj.mj_forward(self.model, self.data)
-            self._log = []
+            self._log, self._cmds = [], []
             self.task.restart()
 
     def command(self, q_goal) -> None:
         q_goal = np.clip(np.asarray(q_goal, float), self.lower, self.upper)
         with self.lock:
             self.data.ctrl[:] = q_goal
+            if self.record:
+                self._cmds.append(np.concatenate([[self.data.time], q_goal[:5]]))
 
     def advance_to(self, t: float) -> None:
         m, d = self.model, self.data
@@ -180,6 +183,13 @@ class SO101Sim:
         with self.lock:
             a = np.asarray(self._log) if self._log else np.zeros((0, 21))
         return Trajectory(a[:, 0], a[:, 1:6], a[:, 6:11], a[:, 11:16], a[:, 16:21])
+
+    def commands(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every goal sent since the reset: simulator time (s) of each ``command`` and the arm's five
+        goal positions (rad, clipped to the joint ranges), in the order they were sent."""
+        with self.lock:
+            a = np.asarray(self._cmds) if self._cmds else np.zeros((0, 6))
+        return a[:, 0], a[:, 1:6]
 
     def close(self) -> None:
         """Free the camera's GL context (if a frame was rendered)."""
