@@ -215,3 +215,34 @@ def test_robot_config_toml_builds_a_real_so101_follower_with_a_camera(tmp_path, 
     toml.write_text("speed = 3\n")
     with pytest.raises(FileFormatError, match="no field speed"):
         make_robot("so101_follower", toml)
+
+
+def test_servo_feedforward_removes_the_gravity_sag():
+    """With the servo's stiffness and damping given, a held pose is reached (the P servo's sag
+    is compensated through the goal); without them the arm sags by degrees."""
+    from racecli.robot_client.config import RobotClientConfig
+    from racecli.robot_client.loop import FEEDFORWARD_MAX, ClientRun
+    from racecli.robots import Robot
+    from racecli.robots.calibration import Calibration
+    from racecli.sim.so101 import HOME, SO101Sim
+
+    profile = Robot.load("so101")
+    cal = Calibration.identity(profile.joint_names)
+    sim = SO101Sim(record=False)
+    errors = {}
+    for kp in (0.0, 20.0):
+        run = ClientRun(RobotClientConfig(servo_kp=kp, servo_kv=1.0), robot=_NoRobot(), link=None, profile=profile,
+                        calibration=cal)
+        target = HOME[:5] + np.array([0.2, 0.3, -0.3, 0.1, 0.0])  # the arm further out: more gravity torque
+        goal = run._goal(target)
+        assert np.all(np.abs(goal - target) <= FEEDFORWARD_MAX + 1e-12)
+        sim.reset(np.append(target, HOME[5]))
+        sim.command(np.append(goal, HOME[5]))
+        sim.advance_to(1.5)
+        errors[kp] = np.abs(sim.joint_positions()[:5] - target).max()
+    assert errors[0.0] > 0.015 and errors[20.0] < 0.05 * errors[0.0], errors  # (1.2 deg of sag; 0.01 deg)
+
+
+class _NoRobot:
+    action_features = {f"{m}.pos": float for m in ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex",
+                                                     "wrist_roll", "gripper")}

@@ -41,6 +41,9 @@ class RobotClientConfig:
     limits: Path | None = option(None, "Limits TOML overriding the profile's (velocity, acceleration, effort, lower, upper).")
     margin: float = option(0.9, "Planner limits = the profile's limits x margin.", check=in_range(0.0, 1.0, lo_open=True))
     calibration: Path | None = option(None, "Calibration TOML (features to the profile's joints); default: identity.")
+    servo_kp: float = option(0.0, "Stiffness of the robot's position servos (N m/rad): goals carry gravity, velocity and acceleration feed-forward so the arm tracks the plan (0: goals are the plan's positions).",
+                             check=in_range(0.0, 1e6))
+    servo_kv: float = option(0.0, "Damping of the robot's position servos (N m s/rad), with --servo-kp.", check=in_range(0.0, 1e6))
     control_hz: float = option(100.0, "Rate of the control loop (setpoints sent to the robot).", unit="Hz",
                                check=in_range(1.0, 1000.0))
     fps: float = option(30.0, "The policy's rate (its dataset's fps): waypoints are 1/fps apart.", unit="Hz",

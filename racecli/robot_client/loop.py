@@ -14,6 +14,8 @@ Safety, in this order:
   next chunk is asked for. ``refused`` counts them, with their reasons;
 - a lost server (no answer within ``server_timeout``) stops inference: the running plan finishes
   and the arm holds its last setpoint; the run ends with ``ServerLostError``;
+- with ``servo_kp`` (the robot's position servo stiffness), each goal carries the feed-forward
+  that makes the servo track the plan instead of sagging and lagging behind it (``_goal``);
 - Ctrl-C (KeyboardInterrupt) and the end of ``duration`` hold the current setpoint's position;
   the log is closed in every case.
 """
@@ -31,6 +33,7 @@ from racecli.runtime import EXECUTED, PolicyChunk, make_executor
 
 VERIFY_HZ = 500.0
 VERIFY_TOL = 1.0 + 1e-3  # the verifier samples; a plan may touch its limits
+FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
 
 
 @dataclass
@@ -199,15 +202,15 @@ class ClientRun:
                 if chunk is not None:
                     pending = False
                     running = self._take(chunk, meta, t, q, qd, running) or running
-                    if not running:
-                        hold_q = q.copy()
                 if running:
                     sp = self.ex.setpoint(t, q, qd)
                     target, grip = sp.q, sp.gripper
                     hold_q, hold_g = target, grip
+                    goal = self._goal(target, sp.qd, sp.qdd)
                 else:
                     target, grip = hold_q, hold_g
-                self.robot.send_action(self.cal.to_robot(target, grip))
+                    goal = self._goal(target)
+                self.robot.send_action(self.cal.to_robot(goal, grip))
                 if self.log is not None:
                     self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
                 self.report.ticks += 1
@@ -291,9 +294,26 @@ class ClientRun:
         self.report.refusals.append(why)
         return False
 
+    def _goal(self, q, qd=None, qdd=None) -> np.ndarray:
+        """The servo goal that makes a position servo of stiffness ``servo_kp`` and damping
+        ``servo_kv`` reach ``q`` at ``qd`` and ``qdd``: q + (kv qd + tau(q, qd, qdd)) / kp, with
+        tau the profile's inverse dynamics (gravity included); the offset is at most
+        ``FEEDFORWARD_MAX`` rad per joint, the goal within the joint limits. Without ``servo_kp``:
+        ``q`` itself."""
+        kp = self.cfg.servo_kp
+        if not kp:
+            return q
+        zero = np.zeros_like(q)
+        qd = zero if qd is None else qd
+        qdd = zero if qdd is None else qdd
+        tau = self.profile.inverse_dynamics(q, qd, qdd)
+        offset = np.clip((self.cfg.servo_kv * qd + tau) / kp, -FEEDFORWARD_MAX, FEEDFORWARD_MAX)
+        lim = self.profile.limits
+        return np.clip(q + offset, lim.lower, lim.upper)
+
     def _hold(self, q, g) -> None:
         """Hold position: the setpoint the arm was last sent, once more."""
         try:
-            self.robot.send_action(self.cal.to_robot(q, g))
+            self.robot.send_action(self.cal.to_robot(self._goal(q), g))
         except Exception:  # the robot may be gone already; nothing more can be done for it here
             pass

@@ -26,6 +26,7 @@ FPS = 30
 ROBOT_TYPE = "race_sim_so101"
 TASK_TEXT = "close the jaw at the red marker, carry it to the blue marker and open it there"
 MAX_SECONDS = 30.0
+TAIL_SECONDS = 1.0  # recorded after success (as lerobot-record records a fixed episode time)
 
 
 @dataclass(frozen=True)
@@ -90,9 +91,9 @@ def record_so101(out: str | Path, n: int, seed: int = 0, *, camera_height: int =
                     sent = robot.send_action(act)
                     ds.add_frame({**build_dataset_frame(ds.features, obs, prefix="observation"),
                                   **build_dataset_frame(ds.features, sent, prefix="action"), "task": TASK_TEXT})
-                    if sim.task.success:
+                    if sim.task.success:  # the jaw opening and the arm leaving B belong to the task too
                         after += 1
-                        if after >= 3:
+                        if after >= int(TAIL_SECONDS * FPS):
                             break
                 if not sim.task.success:
                     ds.clear_episode_buffer()
