@@ -188,6 +188,11 @@ def summarize(rows, methods):
             "seam_jerk_mean": float(np.nanmean([x["seam_jerk"] if x["seam_jerk"] is not None else np.nan for x in r])),
             "plan_ms_mean": (float(np.mean([x["plan_ms"] for x in r if x["plan_ms"] is not None]))
                              if any(x["plan_ms"] is not None for x in r) else None),
+            "plan_ms_p95_max": max((x["plan_ms_p95"] for x in r if x.get("plan_ms_p95") is not None), default=None),
+            "chunks_per_episode": float(np.mean([x["chunks"] for x in r])),
+            "refused": sum(x.get("refused", 0) for x in r),
+            "fallback_share": (float(sum(x.get("fallbacks", 0) for x in r) / max(1, sum(x["chunks"] for x in r)))
+                               if not m.startswith("lerobot-") else None),
         }
     # paired over the seeds every method solved
     solved = None
@@ -200,6 +205,36 @@ def summarize(rows, methods):
     return out, sorted(solved or [])
 
 
+def readme(doc) -> str:
+    """The run's README: settings and one table."""
+    rows = ["| client | SR (95 % CI) | time to success | paired time | violations | exec. v / tau | cmd. v / a | seam jerk | plan ms |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for m, r in doc["methods"].items():
+        lo, hi = r["sr_wilson95"]
+
+        def f(x, fmt="{:.2f}"):
+            return "-" if x is None else fmt.format(x)
+
+        rows.append(f"| {m} | {r['sr']:.2f} ({lo:.2f}-{hi:.2f}) | {f(r['time_to_success_mean'])} s | "
+                    f"{f(r['time_paired_mean'])} s | {r['episodes_with_violation']}/{r['episodes']} | "
+                    f"{r['velocity_ratio_max']:.2f} / {r['torque_ratio_max']:.2f} | "
+                    f"{r['commanded_velocity_ratio_max']:.2f} / {r['commanded_acceleration_ratio_max']:.2f} | "
+                    f"{f(r['seam_jerk_mean'], '{:.0f}')} | {f(r['plan_ms_mean'])} |")
+    c = doc["config"]
+    return "\n".join([
+        f"# so101-transfer: race robot-client against lerobot's RobotClient ({doc['date']})", "",
+        f"{c['episodes']} episodes per client (start-pose seeds {c['seed0']}-{c['seed0'] + c['episodes'] - 1}), "
+        f"each until success or {c['limit_s']:.0f} s, in real time on `race_sim_so101` (camera {c['camera_height']} px), "
+        f"one lerobot `PolicyServer`, policy `{doc['inputs']['policy']}`. Made by `scripts/so101_compare.py`; "
+        "every episode is in `episodes.jsonl`, the summary in `results.json`.", "",
+        "Ratios are the largest over all episodes, against the `so101` profile's unscaled limits. "
+        "*exec.*: the simulated arm's joint velocity and servo torque; *cmd.*: the goal stream the client sent "
+        "(means over 100 ms). *violations*: episodes where any of these four passed 1. *paired time*: mean time to "
+        f"success over the {len(doc['paired_seeds'])} seeds every client solved. *seam jerk*: mean over seams of the "
+        "largest joint jerk (rad/s^3, 100 Hz) within 0.1 s of a chunk taking over.", "",
+        *rows, ""])
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--policy", required=True)
@@ -208,6 +243,10 @@ def main():
     ap.add_argument("--limit", type=float, default=30.0)
     ap.add_argument("--camera-height", type=int, default=48)
     ap.add_argument("--methods", default=",".join(LEROBOT_METHODS + ("race-async",)))
+    ap.add_argument("--servo-kp", type=float, default=20.0, help="race client: the simulated servo's stiffness")
+    ap.add_argument("--servo-kv", type=float, default=1.0)
+    ap.add_argument("--lookahead", type=int, default=0)
+    ap.add_argument("--actions-per-chunk", type=int, default=0)
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     a.policy = str(Path(a.policy).resolve())  # the server runs in the output folder
@@ -227,7 +266,8 @@ def main():
 
     robot = make_sim_robot(0, realtime=True, camera_height=a.camera_height)
     robot.connect()
-    extra = {"n_samples": 1}
+    extra = {"n_samples": 1, "servo_kp": a.servo_kp, "servo_kv": a.servo_kv, "lookahead": a.lookahead,
+             "actions_per_chunk": a.actions_per_chunk}
     try:
         for seed in range(a.seed0, a.seed0 + a.episodes):
             for m in methods:
@@ -259,6 +299,7 @@ def main():
                       "lerobot_client": {"actions_per_chunk": 8, "chunk_size_threshold": 0.5, "fps": 30}},
            "paired_seeds": solved, "methods": summary}
     (out / "results.json").write_text(json.dumps(doc, indent=2))
+    (out / "README.md").write_text(readme(doc))
     print(json.dumps(summary, indent=2))
 
 
