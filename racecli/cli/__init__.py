@@ -26,6 +26,7 @@ def configure_process() -> None:
 
     * ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` unless set (latency-critical numeric paths on shared cores),
     * ``HF_HUB_OFFLINE=1`` unless set (race never loads from the Hugging Face hub at run time),
+    * ``HF_DATASETS_DISABLE_PROGRESS_BARS=1`` unless set (race shows its own progress),
     * library loggers above (toppra, datasets, ...) at ERROR, a NullHandler on the root logger
       (records no library handler takes are dropped, not printed) and Python warnings off, so
       that a failure is one line (``RACE_DEBUG=1`` keeps them),
@@ -40,6 +41,7 @@ def configure_process() -> None:
     for var in THREAD_VARS:
         os.environ.setdefault(var, "1")
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")  # race draws its own progress
     if not debug_enabled():
         for name in QUIET_LOGGERS:
             logging.getLogger(name).setLevel(logging.ERROR)

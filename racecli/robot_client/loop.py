@@ -206,7 +206,7 @@ class ClientRun:
                     sp = self.ex.setpoint(t, q, qd)
                     target, grip = sp.q, sp.gripper
                     hold_q, hold_g = target, grip
-                    goal = self._goal(target, sp.qd, sp.qdd)
+                    goal = self._goal(target, sp.qd)
                 else:
                     target, grip = hold_q, hold_g
                     goal = self._goal(target)
@@ -294,19 +294,18 @@ class ClientRun:
         self.report.refusals.append(why)
         return False
 
-    def _goal(self, q, qd=None, qdd=None) -> np.ndarray:
+    def _goal(self, q, qd=None) -> np.ndarray:
         """The servo goal that makes a position servo of stiffness ``servo_kp`` and damping
-        ``servo_kv`` reach ``q`` at ``qd`` and ``qdd``: q + (kv qd + tau(q, qd, qdd)) / kp, with
-        tau the profile's inverse dynamics (gravity included); the offset is at most
-        ``FEEDFORWARD_MAX`` rad per joint, the goal within the joint limits. Without ``servo_kp``:
-        ``q`` itself."""
+        ``servo_kv`` hold ``q`` at velocity ``qd``: q + (kv qd + tau(q, qd, 0)) / kp, with tau
+        the profile's inverse dynamics at zero acceleration (gravity and Coriolis). The plan's
+        acceleration is left out: it jumps where a time-optimal plan switches, and the goal
+        would jump with it. The offset is at most ``FEEDFORWARD_MAX`` rad per joint, the goal
+        within the joint limits. Without ``servo_kp``: ``q`` itself."""
         kp = self.cfg.servo_kp
         if not kp:
             return q
-        zero = np.zeros_like(q)
-        qd = zero if qd is None else qd
-        qdd = zero if qdd is None else qdd
-        tau = self.profile.inverse_dynamics(q, qd, qdd)
+        qd = np.zeros_like(q) if qd is None else qd
+        tau = self.profile.inverse_dynamics(q, qd, np.zeros_like(q))
         offset = np.clip((self.cfg.servo_kv * qd + tau) / kp, -FEEDFORWARD_MAX, FEEDFORWARD_MAX)
         lim = self.profile.limits
         return np.clip(q + offset, lim.lower, lim.upper)
