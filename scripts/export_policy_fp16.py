@@ -19,12 +19,17 @@ def main(src: str, dst: str) -> None:
             w = load_file(f)
             save_file({k: (v.half() if v.is_floating_point() else v).contiguous() for k, v in w.items()},
                       tmp / f.name, metadata={"format": "pt"})
-        elif f.name != "train_config.json":  # (absolute paths of the training machine)
+        elif f.name == "config.json":  # where its weights came from is the training machine's path
+            cfg = json.loads(f.read_text())
+            cfg["pretrained_path"] = None
+            (tmp / f.name).write_text(json.dumps(cfg, indent=4))
+        elif f.name != "train_config.json":  # (paths of the training machine)
             shutil.copy2(f, tmp / f.name)
     train = json.loads((src_p / "train_config.json").read_text())
     (tmp / "race_train.json").write_text(json.dumps(
         {"steps": train.get("steps"), "batch_size": train.get("batch_size"), "seed": train.get("seed"),
          "dataset": "race relabel of race demos so101 --n 100 --seed 1 --camera-height 48",
+         "recipe": "scripts/train_so101_policy.sh: 6000 steps from scratch at lr 1e-5, then these 4000 from those weights at lr 5e-5",
          "weights": "float16 copy of the float32 checkpoint"}, indent=2))
     if dst_p.exists():
         shutil.rmtree(dst_p)

@@ -100,6 +100,12 @@ def metrics(sim, success_time, seams, limit_s) -> dict:
             "jerk_p95": float(np.percentile(np.abs(jerk), 95)) if len(jerk) else None}
 
 
+def progress(sim) -> dict:
+    """How far a failed episode got: closest approach to A and B (m), whether it carried."""
+    t = sim.task
+    return {"closest_a": float(t.closest[0]), "closest_b": float(t.closest[1]), "carried": bool(t.carried)}
+
+
 def run_lerobot(method, seed, port, policy, limit_s, camera_height):
     from lerobot.async_inference.configs import RobotClientConfig
     from lerobot.async_inference.robot_client import RobotClient
@@ -137,7 +143,7 @@ def run_lerobot(method, seed, port, policy, limit_s, camera_height):
     success_time = sim.task.success_time
     m = metrics(sim, success_time, seams, limit_s)
     client.stop()
-    return {"success": success_time is not None, "time": success_time, **m,
+    return {"success": success_time is not None, "time": success_time, **m, **progress(sim),
             "chunks": len(seams), "plan_ms": None}
 
 
@@ -152,7 +158,7 @@ def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra):
                             duration=limit_s, **extra)
     report, _ = run_robot_client(cfg, robot=robot, until=lambda: sim.task.success)
     st = sim.task.success_time
-    return {"success": st is not None, "time": st, **metrics(sim, st, report.seams, limit_s), "chunks": report.chunks,
+    return {"success": st is not None, "time": st, **metrics(sim, st, report.seams, limit_s), **progress(sim), "chunks": report.chunks,
             "refused": report.refused, "fallbacks": report.fallbacks,
             "plan_ms": float(np.mean(report.plan_ms)) if report.plan_ms else None,
             "plan_ms_p95": float(np.percentile(report.plan_ms, 95)) if report.plan_ms else None}
@@ -165,7 +171,7 @@ def wilson(k, n, z=1.96):
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (float(c - h), float(c + h))
+    return (max(0.0, float(c - h)), min(1.0, float(c + h)))
 
 
 def summarize(rows, methods):
@@ -215,7 +221,8 @@ def readme(doc) -> str:
         def f(x, fmt="{:.2f}"):
             return "-" if x is None else fmt.format(x)
 
-        rows.append(f"| {m} | {r['sr']:.2f} ({lo:.2f}-{hi:.2f}) | {f(r['time_to_success_mean'])} s | "
+        k = round(r["sr"] * r["episodes"])
+        rows.append(f"| {m} | {k}/{r['episodes']} = {r['sr']:.2f} ({lo:.2f}-{hi:.2f}) | {f(r['time_to_success_mean'])} s | "
                     f"{f(r['time_paired_mean'])} s | {r['episodes_with_violation']}/{r['episodes']} | "
                     f"{r['velocity_ratio_max']:.2f} / {r['torque_ratio_max']:.2f} | "
                     f"{r['commanded_velocity_ratio_max']:.2f} / {r['commanded_acceleration_ratio_max']:.2f} | "
@@ -223,7 +230,7 @@ def readme(doc) -> str:
     c = doc["config"]
     return "\n".join([
         f"# so101-transfer: race robot-client against lerobot's RobotClient ({doc['date']})", "",
-        f"{c['episodes']} episodes per client (start-pose seeds {c['seed0']}-{c['seed0'] + c['episodes'] - 1}), "
+        f"Up to {c['episodes']} episodes per client (start-pose seeds {c['seed0']}-{c['seed0'] + c['episodes'] - 1}), "
         f"each until success or {c['limit_s']:.0f} s, in real time on `race_sim_so101` (camera {c['camera_height']} px), "
         f"one lerobot `PolicyServer`, policy `{doc['inputs']['policy']}`. Made by `scripts/so101_compare.py`; "
         "every episode is in `episodes.jsonl`, the summary in `results.json`.", "",

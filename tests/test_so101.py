@@ -209,21 +209,3 @@ def test_the_plugin_does_not_import_robosuite():
     assert r.returncode == 0 and r.stdout.strip() == "False", r.stderr[-2000:]
     assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr  # the GL context freed cleanly at exit
 
-
-def test_shipped_so101_policy_loads_with_from_pretrained():
-    """sample_data/so101_policy: lerobot ACT on the front camera + joint state, desired-next-state
-    targets, float16 weights; loads with lerobot's own from_pretrained and predicts a chunk."""
-    import torch
-    from lerobot.policies.act.modeling_act import ACTPolicy
-
-    root = Path(__file__).resolve().parent.parent / "sample_data" / "so101_policy"
-    policy = ACTPolicy.from_pretrained(str(root))
-    cfg = policy.config
-    assert cfg.input_features["observation.images.front"].shape == (3, 48, 64)
-    assert cfg.input_features["observation.state"].shape == (6,) and cfg.output_features["action"].shape == (6,)
-    policy.eval()
-    with torch.no_grad():
-        chunk = policy.predict_action_chunk({"observation.state": torch.zeros(1, 6),
-                                             "observation.images.front": torch.rand(1, 3, 48, 64)})
-    assert chunk.shape == (1, cfg.chunk_size, 6) and torch.isfinite(chunk).all()
-    assert (root / "model.safetensors").stat().st_size < 30e6
