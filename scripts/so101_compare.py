@@ -1,5 +1,6 @@
 """race's robot client against lerobot's own RobotClient on the simulated SO-101, same policy,
-same lerobot PolicyServer, same seeded start poses; results.json (resumable: finished episodes
+same lerobot PolicyServer, same seeded start poses; comparison.json, this script's own summary, not a
+`race report` input (resumable: finished episodes
 are kept in episodes.jsonl).
 
     .venv/bin/python scripts/so101_compare.py --policy DIR --episodes 30 --out docs/results/so101/RUN
@@ -233,7 +234,7 @@ def readme(doc) -> str:
         f"Up to {c['episodes']} episodes per client (start-pose seeds {c['seed0']}-{c['seed0'] + c['episodes'] - 1}), "
         f"each until success or {c['limit_s']:.0f} s, in real time on `race_sim_so101` (camera {c['camera_height']} px), "
         f"one lerobot `PolicyServer`, policy `{doc['inputs']['policy']}`. Made by `scripts/so101_compare.py`; "
-        "every episode is in `episodes.jsonl`, the summary in `results.json`.", "",
+        "every episode is in `episodes.jsonl`, the summary in `comparison.json`.", "",
         "Ratios are the largest over all episodes, against the `so101` profile's unscaled limits. "
         "*exec.*: the simulated arm's joint velocity and servo torque; *cmd.*: the goal stream the client sent "
         "(means over 100 ms). *violations*: episodes where any of these four passed 1. *paired time*: mean time to "
@@ -305,7 +306,7 @@ def main():
                       "methods": methods, "race_client": {"margin": 0.9, "control_hz": 100, **extra},
                       "lerobot_client": {"actions_per_chunk": 8, "chunk_size_threshold": 0.5, "fps": 30}},
            "paired_seeds": solved, "methods": summary}
-    (out / "results.json").write_text(json.dumps(doc, indent=2))
+    (out / "comparison.json").write_text(json.dumps(doc, indent=2))
     (out / "README.md").write_text(readme(doc))
     print(json.dumps(summary, indent=2))
 
