@@ -1,7 +1,7 @@
 """race's robot client against lerobot's own RobotClient on the simulated SO-101, same policy,
-same lerobot PolicyServer, same seeded start poses; comparison.json, this script's own summary, not a
-`race report` input (resumable: finished episodes
-are kept in episodes.jsonl).
+same lerobot PolicyServer, same seeded start poses. Writes comparison.json (this script's own
+summary, not a `race report` input) and README.md; resumable: finished episodes are kept in
+episodes.jsonl.
 
     .venv/bin/python scripts/so101_compare.py --policy DIR --episodes 30 --out docs/results/so101/RUN
 
