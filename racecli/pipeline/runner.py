@@ -7,12 +7,12 @@ import hashlib
 import json
 import re
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from racecli.config import check_value_type, flag_of, stage_types
 from racecli.errors import FileFormatError, InputError, RaceError, UnknownNameError
+from racecli.io.toml_file import read_toml
 from racecli.pipeline.stages import STAGE_TYPES, config_of
 
 STAMP_DIR = ".race-stages"
@@ -85,18 +85,7 @@ def _paths(v) -> list[Path]:
 def load_pipeline(path: str | Path, root: str | Path | None = None) -> Pipeline:
     path = Path(path)
     root = Path(root) if root is not None else Path.cwd()
-    if path.is_dir():
-        raise InputError(f"pipeline {path} is a folder; expected a pipeline TOML file")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"pipeline file not found: {path}") from None
-    except UnicodeDecodeError:
-        raise FileFormatError(f"{path} is not a text (UTF-8) TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FileFormatError(f"{path} is not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise InputError(f"pipeline {path} cannot be read: {exc.strerror}") from None
+    doc = read_toml(path, "pipeline file")
     unknown_top = [k for k in doc if k not in ("pipeline", "stage")]
     if unknown_top:
         raise FileFormatError(f"{path}: unknown top-level keys {unknown_top}; expected [pipeline] and [[stage]]")

@@ -6,10 +6,10 @@ from __future__ import annotations
 import json
 import signal
 import threading
-import tomllib
 from pathlib import Path
 
 from racecli.errors import FileFormatError, InputError, UnknownNameError
+from racecli.io.toml_file import read_toml
 
 
 def make_robot(robot_type: str, config_toml: Path | None = None):
@@ -27,14 +27,7 @@ def make_robot(robot_type: str, config_toml: Path | None = None):
         cls = RobotConfig.get_choice_class(robot_type)
     except (KeyError, ValueError):
         raise UnknownNameError("robot type", robot_type, sorted(RobotConfig.get_known_choices())) from None
-    fields = {}
-    if config_toml is not None:
-        try:
-            fields = tomllib.loads(Path(config_toml).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(f"--robot-config {config_toml} not found") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError, IsADirectoryError) as exc:
-            raise FileFormatError(f"--robot-config {config_toml} is not a TOML file: {exc}") from None
+    fields = read_toml(config_toml, "--robot-config file") if config_toml is not None else {}
     import dataclasses
 
     names = [f.name for f in dataclasses.fields(cls)]

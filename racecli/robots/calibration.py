@@ -25,13 +25,13 @@ give a TOML of the same shape as ``Calibration.to_toml()``::
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from racecli.errors import FileFormatError, InputError, UnknownNameError
+from racecli.io.toml_file import read_toml
 
 
 @dataclass(frozen=True)
@@ -99,14 +99,7 @@ class Calibration:
     def from_toml(cls, path: str | Path, joint_names) -> Calibration:
         """A table read from TOML; joints it does not name keep the identity mapping."""
         path = Path(path)
-        try:
-            doc = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(f"calibration file not found: {path}") from None
-        except (UnicodeDecodeError, IsADirectoryError):
-            raise FileFormatError(f"calibration file {path} is not a text (UTF-8) TOML file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise FileFormatError(f"calibration file {path} is not valid TOML: {exc}") from None
+        doc = read_toml(path, "calibration file")
         unknown = [k for k in doc if k not in ("joints", "gripper")]
         if unknown:
             raise FileFormatError(f"calibration file {path}: unknown keys {unknown}; valid keys: joints, gripper")

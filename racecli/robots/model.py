@@ -6,7 +6,6 @@ reduced model), so every array in race is ordered like ``robot.joint_names``.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from racecli.errors import (
     UnknownRobotError,
     check_finite,
 )
+from racecli.io.toml_file import read_toml
 from racecli.robots.profiles import PROFILES, Profile
 
 DEFAULT_MARGIN = 0.9
@@ -314,18 +314,7 @@ def _apply_limits_toml(limits: JointLimits, joint_names: tuple[str, ...], path: 
     joint order or a table ``{joint_name = value}`` (joints not named keep their value).
     """
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"--limits {path} is a folder; expected a limits TOML file")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"limits file not found: {path}") from None
-    except UnicodeDecodeError:
-        raise FileFormatError(f"limits file {path} is not a text (UTF-8) TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FileFormatError(f"limits file {path} is not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise InputError(f"limits file {path} cannot be read: {exc.strerror}") from None
+    doc = read_toml(path, "limits file")
     valid = ("velocity", "acceleration", "effort", "lower", "upper")
     unknown = [k for k in doc if k not in valid]
     if unknown:
