@@ -137,12 +137,17 @@ def _wait_for_chunks(log_dir: Path, proc, seconds=90):
     pytest.fail("the client wrote no log")
 
 
-def test_ctrl_c_holds_and_keeps_the_log(act_policy, server, tmp_path):
+def _running_client(act_policy, addr, tmp_path):
+    """`race robot-client` in a subprocess for up to 60 s, once it has run a while; (process, log)."""
     pol, cam = act_policy
-    addr, _ = server
     log = tmp_path / "run.mcap"
     p = _client_process(pol, cam, addr, log, 60)
     _wait_for_chunks(tmp_path, p)
+    return p, log
+
+
+def test_ctrl_c_holds_and_keeps_the_log(act_policy, server, tmp_path):
+    p, log = _running_client(act_policy, server[0], tmp_path)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=30)
     assert p.returncode == 130, err
@@ -151,11 +156,8 @@ def test_ctrl_c_holds_and_keeps_the_log(act_policy, server, tmp_path):
 
 
 def test_lost_server_holds_and_says_so(act_policy, server, tmp_path):
-    pol, cam = act_policy
     addr, proc = server
-    log = tmp_path / "run.mcap"
-    p = _client_process(pol, cam, addr, log, 60)
-    _wait_for_chunks(tmp_path, p)
+    p, log = _running_client(act_policy, addr, tmp_path)
     proc.kill()
     out, err = p.communicate(timeout=60)
     assert p.returncode == 2, err

@@ -5,7 +5,7 @@ import pytest
 from conftest import HOME, smooth_chunk
 
 from racecli.errors import InputError, UnknownNameError
-from racecli.runtime.executors import DEFERRED, PolicyChunk, make_executor, parse_method
+from racecli.runtime.executors import DEFERRED, EXECUTED, PLAN_HISTORY, REFUSED, PolicyChunk, make_executor, parse_method
 
 
 def test_parse_method():
@@ -53,6 +53,24 @@ def test_race_plan_starts_at_reference_and_continues_smoothly(robots):
     ex.on_chunk(PolicyChunk(w2, np.zeros(8), t, t), lagging_q, np.zeros(7))
     np.testing.assert_allclose(ex.plan.path.q0, ref.q, atol=1e-9)
     np.testing.assert_allclose(ex.plan.path.qd0, ref.qd, atol=1e-9)
+
+
+def test_race_refused_chunk_leaves_the_running_plan(robots):
+    """``accept`` sees the new plan before anything is taken: a refused chunk changes nothing, also
+    once the plan history is full."""
+    robot = robots("panda")
+    rng = np.random.default_rng(3)
+    w, q0, qd0, dt = smooth_chunk(rng, "panda", L=8)
+    ex = make_executor("race-async", dt=dt, robot=robot)
+    seen = []
+    for _ in range(PLAN_HISTORY + 2):  # fill the history
+        assert ex.on_chunk(PolicyChunk(w, np.zeros(8), 0.0, 0.0), q0, qd0, accept=lambda p: seen.append(p) or True) == EXECUTED
+    assert seen[-1] is ex.plan and len(ex.plans) == PLAN_HISTORY
+    state = (ex.plan, ex.chunk, ex.t_start, ex.plan_offset, ex.t_handover, ex.chunk_id, ex.replan_at, list(ex.plans))
+    t = 0.5 * ex.plan.duration
+    w2 = ex.setpoint(t, None, None).q + (w - w[0]) * 0.5
+    assert ex.on_chunk(PolicyChunk(w2, np.zeros(8), t, t), q0, qd0, accept=lambda p: False) == REFUSED
+    assert (ex.plan, ex.chunk, ex.t_start, ex.plan_offset, ex.t_handover, ex.chunk_id, ex.replan_at, list(ex.plans)) == state
 
 
 def test_race_async_counts_stale_waypoints_by_the_running_plans_progress(robots):

@@ -10,8 +10,9 @@ Safety, in this order:
   must be certified (``ok``) or the certified fallback, and the independent verifier
   (``core.verify``) must find it within the profile's margin-scaled limits; for ``state-ff@k`` and
   ``action-ff@k``, the waypoints must lie in the joint limits and be reachable at the executed
-  rate within the velocity limits. A chunk that fails is refused: the arm holds where it is and the
-  next chunk is asked for. ``refused`` counts them, with their reasons;
+  rate within the velocity limits. A chunk that fails is refused (``Race.on_chunk(accept=)``
+  takes nothing of it): the running plan goes on, or the arm holds where it is, and the next
+  chunk is asked for. ``refused`` counts them, with their reasons;
 - a lost server (no answer within ``server_timeout``) stops inference: the running plan finishes
   and the arm holds its last setpoint; the run ends with ``ServerLostError``;
 - with ``servo_kp`` (the robot's position servo stiffness), each goal carries the feed-forward
@@ -29,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from racecli.robot_client.server import ServerLostError
-from racecli.runtime import EXECUTED, PolicyChunk, make_executor
+from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
 
 VERIFY_HZ = 500.0
 VERIFY_TOL = 1.0 + 1e-3  # the verifier samples; a plan may touch its limits
@@ -71,8 +72,7 @@ class ClientRun:
         self.until = until
         self.clock = clock
         self.dt = 1.0 / cfg.fps
-        self.ex = make_executor(cfg.method, dt=self.dt, robot=profile, best_of="smoothness" if cfg.n_samples > 1 else None,
-                                lookahead=cfg.lookahead, smoothing=cfg.smoothing)
+        self.ex = self._new_executor()
         self.action_names = list(robot.action_features)
         self.report = ClientReport()
         self._stop = threading.Event()
@@ -83,6 +83,11 @@ class ClientRun:
         self._ready_meta = None
         self._lost: Exception | None = None
         self._step = 0
+
+    def _new_executor(self):
+        c = self.cfg
+        return make_executor(c.method, dt=self.dt, robot=self.profile, best_of="smoothness" if c.n_samples > 1 else None,
+                             lookahead=c.lookahead, smoothing=c.smoothing)
 
     def stop(self) -> None:
         self._stop.set()
@@ -130,12 +135,9 @@ class ClientRun:
                            lookahead_candidates=ahead if (ahead is not None and N > 1) else None)
 
     # ------------------------------------------------------------------ checks
-    def _check_plan(self) -> str | None:
+    def _check_plan(self, plan) -> str | None:
         from racecli.core.verify import verify_trajectory
 
-        plan = self.ex.last_plan
-        if plan is None:
-            return "no plan"
         rep = verify_trajectory(self.profile, plan, VERIFY_HZ)
         self.report.max_ratio = max(self.report.max_ratio, rep.max_ratio)
         if rep.position_violation > 1e-6:
@@ -163,11 +165,11 @@ class ClientRun:
         hz = self.cfg.control_hz
         period = 1.0 / hz
         obs = self.robot.get_observation()  # (a first observation may take long: cameras start)
-        self._warm_up(self.cal.to_profile(obs)[0])
+        q, g = self.cal.to_profile(obs)
+        self._warm_up(q)
         self._t0 = self.clock()
         worker = threading.Thread(target=self._infer_loop, name="race-inference", daemon=True)
         worker.start()
-        q, g = self.cal.to_profile(obs)
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
         q_prev, qd = q.copy(), np.zeros_like(q)
         pending = False
@@ -234,9 +236,7 @@ class ClientRun:
         before the clock starts and the arm waits on it."""
         if not self.ex.retimes:
             return
-        ex = make_executor(self.cfg.method, dt=self.dt, robot=self.profile,
-                           best_of="smoothness" if self.cfg.n_samples > 1 else None,
-                           lookahead=self.cfg.lookahead, smoothing=self.cfg.smoothing)
+        ex = self._new_executor()
         lim = self.profile.limits
         q = np.clip(q, lim.lower + 0.05, lim.upper - 0.05)
         L = 8
@@ -266,20 +266,21 @@ class ClientRun:
             self.report.executed += 1
             self.report.seams.append(self.ex.t_start)
             return True
-        saved = (self.ex.plan, self.ex.chunk, self.ex.t_start, self.ex.plan_offset, self.ex.t_handover,
-                 self.ex.chunk_id, self.ex.replan_at, len(self.ex.plans))
+        why = None
+
+        def accept(plan) -> bool:
+            nonlocal why
+            why = self._check_plan(plan)
+            return why is None
+
         t0 = self.clock()
-        status = self.ex.on_chunk(chunk, q, qd)
+        status = self.ex.on_chunk(chunk, q, qd, accept=accept)
         self.report.plan_ms.append((self.clock() - t0) * 1e3)
+        if status == REFUSED:  # (the running plan, if any, goes on)
+            self._refuse(why)
+            return running
         if status != EXECUTED:
             return running
-        why = self._check_plan()
-        if why is not None:
-            (self.ex.plan, self.ex.chunk, self.ex.t_start, self.ex.plan_offset, self.ex.t_handover,
-             self.ex.chunk_id, self.ex.replan_at, n) = saved
-            while len(self.ex.plans) > n:
-                self.ex.plans.pop()
-            return self._refuse(why) if self.ex.plan is None else running
         plan = self.ex.last_plan
         if not plan.ok:
             self.report.fallbacks += 1

@@ -5,6 +5,7 @@ from racecli.runtime.executors import (
     EXECUTED,
     EXECUTORS,
     METHODS,
+    REFUSED,
     ActionFF,
     ActionFFAsync,
     ActionFFInpaint,
@@ -19,4 +20,4 @@ from racecli.runtime.executors import (
 )
 
 __all__ = ["DEFERRED", "EXECUTED", "EXECUTORS", "METHODS", "ActionFF", "ActionFFAsync", "ActionFFInpaint", "PolicyChunk",
-           "Executor", "Method", "Race", "Setpoint", "StateFF", "make_executor", "parse_method"]
+           "REFUSED", "Executor", "Method", "Race", "Setpoint", "StateFF", "make_executor", "parse_method"]

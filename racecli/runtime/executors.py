@@ -68,7 +68,7 @@ class Setpoint:
     chunk_id: int
 
 
-EXECUTED, DEFERRED = "executed", "deferred"  # what on_chunk did with a chunk
+EXECUTED, DEFERRED, REFUSED = "executed", "deferred", "refused"  # what on_chunk did with a chunk
 
 
 class Executor:
@@ -331,7 +331,10 @@ class Race(Executor):
             cands, cands_ahead = smooth(cands, cands_ahead)
         return PolicyChunk(wps, chunk.gripper, chunk.t_obs, chunk.t_ready, cands, chunk.gripper_candidates, ahead, cands_ahead)
 
-    def on_chunk(self, chunk: PolicyChunk, q, qd) -> str:
+    def on_chunk(self, chunk: PolicyChunk, q, qd, accept=None) -> str:
+        """Take a chunk: EXECUTED, DEFERRED (look-ahead declined it), or REFUSED when
+        ``accept(plan)`` (a caller's check of the new plan) returns False; a deferred or refused
+        chunk leaves the running plan as it was."""
         from racecli.core import best_of_n
         from racecli.core.retime import start_tangent
 
@@ -379,6 +382,8 @@ class Race(Executor):
             self.t_handover = wait
             self.deferred += 1
             return DEFERRED
+        if accept is not None and not accept(plan):
+            return REFUSED
         self.chunk_id += 1
         if self.smoothing:
             w = sampled.candidates[self.selected] if self.selected is not None else sampled.waypoints
