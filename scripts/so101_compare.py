@@ -20,9 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -31,27 +29,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 LEROBOT_METHODS = ("lerobot-weighted_average", "lerobot-latest_only")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(port: int, log: Path):
-    exe = [sys.executable, "-m", "lerobot.async_inference.policy_server", "--host=127.0.0.1", f"--port={port}",
-           "--fps=30", "--inference_latency=0", "--obs_queue_timeout=2"]
-    p = subprocess.Popen(exe, stdout=open(log, "w"), stderr=subprocess.STDOUT,
-                         env={**os.environ, "HF_HUB_OFFLINE": "1"}, cwd=log.parent)
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return p
-        time.sleep(0.3)
-    p.kill()
-    raise RuntimeError("the PolicyServer did not start")
 
 
 def commanded(sim, t_end, window=0.1):
@@ -268,8 +245,10 @@ def main():
     rows = [json.loads(line) for line in ep_file.read_text().splitlines()] if ep_file.exists() else []
     done = {(r["method"], r["seed"]) for r in rows}
     methods = a.methods.split(",")
+    from racecli.robot_client.server import free_port, spawn_policy_server
+
     port = free_port()
-    server = start_server(port, out / "server.log")
+    server = spawn_policy_server(port, out / "server.log")
     from racecli.sim.so101_record import make_sim_robot
 
     robot = make_sim_robot(0, realtime=True, camera_height=a.camera_height)

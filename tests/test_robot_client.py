@@ -5,7 +5,6 @@ and Ctrl-C hold position; bad input is refused."""
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from racecli.cli import app
+from racecli.robot_client.server import free_port, spawn_policy_server
 
 pytest.importorskip("lerobot")
 pytest.importorskip("grpc")
@@ -23,28 +23,6 @@ pytest.importorskip("grpc")
 runner = CliRunner()
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "TQDM_DISABLE": "1"}
-
-
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _start_server(port, log):
-    p = subprocess.Popen([sys.executable, "-m", "lerobot.async_inference.policy_server", "--host=127.0.0.1",
-                          f"--port={port}", "--fps=30", "--inference_latency=0", "--obs_queue_timeout=2"],
-                         stdout=open(log, "w"), stderr=subprocess.STDOUT, env=ENV,
-                         cwd=Path(log).parent)  # (lerobot writes logs/ in its working folder)
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return p
-        assert p.poll() is None, Path(log).read_text()[-2000:]
-        time.sleep(0.2)
-    p.kill()
-    pytest.fail("PolicyServer did not start within 60 s")
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +49,8 @@ def act_policy(tmp_path_factory):
 
 @pytest.fixture()
 def server(tmp_path):
-    port = _free_port()
-    p = _start_server(port, tmp_path / "server.log")
+    port = free_port()
+    p = spawn_policy_server(port, tmp_path / "server.log", env={"TQDM_DISABLE": "1"})
     yield f"127.0.0.1:{port}", p
     p.kill()
     p.wait(10)
@@ -178,7 +156,7 @@ def test_bad_input(argv, needle, act_policy, tmp_path):
     pol, _ = act_policy
     argv = [a.replace("{pol}", str(pol)).replace("{tmp}", str(tmp_path)) for a in argv]
     r = runner.invoke(app, ["robot-client", *argv, "--server-timeout", "2"] if "--server" in argv else
-                      ["robot-client", "--server", f"127.0.0.1:{_free_port()}", "--server-timeout", "2", *argv])
+                      ["robot-client", "--server", f"127.0.0.1:{free_port()}", "--server-timeout", "2", *argv])
     assert r.exit_code == 2, r.output
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle.lower() in lines[0].lower(), r.stderr
@@ -186,7 +164,7 @@ def test_bad_input(argv, needle, act_policy, tmp_path):
 
 def test_no_server(act_policy, tmp_path):
     pol, cam = act_policy
-    r = runner.invoke(app, ["robot-client", "--server", f"127.0.0.1:{_free_port()}", "--server-timeout", "1",
+    r = runner.invoke(app, ["robot-client", "--server", f"127.0.0.1:{free_port()}", "--server-timeout", "1",
                             "--robot-config", str(cam), "--policy", str(pol), "--log", str(tmp_path / "x.mcap")])
     assert r.exit_code == 2 and "no policy server answers" in r.stderr
     assert not list(tmp_path.iterdir())

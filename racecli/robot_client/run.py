@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import threading
@@ -28,8 +29,6 @@ def make_robot(robot_type: str, config_toml: Path | None = None):
     except (KeyError, ValueError):
         raise UnknownNameError("robot type", robot_type, sorted(RobotConfig.get_known_choices())) from None
     fields = read_toml(config_toml, "--robot-config file") if config_toml is not None else {}
-    import dataclasses
-
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = [k for k in fields if k not in names]
     if unknown:

@@ -11,8 +11,13 @@ policy gives N different chunks; a deterministic one, N equal ones).
 
 from __future__ import annotations
 
+import os
 import pickle  # nosec: lerobot's protocol; race only unpickles what the server it was pointed at sends
+import socket
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +37,38 @@ def _grpc():
     except ImportError:
         raise DependencyError("grpcio / lerobot's async inference", "robot") from None
     return grpc, RemotePolicyConfig, TimedObservation, services_pb2, services_pb2_grpc, grpc_channel_options, send_bytes_in_chunks
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port nothing listens on now."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def spawn_policy_server(port: int, log: str | Path, *, host: str = "127.0.0.1", fps: int = 30,
+                        startup_timeout: float = 60.0, env: dict | None = None) -> subprocess.Popen:
+    """lerobot's own ``PolicyServer`` in a subprocess (this Python), its output in ``log``, run in
+    ``log``'s folder (it writes a ``logs/`` folder where it runs); returns once it accepts
+    connections. Raises ``ServerLostError`` (with the end of its output) if it exits or does not
+    listen within ``startup_timeout`` s. Tests and benchmarks use it; on an arm, start the server
+    as lerobot documents."""
+    log = Path(log)
+    cmd = [sys.executable, "-m", "lerobot.async_inference.policy_server", f"--host={host}", f"--port={port}",
+           f"--fps={fps}", "--inference_latency=0", "--obs_queue_timeout=2"]
+    with open(log, "w") as out:
+        p = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, cwd=log.parent,
+                             env={**os.environ, "HF_HUB_OFFLINE": "1", **(env or {})})
+    deadline = time.monotonic() + startup_timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex((host, port)) == 0:
+                return p
+        if p.poll() is not None:
+            raise ServerLostError(f"the PolicyServer exited ({p.returncode}): {log.read_text()[-2000:]}")
+        time.sleep(0.2)
+    p.kill()
+    raise ServerLostError(f"the PolicyServer did not listen on {host}:{port} within {startup_timeout:g} s")
 
 
 class PolicyServerLink:

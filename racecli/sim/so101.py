@@ -129,6 +129,7 @@ class SO101Sim:
         self.lower, self.upper = self.model.jnt_range[:, 0].copy(), self.model.jnt_range[:, 1].copy()
         self._log: list[np.ndarray] = []
         self._cmds: list[np.ndarray] = []
+        self._rig = None  # the camera's renderer, made at the first frame
         self.reset(np.zeros(len(MOTORS)))
 
     @property
@@ -193,14 +194,14 @@ class SO101Sim:
 
     def close(self) -> None:
         """Free the camera's GL context (if a frame was rendered)."""
-        rig, self._rig = getattr(self, "_rig", None), None
+        rig, self._rig = self._rig, None
         if rig is not None:
             rig.close()
 
     def render(self, camera: str, height: int, width: int) -> np.ndarray:
         """The camera's frame (H, W, 3) uint8, upright (offscreen, EGL when headless). The arm is
         drawn as its collision meshes' convex hulls (group 0), not its visual meshes (group 1,
-        322k triangles), and without shadows: 22 ms a frame on a software renderer instead of 110."""
+        322k triangles), and without shadows: about 10 ms a 48 x 64 frame on a software renderer instead of 110."""
         import mujoco
 
         from racecli.datasets.images import CameraSpec
@@ -208,7 +209,7 @@ class SO101Sim:
 
         with self.lock:
             spec = CameraSpec((camera,), height, width)
-            if getattr(self, "_rig", None) is None or self._rig.spec != spec:
+            if self._rig is None or self._rig.spec != spec:
                 self.close()
                 self._rig = CameraRig(self.model, spec)
                 self._rig.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
