@@ -222,3 +222,23 @@ def test_pipeline_eval_log_stage_without_demo_duration(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     doc = json.loads((tmp_path / "out" / "el.json").read_text())
     assert doc["metrics"]["sod"] is None and doc["metrics"]["joint_error"] is not None
+
+
+def test_a_parallel_run_sweeps_what_a_killed_worker_left_only(tmp_path):
+    """``sweep_temporaries`` removes the temporaries of the run's outputs that appeared during the
+    run (a worker killed mid-write leaves one), and keeps older ones, other files' and the outputs."""
+    from racecli.io.atomic import sweep_temporaries, temp_file_beside, temporaries_of
+
+    out = tmp_path / "run[0].mcap"  # glob characters in the name match literally
+    older = temp_file_beside(out, ".partial")
+    other = temp_file_beside(tmp_path / "run1.mcap", ".partial")
+    with sweep_temporaries([out, None]):
+        left = temp_file_beside(out, ".partial")  # what a killed worker left
+        out.write_bytes(b"done")
+        assert temporaries_of(out) == {older, left}
+    assert not left.exists()
+    assert older.exists() and other.exists() and out.read_bytes() == b"done"
+    with pytest.raises(RuntimeError), sweep_temporaries([out]):
+        left = temp_file_beside(out, ".partial")
+        raise RuntimeError("the run failed")
+    assert not left.exists()

@@ -19,6 +19,7 @@ it was seen (``racecli.interrupts``).
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import shutil
 import tempfile
@@ -112,6 +113,37 @@ def temp_file_beside(path: Path, suffix: str | None = None) -> Path:
     os.close(fd)
     _ordinary_permissions(Path(tmp), 0o666)
     return Path(tmp)
+
+
+def temporaries_of(path: str | Path) -> set[Path]:
+    """The hidden temporaries that writers of ``path`` create beside it (``temp_file_beside``,
+    ``atomic_dir``): a worker killed mid-write leaves one behind, and only the process that ran the
+    worker can tell it is stale (see ``sweep_temporaries``)."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        return set()
+    return {q for q in parent.glob(f".{glob.escape(path.name)}.*") if q.name.endswith((".partial", ".tmp", ".old"))}
+
+
+class sweep_temporaries(contextlib.AbstractContextManager):
+    """Around a parallel run whose workers write ``paths``: on exit (also on error), remove the
+    temporaries of those paths that appeared during the run. Every worker of the run has ended by
+    then, so such a file is what a killed worker left, never a live writer's."""
+
+    def __init__(self, paths: Iterable):
+        self._paths = [Path(p) for p in paths if p is not None]
+        self._before = set().union(*(temporaries_of(p) for p in self._paths)) if self._paths else set()
+
+    def __exit__(self, *exc):
+        for p in self._paths:
+            for q in temporaries_of(p) - self._before:
+                if q.is_dir() and not q.is_symlink():
+                    shutil.rmtree(q, ignore_errors=True)
+                else:
+                    with contextlib.suppress(FileNotFoundError):
+                        q.unlink()
+        return False
 
 
 def commit_file(tmp: Path, path: Path, overwrite: bool) -> None:

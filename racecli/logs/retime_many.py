@@ -78,7 +78,10 @@ def retime_logs(logs: list[Path], cfg: RetimeLogConfig, out_dir: Path | None = N
         if progress:
             progress(len(results), len(jobs))
 
-    stats = run_jobs("racecli.logs.retime_many:_retime_one", jobs, pool=cfg.pool, on_result=on_result)
+    from racecli.io.atomic import sweep_temporaries
+
+    with sweep_temporaries(outs):  # a worker killed mid-write leaves its hidden partial file
+        stats = run_jobs("racecli.logs.retime_many:_retime_one", jobs, pool=cfg.pool, on_result=on_result)
     merged = {}
     for name, margin in settings:
         s = SettingSummary(name, margin)

@@ -293,9 +293,13 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
         if progress:
             progress(len(rows), total, row)
 
+    from racecli.io.atomic import sweep_temporaries
+
+    written = [p for _, j in jobs for p in (j.log, j.video)] + [_episode_file(out_dir, *k) for k, _ in jobs]
     try:
-        stats = run_jobs("racecli.sim.evaluate:_run_one", jobs, init="racecli.sim.evaluate:_init_worker", init_args=(cfg,),
-                         pool=cfg.pool, on_result=on_result)
+        with sweep_temporaries(written):  # a worker killed mid-write leaves its hidden temporaries
+            stats = run_jobs("racecli.sim.evaluate:_run_one", jobs, init="racecli.sim.evaluate:_init_worker",
+                             init_args=(cfg,), pool=cfg.pool, on_result=on_result)
     except KeyboardInterrupt:
         raise InterruptedRunError(f"interrupted: {len(rows)} of {total} episodes finished and kept in {out_dir}; "
                                   f"run again with --resume {out_dir} to finish") from None
