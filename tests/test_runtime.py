@@ -93,6 +93,26 @@ def test_race_async_counts_stale_waypoints_by_the_running_plans_progress(robots)
     assert ex.plan_offset == int(np.floor(progress / dt + 1e-9)) > int(np.floor(0.1 / dt))
 
 
+def test_race_async_request_lead_asks_late_unless_the_plan_is_a_fallback(robots):
+    """``request_lead`` (the paper's real-world scheduling): the next chunk is asked for once the
+    running one has that long to go before it hands over; without it, at once; a fallback plan
+    is replaced at once either way."""
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(7), "panda", L=8)
+    ex = make_executor("race-async", dt=dt, robot=robot)
+    assert ex.wants_inference(0.0, False)  # nothing runs yet
+    ex.on_chunk(PolicyChunk(w, np.zeros(8), 0.0, 0.0), q0, qd0)
+    assert ex.plan.ok and ex.wants_inference(0.0, False)
+    ex.request_lead = 0.05
+    end = ex.t_start + ex.t_handover
+    assert not ex.wants_inference(end - 0.06, False) and ex.wants_inference(end - 0.05, False)
+    assert not ex.wants_inference(end, True)  # (one inference at a time)
+    fb = make_executor("race-async", dt=dt, robot=robot)
+    fb.request_lead = 0.05
+    fb.on_chunk(PolicyChunk(w, np.zeros(8), 0.0, 0.0), q0, robot.velocity_limit * 2)  # uncontrollable: a fallback
+    assert not fb.plan.ok and fb.wants_inference(0.0, False)
+
+
 def test_race_fallback_replans_after_next_waypoint(robots):
     robot = robots("panda")
     q0 = HOME["panda"]

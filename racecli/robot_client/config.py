@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from racecli.config import at_least, in_range, option, positive, validate
+from racecli.config import at_least, in_range, option, optional, positive, validate
 
 
 def _address(v) -> str | None:
@@ -55,6 +55,8 @@ class RobotClientConfig:
     lookahead: int = option(0, "Predicted states after the executed part that race plans through.", check=at_least(0, 256))
     actions_per_chunk: int = option(0, "Actions the server returns per chunk (0: the policy's n_action_steps; the last --lookahead of them are planned through, not executed).",
                                     check=at_least(0, 1024))
+    spare_waypoints: int | None = option(None, "race-async: ask for the next chunk once the running one has the largest recent inference latency plus this many waypoints to go (the paper's real-world scheduling); unset: as soon as the last chunk arrived.",
+                                         check=optional(at_least(0, 256)))
     task: str = option("", "Task text sent with each observation (language-conditioned policies).")
     server_timeout: float = option(10.0, "Seconds to wait for the server before it counts as lost.", unit="s",
                                    check=positive)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +35,8 @@ from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
 
 VERIFY_HZ = 500.0
 VERIFY_TOL = 1.0 + 1e-3  # the verifier samples; a plan may touch its limits
+LATENCY_WINDOW = 10  # chunks whose largest latency sets race-async's request lead (spare_waypoints)
+FIRST_LATENCY = 0.1  # s: the latency assumed before the first chunk arrived
 FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
 
 
@@ -83,6 +86,7 @@ class ClientRun:
         self._ready_meta = None
         self._lost: Exception | None = None
         self._step = 0
+        self._latency: deque = deque(maxlen=LATENCY_WINDOW)  # observation-to-chunk latencies of the last chunks (s)
 
     def _new_executor(self):
         c = self.cfg
@@ -116,6 +120,7 @@ class ClientRun:
             chunk = self._chunk(acts, t_obs, t_ready)
             with self._lock:
                 self._ready, self._ready_meta = chunk, (q, qd, acts)
+                self._latency.append(t_ready - t_obs)
 
     def _chunk(self, acts: np.ndarray, t_obs: float, t_ready: float) -> PolicyChunk:
         """Actions (N, L, a) in the robot's units -> the executor's chunk in the profile's joints."""
@@ -194,7 +199,7 @@ class ClientRun:
                 if self._lost is not None:
                     if not running or self.ex.remaining(t) <= 0:
                         raise ServerLostError(f"{self._lost}; the arm holds its last setpoint") from None
-                elif not pending and (self.ex.wants_inference(t, False) if running else True):
+                elif not pending and (self._wants_inference(t) if running else True):
                     with self._lock:
                         self._request = (t, obs, q.copy(), qd.copy())
                     pending = True
@@ -229,6 +234,17 @@ class ClientRun:
             self._hold(hold_q, hold_g)
             self.report.seconds = self.clock() - self._t0
         return self.report
+
+    def _wants_inference(self, t: float) -> bool:
+        """The executor's rule; with ``spare_waypoints`` (race-async), its request lead is the
+        largest of the last ``LATENCY_WINDOW`` observation-to-chunk latencies plus that many
+        waypoints at the running plan's pace (the paper's real-world scheduling, App. E)."""
+        spare = self.cfg.spare_waypoints
+        if spare is not None and self.ex.retimes and self.ex.asynchronous:
+            with self._lock:
+                lat = max(self._latency, default=FIRST_LATENCY)
+            self.ex.request_lead = lat + spare * self.dt / max(self.ex.pace, 1e-6)
+        return self.ex.wants_inference(t, False)
 
     def _warm_up(self, q) -> None:
         """Plan a made-up chunk at ``q`` with a throwaway executor of the same settings, so the

@@ -219,6 +219,12 @@ class Race(Executor):
         self.plan_offset = 0
         self.replan_at: float | None = None
         self.selected: int | None = None
+        # asynchronous only: None asks for the next chunk as soon as the last one arrived (the
+        # paper's simulated scheduling); a number of seconds asks for it once the running chunk
+        # has that long to go before it hands over (its real-world scheduling: the expected
+        # latency plus a few spare waypoints), so that a fast server does not make every chunk
+        # take over a few milliseconds into the last one
+        self.request_lead: float | None = None
 
     @property
     def wants_candidates(self) -> bool:
@@ -425,7 +431,9 @@ class Race(Executor):
         if pending:
             return False
         if self.asynchronous:
-            return True
+            if self.request_lead is None or self.plan is None or not self.plan.ok:
+                return True  # (a fallback is replaced as soon as possible)
+            return self.remaining(t) <= self.request_lead + 1e-9
         # fallback: replan after the next waypoint (paper §3.2)
         if self.replan_at is not None and t >= self.replan_at - 1e-9:
             return True
