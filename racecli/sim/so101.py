@@ -236,25 +236,27 @@ REACH_TOL = 0.025  # m
 class TransferTask:
     """Close the jaw within ``REACH_TOL`` of marker A, then open it within ``REACH_TOL`` of marker B.
 
-    ``success_time`` is the simulator time of success (None until then)."""
+    ``success_time`` is the simulator time of success, ``carried_time`` that of closing the jaw
+    at A (None until then)."""
 
     marker_a: tuple[float, float, float] = (0.20, 0.14, 0.06)
     marker_b: tuple[float, float, float] = (0.20, -0.14, 0.06)
     carried: bool = False
     success_time: float | None = None
+    carried_time: float | None = None
     closest: list[float] = field(default_factory=lambda: [np.inf, np.inf])
 
     name = "so101-transfer"
 
     def restart(self) -> None:
-        self.carried, self.success_time, self.closest = False, None, [np.inf, np.inf]
+        self.carried, self.success_time, self.carried_time, self.closest = False, None, None, [np.inf, np.inf]
 
     def observe(self, t: float, tip: np.ndarray, grip: float) -> None:
         da = float(np.linalg.norm(tip - np.asarray(self.marker_a)))
         db = float(np.linalg.norm(tip - np.asarray(self.marker_b)))
         self.closest = [min(self.closest[0], da), min(self.closest[1], db)]
         if not self.carried and da < REACH_TOL and grip < CLOSED_BELOW:
-            self.carried = True
+            self.carried, self.carried_time = True, t
         elif self.carried and self.success_time is None and db < REACH_TOL and grip > OPEN_ABOVE:
             self.success_time = t
 
