@@ -236,3 +236,29 @@ def test_certified_plans_are_the_same_or_shorter_than_before_the_cutting_planes(
         else:
             same += 1
     assert shorter + same == sum(c["status"] == "ok" for c in doc["chunks"]) >= 50
+
+
+@pytest.mark.parametrize("solver", ["fast", "toppra"])
+def test_end_at_rest_plans_stop_at_the_last_waypoint_within_the_limits(robots, solver):
+    """``RetimeSettings(end_at_rest=True)``: the certified plan ends with zero velocity at the last
+    waypoint, passes the independent verifier, is no faster than the free-end plan, and both
+    solvers give the same duration."""
+    from racecli.core.solvers import RetimeSettings
+
+    robot = robots("panda")
+    durations = {}
+    for seed in range(4):
+        w, q0, qd0, dt = smooth_chunk(np.random.default_rng(20 + seed), "panda", L=16)
+        free = retime_chunk(robot, w, q0, qd0, dt, RetimeSettings(solver))
+        rest = retime_chunk(robot, w, q0, qd0, dt, RetimeSettings(solver, end_at_rest=True))
+        assert rest.ok, rest.reason
+        q_end, qd_end, _ = rest.sample(np.array([rest.duration]))
+        np.testing.assert_allclose(q_end[0], w[-1], atol=1e-9)
+        assert np.max(np.abs(qd_end[0])) < 1e-6
+        assert verify_trajectory(robot, rest).max_ratio <= 1.0 + 1e-3
+        assert rest.duration >= free.duration - 1e-9
+        durations[seed] = rest.duration
+    other = "toppra" if solver == "fast" else "fast"
+    for seed, d in durations.items():
+        w, q0, qd0, dt = smooth_chunk(np.random.default_rng(20 + seed), "panda", L=16)
+        assert retime_chunk(robot, w, q0, qd0, dt, RetimeSettings(other, end_at_rest=True)).duration == pytest.approx(d, rel=1e-6)

@@ -226,3 +226,35 @@ def test_servo_feedforward_removes_the_gravity_sag():
 class _NoRobot:
     action_features = {f"{m}.pos": float for m in ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex",
                                                      "wrist_roll", "gripper")}
+
+
+def test_waypoints_just_past_a_joint_limit_are_moved_inside_it_and_far_ones_are_not():
+    """A chunk whose waypoints pass a joint limit by a few mrad (a servo overshoots its limit, so
+    recorded states and the policy's targets do) is moved just inside it, and the resulting plan
+    stays within the joint limits; a waypoint far outside is left for the check to refuse."""
+    from racecli.core.verify import verify_trajectory
+    from racecli.robot_client.config import RobotClientConfig
+    from racecli.robot_client.loop import CLAMP_MAX, JOINT_INSET, ClientRun
+    from racecli.robots import Robot
+    from racecli.robots.calibration import Calibration
+    from racecli.sim.so101 import HOME
+
+    profile = Robot.load("so101")
+    run = ClientRun(RobotClientConfig(), robot=_NoRobot(), link=None, profile=profile,
+                    calibration=Calibration.identity(profile.joint_names))
+    up = profile.limits.upper
+    q0 = HOME[:5].copy()
+    q0[3] = up[3] - 0.05
+    w = q0 + np.linspace(0.0, 1.0, 8)[:, None] * np.array([0.0, 0.0, 0.0, 0.055, 0.0])  # wrist_flex 5 mrad past
+    moved = run._into_joint_limits(w[None])[0]
+    assert run.report.clamped == 1
+    assert moved[:, 3].max() == pytest.approx(up[3] - JOINT_INSET)
+    np.testing.assert_array_equal(moved[:, [0, 1, 2, 4]], w[:, [0, 1, 2, 4]])
+    from racecli.core import retime_chunk
+
+    plan = retime_chunk(run.profile, moved, q0, np.zeros(5), 1 / 30)
+    assert plan.ok and verify_trajectory(run.profile, plan).position_violation <= 1e-9
+    far = w.copy()
+    far[-1, 3] = up[3] + CLAMP_MAX + 0.01
+    np.testing.assert_array_equal(run._into_joint_limits(far[None])[0], far)
+    assert run.report.clamped == 1

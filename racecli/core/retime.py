@@ -172,11 +172,12 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
         return result(STATUS_OK, f"hold: near-zero motion ({motion:.2e} rad), held for the nominal time", _nominal_timing(path))
 
     x0 = start_x0(path.qd0) if x0 is None else float(x0)
-    cert = solver_for(robot, solver).certify(path, np.linspace(0.0, nominal, G), x0, (0.0, 1.0))
+    cert = solver_for(robot, solver).certify(path, np.linspace(0.0, nominal, G), x0, settings.terminal)
     timing = cert.timing
     if cert.certified and timing is not None:
-        # (the nominal timing runs at sdot = 1: only where that keeps the start velocity)
-        if (timing.duration > nominal and (abs(x0 - 1.0) < 1e-12 or speed0 <= AT_REST_VELOCITY)
+        # (the nominal timing runs at sdot = 1: only where that keeps the start velocity, and
+        # never for a plan that must end at rest)
+        if (not settings.end_at_rest and timing.duration > nominal and (abs(x0 - 1.0) < 1e-12 or speed0 <= AT_REST_VELOCITY)
                 and cert.nominal.max <= 1.0 + CERTIFY_TOLERANCE):
             return result(STATUS_OK, "nominal timing is within limits and faster than the certified plan",
                           _nominal_timing(path), cert.k0, cert.nominal, cert.rows)

@@ -41,10 +41,15 @@ class RetimeSettings:
 
     ``solver``: ``fast`` (compiled; the robot must be a serial revolute chain, else the toppra
     solver gives the same plans) or ``toppra`` (the reference: toppra's Seidel solver).
-    ``gridpoints``: points of the TOPP-RA grid, >= 2; None: ``default_gridpoints(L)``."""
+    ``gridpoints``: points of the TOPP-RA grid, >= 2; None: ``default_gridpoints(L)``.
+    ``end_at_rest``: the plan ends at rest at its last waypoint (terminal set sdot^2 = 0, instead
+    of anything up to the nominal speed, [0, 1]): a plan that nothing takes over stops there within
+    the limits, instead of holding its end point from full speed. With a look-ahead, the stop
+    falls in the predicted part, after the hand-over."""
 
     solver: str = "fast"
     gridpoints: int | None = None
+    end_at_rest: bool = False
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
@@ -56,6 +61,15 @@ class RetimeSettings:
             from racecli.errors import InputError
 
             raise InputError(f"gridpoints must be an integer >= 2 (or None for the default); found {g!r}")
+        if not isinstance(self.end_at_rest, (bool, np.bool_)):
+            from racecli.errors import InputError
+
+            raise InputError(f"end_at_rest must be true or false; found {self.end_at_rest!r}")
+
+    @property
+    def terminal(self) -> tuple[float, float]:
+        """The terminal set of sdot^2 at the last waypoint."""
+        return (0.0, 0.0) if self.end_at_rest else (0.0, 1.0)
 
     def grid_size(self, n_waypoints: int) -> int:
         return default_gridpoints(n_waypoints) if self.gridpoints is None else int(self.gridpoints)

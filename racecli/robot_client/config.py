@@ -55,6 +55,7 @@ class RobotClientConfig:
     lookahead: int = option(0, "Predicted states after the executed part that race plans through.", check=at_least(0, 256))
     actions_per_chunk: int = option(0, "Actions the server returns per chunk (0: the policy's n_action_steps; the last --lookahead of them are planned through, not executed).",
                                     check=at_least(0, 1024))
+    end_at_rest: bool = option(False, "race methods: every plan ends at rest at its last (look-ahead) waypoint, so an arm whose next chunk does not come stops within its limits instead of holding from full speed.")
     spare_waypoints: int | None = option(None, "race-async: ask for the next chunk once the running one has the largest recent inference latency plus this many waypoints to go (the paper's real-world scheduling); unset: as soon as the last chunk arrived.",
                                          check=optional(at_least(0, 256)))
     task: str = option("", "Task text sent with each observation (language-conditioned policies).")

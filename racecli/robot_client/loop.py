@@ -37,6 +37,8 @@ VERIFY_HZ = 500.0
 VERIFY_TOL = 1.0 + 1e-3  # the verifier samples; a plan may touch its limits
 LATENCY_WINDOW = 10  # chunks whose largest latency sets race-async's request lead (spare_waypoints)
 FIRST_LATENCY = 0.1  # s: the latency assumed before the first chunk arrived
+JOINT_INSET = 0.005  # rad: where waypoints just past a joint limit are moved to, inside it
+CLAMP_MAX = 0.05  # rad: waypoints farther past a joint limit are not moved (the chunk is refused)
 FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
 
 
@@ -46,6 +48,7 @@ class ClientReport:
     chunks: int = 0
     executed: int = 0
     refused: int = 0
+    clamped: int = 0  # chunks with waypoints moved into the joint limits (at most CLAMP_MAX)
     refusals: list[str] = field(default_factory=list)
     fallbacks: int = 0
     plan_ms: list[float] = field(default_factory=list)
@@ -59,7 +62,7 @@ class ClientReport:
     def as_dict(self) -> dict:
         pm, im = np.asarray(self.plan_ms or [np.nan]), np.asarray(self.inference_ms or [np.nan])
         return {"seconds": self.seconds, "chunks": self.chunks, "executed": self.executed, "refused": self.refused,
-                "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "ticks": self.ticks,
+                "clamped": self.clamped, "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "ticks": self.ticks,
                 "late_ticks": self.late_ticks, "max_verified_ratio": self.max_ratio, "stopped_by": self.stopped_by,
                 "plan_ms_mean": float(np.nanmean(pm)), "plan_ms_p95": float(np.nanpercentile(pm, 95)),
                 "inference_ms_mean": float(np.nanmean(im))}
@@ -90,8 +93,10 @@ class ClientRun:
 
     def _new_executor(self):
         c = self.cfg
+        from racecli.core.solvers import RetimeSettings
+
         return make_executor(c.method, dt=self.dt, robot=self.profile, best_of="smoothness" if c.n_samples > 1 else None,
-                             lookahead=c.lookahead, smoothing=c.smoothing)
+                             lookahead=c.lookahead, smoothing=c.smoothing, settings=RetimeSettings(end_at_rest=c.end_at_rest))
 
     def stop(self) -> None:
         self._stop.set()
@@ -131,6 +136,7 @@ class ClientRun:
             for k in range(L):
                 q[i, k], gk = self.cal.to_profile(dict(zip(self.action_names, acts[i, k])))
                 g[i, k] = 0.0 if gk is None else gk
+        q = self._into_joint_limits(q)
         M = self.cfg.lookahead if self.ex.retimes else 0
         E = max(1, L - M) if M else L
         ahead = q[:, E:] if M and E < L else None
@@ -138,6 +144,19 @@ class ClientRun:
                            candidates=q[:, :E] if N > 1 else None, gripper_candidates=g[:, :E] if N > 1 else None,
                            lookahead=ahead[0] if ahead is not None else None,
                            lookahead_candidates=ahead if (ahead is not None and N > 1) else None)
+
+    def _into_joint_limits(self, q: np.ndarray) -> np.ndarray:
+        """Waypoints (N, L, n) up to ``CLAMP_MAX`` rad past a joint limit are moved to
+        ``JOINT_INSET`` inside it (a policy trained on a servo that overshoots its limits by a few
+        mrad predicts such states; the servo clamps its goal there anyway); farther out they are
+        left as they are, and the chunk's check refuses them. ``clamped`` counts the chunks."""
+        lim = self.profile.limits
+        lo, hi = lim.lower + JOINT_INSET, lim.upper - JOINT_INSET
+        over = np.maximum(lo - q, q - hi).max()
+        if over <= 0.0 or over > CLAMP_MAX:
+            return q
+        self.report.clamped += 1
+        return np.clip(q, lo, hi)
 
     # ------------------------------------------------------------------ checks
     def _check_plan(self, plan) -> str | None:

@@ -462,17 +462,17 @@ class Method:
     (``name@k``) may be given."""
 
     name: str
-    make: object  # make(dt, rate, robot, best_of, use_topp, lookahead, smoothing) -> Executor
+    make: object  # make(dt, rate, robot, best_of, use_topp, lookahead, smoothing, settings) -> Executor
     rated: bool  # name@k sets the speed-up; False: the method sets its own rate
     description: str
 
 
 def _race(asynchronous: bool):
-    def make(dt, rate, robot, best_of, use_topp, lookahead, smoothing):
+    def make(dt, rate, robot, best_of, use_topp, lookahead, smoothing, settings):
         if robot is None:
             raise InputError(f"{'race-async' if asynchronous else 'race'} needs a robot profile for retiming")
         return Race(dt, robot, asynchronous=asynchronous, best_of=best_of, use_topp=use_topp, lookahead=lookahead,
-                    smoothing=smoothing)
+                    smoothing=smoothing, settings=settings)
 
     return make
 
@@ -510,11 +510,12 @@ def parse_method(spec: str) -> tuple[str, float]:
 
 
 def make_executor(spec: str, dt: float, robot=None, best_of: str | None = "smoothness", use_topp: bool = True,
-                  lookahead: int = 0, smoothing: float = 0.0) -> Executor:
+                  lookahead: int = 0, smoothing: float = 0.0, settings: RetimeSettings = DEFAULT_SETTINGS) -> Executor:
     """The executor of method ``spec`` (``name`` or ``name@k``, see ``METHODS``). ``robot``: the
     planner's robot (RACE); ``best_of``: the Best-of-N objective (None: no search);
     ``lookahead``: predicted states after the chunk that RACE retimes with it; ``smoothing``:
     strength of the denoising applied to each chunk before it is ranked and retimed (see
-    ``Race``). Methods that do not retime ignore the last four."""
+    ``Race``); ``settings``: how each chunk is retimed (solver, grid, ``end_at_rest``). Methods
+    that do not retime ignore the last five."""
     name, k = parse_method(spec)
-    return METHODS[name].make(dt, k, robot, best_of, use_topp, lookahead, smoothing)
+    return METHODS[name].make(dt, k, robot, best_of, use_topp, lookahead, smoothing, settings)
