@@ -29,7 +29,7 @@ def main(src: str, dst: str) -> None:
     (tmp / "race_train.json").write_text(json.dumps(
         {"steps": train.get("steps"), "batch_size": train.get("batch_size"), "seed": train.get("seed"),
          "dataset": "race relabel of race demos so101 --n 100 --seed 1 --camera-height 48",
-         "recipe": "scripts/train_so101_policy.sh: 6000 steps from scratch at lr 1e-5, then these 4000 from those weights at lr 5e-5",
+         "recipe": "scripts/train_so101_policy.sh: 6000 steps from scratch at lr 1e-5, 4000 more at lr 5e-5, then these 8000 at lr 1e-4",
          "weights": "float16 copy of the float32 checkpoint"}, indent=2))
     if dst_p.exists():
         shutil.rmtree(dst_p)

@@ -8,11 +8,12 @@ episodes.jsonl.
 Each episode runs in real time (the simulated arm follows the wall clock) until success or
 ``--limit`` seconds. Metrics come from the simulator's own record of every 2 ms physics step:
 time to success (simulator time); limits against the so101 profile's unscaled limits, of the
-executed motion (joint velocity and servo torque every step, acceleration as the mean over 10 ms)
-and of the goal stream the client sent (velocity and acceleration as means over 100 ms of the
-held goal); jerk around chunk seams (third differences of the joint positions at 100 Hz, within
-0.1 s of each seam); and race's planning time per chunk. An episode has a violation when the
-executed velocity or torque, or the commanded velocity or acceleration, passes its limit.
+executed motion (joint velocity and servo torque every step, acceleration as the mean over
+100 ms; over 10 ms too, reported only) and of the goal stream the client sent (velocity and
+acceleration as means over 100 ms of the held goal, reported only: with race's servo
+feed-forward the goal leads the arm by design); jerk around chunk seams (third differences of
+the joint positions at 100 Hz, within 0.1 s of each seam); and race's planning time per chunk.
+An episode has a violation when the executed velocity, acceleration or torque passes its limit.
 """
 
 from __future__ import annotations
@@ -57,9 +58,12 @@ def metrics(sim, success_time, seams, limit_s) -> dict:
     # 100 Hz resampling (every 5th physics step)
     q100, qd100, t100 = q[::5], qd[::5], t[::5]
     acc = np.diff(qd100, axis=0) / 0.01
+    k = 10  # executed acceleration as the mean over 100 ms (the goal stream's window): a servo's
+    acc_w = (qd100[2 * k:] - qd100[:-2 * k]) / (2 * k * 0.01) if len(qd100) > 2 * k else np.zeros((0, 5))  # ms-scale transients left out
     jerk = np.diff(q100, n=3, axis=0) / 0.01**3
     v_ratio = float(np.max(np.abs(qd) / lim.velocity)) if len(qd) else 0.0
-    a_ratio = float(np.max(np.abs(acc) / lim.acceleration)) if len(acc) else 0.0
+    a_ratio = float(np.max(np.abs(acc_w) / lim.acceleration)) if len(acc_w) else 0.0
+    a10_ratio = float(np.max(np.abs(acc) / lim.acceleration)) if len(acc) else 0.0
     t_ratio = float(np.max(np.abs(tau) / lim.effort)) if len(tau) else 0.0
     cv, ca = commanded(sim, t_end)
     cv_ratio = float(np.max(np.abs(cv) / lim.velocity)) if len(cv) else 0.0
@@ -69,9 +73,10 @@ def metrics(sim, success_time, seams, limit_s) -> dict:
         w = (t100[3:] > s - 0.1) & (t100[3:] < s + 0.1)
         if w.any():
             seam_jerk.append(float(np.max(np.abs(jerk[w[: len(jerk)]]))))
-    return {"velocity_ratio": v_ratio, "acceleration_ratio": a_ratio, "torque_ratio": t_ratio,
-            "commanded_velocity_ratio": cv_ratio, "commanded_acceleration_ratio": ca_ratio,
-            "violation": bool(max(v_ratio, t_ratio, cv_ratio, ca_ratio) > 1.0),
+    return {"velocity_ratio": v_ratio, "acceleration_ratio": a_ratio, "acceleration_10ms_ratio": a10_ratio,
+            "torque_ratio": t_ratio, "commanded_velocity_ratio": cv_ratio, "commanded_acceleration_ratio": ca_ratio,
+            # the arm's own motion: what the limits protect (a goal stream with feed-forward is no motion)
+            "violation": bool(max(v_ratio, a_ratio, t_ratio) > 1.0),
             "velocity_violation_s": float(np.sum(np.any(np.abs(qd) > lim.velocity, axis=1)) * 0.002),
             "torque_violation_s": float(np.sum(np.any(np.abs(tau) > lim.effort, axis=1)) * 0.002),
             "seam_jerk": float(np.mean(seam_jerk)) if seam_jerk else None,
@@ -193,7 +198,7 @@ def summarize(rows, methods):
 
 def readme(doc) -> str:
     """The run's README: settings and one table."""
-    rows = ["| client | SR (95 % CI) | time to success | paired time | violations | exec. v / tau | cmd. v / a | seam jerk | plan ms |",
+    rows = ["| client | SR (95 % CI) | time to success | paired time | violations | exec. v / a / tau | cmd. v / a | seam jerk | plan ms |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for m, r in doc["methods"].items():
         lo, hi = r["sr_wilson95"]
@@ -204,7 +209,7 @@ def readme(doc) -> str:
         k = round(r["sr"] * r["episodes"])
         rows.append(f"| {m} | {k}/{r['episodes']} = {r['sr']:.2f} ({lo:.2f}-{hi:.2f}) | {f(r['time_to_success_mean'])} s | "
                     f"{f(r['time_paired_mean'])} s | {r['episodes_with_violation']}/{r['episodes']} | "
-                    f"{r['velocity_ratio_max']:.2f} / {r['torque_ratio_max']:.2f} | "
+                    f"{r['velocity_ratio_max']:.2f} / {r['acceleration_ratio_max']:.2f} / {r['torque_ratio_max']:.2f} | "
                     f"{r['commanded_velocity_ratio_max']:.2f} / {r['commanded_acceleration_ratio_max']:.2f} | "
                     f"{f(r['seam_jerk_mean'], '{:.0f}')} | {f(r['plan_ms_mean'])} |")
     c = doc["config"]
@@ -215,8 +220,10 @@ def readme(doc) -> str:
         f"one lerobot `PolicyServer`, policy `{doc['inputs']['policy']}`. Made by `scripts/so101_compare.py`; "
         "every episode is in `episodes.jsonl`, the summary in `comparison.json`.", "",
         "Ratios are the largest over all episodes, against the `so101` profile's unscaled limits. "
-        "*exec.*: the simulated arm's joint velocity and servo torque; *cmd.*: the goal stream the client sent "
-        "(means over 100 ms). *violations*: episodes where any of these four passed 1. *paired time*: mean time to "
+        "*exec.*: the simulated arm's joint velocity (every 2 ms), acceleration (means over 100 ms) and servo torque "
+        "(every 2 ms); *cmd.*: the goal stream the client sent (means over 100 ms; with race's servo feed-forward the "
+        "goal leads the arm by design, so these are reported, not counted). *violations*: episodes where an executed "
+        "ratio passed 1. *paired time*: mean time to "
         f"success over the {len(doc['paired_seeds'])} seeds every client solved. *seam jerk*: mean over seams of the "
         "largest joint jerk (rad/s^3, 100 Hz) within 0.1 s of a chunk taking over.", "",
         *rows, ""])
@@ -235,6 +242,7 @@ def main():
     ap.add_argument("--lookahead", type=int, default=0)
     ap.add_argument("--actions-per-chunk", type=int, default=0)
     ap.add_argument("--spare-waypoints", type=int, default=None, help="race-async: ask late (see race robot-client)")
+    ap.add_argument("--margin", type=float, default=0.9, help="race client: planner limits = profile x margin")
     ap.add_argument("--end-at-rest", action="store_true", help="race: every plan ends at rest (see race robot-client)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
@@ -257,7 +265,7 @@ def main():
 
     robot = make_sim_robot(0, realtime=True, camera_height=a.camera_height)
     robot.connect()
-    extra = {"n_samples": 1, "servo_kp": a.servo_kp, "servo_kv": a.servo_kv, "lookahead": a.lookahead,
+    extra = {"n_samples": 1, "margin": a.margin, "servo_kp": a.servo_kp, "servo_kv": a.servo_kv, "lookahead": a.lookahead,
              "actions_per_chunk": a.actions_per_chunk, "spare_waypoints": a.spare_waypoints,
              "end_at_rest": a.end_at_rest}
     try:
@@ -287,7 +295,7 @@ def main():
            "date": time.strftime("%Y-%m-%d"), "task": "so101-transfer", "robot": "race_sim_so101", "profile": "so101",
            "inputs": {"policy": str(a.policy)},
            "config": {"episodes": a.episodes, "seed0": a.seed0, "limit_s": a.limit, "camera_height": a.camera_height,
-                      "methods": methods, "race_client": {"margin": 0.9, "control_hz": 100, **extra},
+                      "methods": methods, "race_client": {"control_hz": 100, **extra},
                       "lerobot_client": {"actions_per_chunk": 8, "chunk_size_threshold": 0.5, "fps": 30}},
            "paired_seeds": solved, "methods": summary}
     (out / "comparison.json").write_text(json.dumps(doc, indent=2))

@@ -112,6 +112,64 @@ def test_camera_frames_from_any_thread():
     robot.disconnect()  # frees the context in this thread
 
 
+def test_real_time_camera_delivers_frames_without_blocking_the_reader():
+    """In real time the camera renders in its own thread (as lerobot's cameras' async_read): an
+    observation does not wait for a frame, frames keep coming at about the camera's fps, a reset
+    never hands out a frame of the last episode, and disconnect stops the thread."""
+    import time
+
+    from racecli.sim.so101_record import make_sim_robot
+
+    robot = make_sim_robot(seed=2, realtime=True, camera_height=24)
+    robot.connect()
+    try:
+        first = robot.get_observation()["front"]  # (the first frame of an episode is waited for)
+        assert first.shape == (24, 32, 3) and first.std() > 5
+        calls = []
+        render = robot.sim.render
+        robot.sim.render = lambda *a: calls.append(time.perf_counter()) or render(*a)
+        reads = []
+        t_end = time.perf_counter() + 1.0
+        while time.perf_counter() < t_end:
+            t0 = time.perf_counter()
+            robot.get_observation()
+            reads.append(time.perf_counter() - t0)
+            time.sleep(0.005)
+        assert 15 <= len(calls) <= 40, len(calls)  # ~30 fps
+        assert np.median(reads) < 0.004  # no frame is drawn inside the read
+        robot.sim.render = render
+        robot.reset(5)
+        assert robot._last_frame is None  # the next read waits for a frame of the new episode
+        assert robot.get_observation()["front"].shape == (24, 32, 3)
+    finally:
+        robot.disconnect()
+    assert robot._camera is None
+
+
+def test_shipped_so101_policy_loads_and_acts():
+    """sample_data/so101_policy (the policy of docs/lerobot.md's comparison) loads with lerobot's
+    from_pretrained and predicts a chunk of joint targets in so101_follower's units."""
+    from racecli.datasets.images import to_policy_image
+    from racecli.learn.policy_adapter import PolicySampler
+    from racecli.sim.so101_record import make_sim_robot
+
+    policy = Path(__file__).resolve().parent.parent / "sample_data" / "so101_policy"
+    sampler = PolicySampler(policy, seed=0)
+    assert sampler.type == "act" and sampler.image_features == ("observation.images.front",)
+    robot = make_sim_robot(seed=100, realtime=False, camera_height=48)
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+    finally:
+        robot.disconnect()
+    names = list(robot.action_features)
+    chunk = sampler.sample_chunks({"observation.state": np.array([obs[n] for n in names], np.float32),
+                                   "observation.images.front": to_policy_image(obs["front"])}, 1)
+    assert chunk.shape == (1, 16, 6) and np.isfinite(chunk).all()
+    state = np.array([obs[n] for n in names])
+    assert np.abs(chunk[0, 0, :5] - state[:5]).max() < 15.0  # degrees: the first target is near the arm
+
+
 @pytest.fixture(scope="module")
 def so101_demos(tmp_path_factory):
     out = tmp_path_factory.mktemp("so101") / "demos"

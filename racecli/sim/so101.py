@@ -130,6 +130,8 @@ class SO101Sim:
         self._log: list[np.ndarray] = []
         self._cmds: list[np.ndarray] = []
         self._rig = None  # the camera's renderer, made at the first frame
+        self._snapshot = None  # the state a frame is drawn from (MjData), made at the first frame
+        self._render_lock = threading.Lock()  # one frame at a time (the rig, the snapshot)
         self.reset(np.zeros(len(MOTORS)))
 
     @property
@@ -194,6 +196,10 @@ class SO101Sim:
 
     def close(self) -> None:
         """Free the camera's GL context (if a frame was rendered)."""
+        with self._render_lock:
+            self._close_rig()
+
+    def _close_rig(self) -> None:
         rig, self._rig = self._rig, None
         if rig is not None:
             rig.close()
@@ -207,15 +213,22 @@ class SO101Sim:
         from racecli.datasets.images import CameraSpec
         from racecli.sim.cameras import CameraRig
 
-        with self.lock:
+        with self._render_lock:  # (the physics goes on meanwhile: the frame is drawn from a copy of the state)
+            with self.lock:
+                if self._snapshot is None:
+                    self._snapshot = mujoco.MjData(self.model)
+                snap = self._snapshot
+                snap.qpos[:], snap.qvel[:], snap.time = self.data.qpos, self.data.qvel, self.data.time
+            mujoco.mj_kinematics(self.model, snap)
+            mujoco.mj_camlight(self.model, snap)
             spec = CameraSpec((camera,), height, width)
             if self._rig is None or self._rig.spec != spec:
-                self.close()
+                self._close_rig()
                 self._rig = CameraRig(self.model, spec)
                 self._rig.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
                 self._rig.option.flags[mujoco.mjtVisFlag.mjVIS_CONVEXHULL] = 1
                 self._rig.option.geomgroup[0], self._rig.option.geomgroup[1] = 1, 0
-            return self._rig.render(self.data)[camera]
+            return self._rig.render(snap)[camera]
 
 
 def rad_to_percent(q, lo, hi):

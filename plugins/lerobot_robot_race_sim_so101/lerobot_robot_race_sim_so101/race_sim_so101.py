@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -20,6 +21,11 @@ class RaceSimSO101(Robot):
         self.sim = None
         self._t0 = 0.0
         self._frame_t, self._last_frame = None, None
+        # in real time, the camera renders in its own thread, as a real camera delivers frames
+        # (lerobot's cameras' async_read): reading an observation does not wait for a frame
+        self._camera: threading.Thread | None = None
+        self._camera_stop = threading.Event()
+        self._camera_lock = threading.Lock()
 
     @property
     def _motors_ft(self) -> dict[str, type]:
@@ -49,13 +55,28 @@ class RaceSimSO101(Robot):
 
         self.sim = SO101Sim()
         self.reset(self.config.seed)
+        if self.config.realtime and self.config.camera_height > 0:
+            self._camera_stop.clear()
+            self._camera = threading.Thread(target=self._camera_loop, name="race-sim-camera", daemon=True)
+            self._camera.start()
+
+    def _camera_loop(self) -> None:
+        period = 1.0 / self.config.fps
+        h = self.config.camera_height
+        next_t = time.perf_counter()
+        while not self._camera_stop.wait(max(0.0, next_t - time.perf_counter())):
+            frame = self.sim.render("front", h, h * 4 // 3)
+            with self._camera_lock:
+                self._last_frame = frame
+            next_t = max(next_t + period, time.perf_counter())
 
     def reset(self, seed: int) -> None:
         """Start an episode: the start pose of ``seed``, the clock at zero."""
         from racecli.sim.so101 import start_pose
 
         self.sim.reset(start_pose(seed))
-        self._frame_t = None
+        with self._camera_lock:
+            self._frame_t, self._last_frame = None, None  # (no frame of the last episode)
         self._t0 = time.perf_counter()
 
     @property
@@ -85,8 +106,18 @@ class RaceSimSO101(Robot):
         return obs
 
     def _frame(self):
-        """The camera's latest frame: a new one once per 1/fps of simulator time, as a camera
-        delivers them (lerobot's cameras' ``read_latest``)."""
+        """The camera's latest frame, as a camera delivers them (lerobot's cameras' ``read_latest``):
+        in real time, the camera thread's (it draws one every 1/fps s; the first of an episode is
+        waited for); in lock-step, a new one once per 1/fps of simulator time."""
+        if self._camera is not None:
+            with self._camera_lock:
+                frame = self._last_frame
+            if frame is None:  # the first frame of an episode: wait for it once
+                h = self.config.camera_height
+                frame = self.sim.render("front", h, h * 4 // 3)
+                with self._camera_lock:
+                    self._last_frame = self._last_frame if self._last_frame is not None else frame
+            return frame
         t = self.sim.time
         if self._frame_t is None or t - self._frame_t >= 1.0 / self.config.fps - 1e-9 or t < self._frame_t:
             h = self.config.camera_height
@@ -110,6 +141,10 @@ class RaceSimSO101(Robot):
         return {**{f"{m}.pos": float(np.degrees(goal[i])) for i, m in enumerate(MOTORS[:5])}, "gripper.pos": g}
 
     def disconnect(self) -> None:
+        if self._camera is not None:
+            self._camera_stop.set()
+            self._camera.join(5)
+            self._camera = None
         if self.sim is not None:
             self.sim.close()
         self.sim = None
