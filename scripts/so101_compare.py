@@ -293,7 +293,7 @@ def main():
     doc = {"schema_version": 1, "race_version": racecli.__version__,
            "commit": subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip(),
            "date": time.strftime("%Y-%m-%d"), "task": "so101-transfer", "robot": "race_sim_so101", "profile": "so101",
-           "inputs": {"policy": str(a.policy)},
+           "inputs": {"policy": os.path.relpath(a.policy, ROOT) if Path(a.policy).is_relative_to(ROOT) else str(a.policy)},
            "config": {"episodes": a.episodes, "seed0": a.seed0, "limit_s": a.limit, "camera_height": a.camera_height,
                       "methods": methods, "race_client": {"control_hz": 100, **extra},
                       "lerobot_client": {"actions_per_chunk": 8, "chunk_size_threshold": 0.5, "fps": 30}},
