@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from racecli.errors import FileFormatError, InputError, ShapeError, check_finite
+from racecli.errors import FileFormatError, ShapeError, check_finite
+from racecli.io.text_file import read_text
 
 KEYS = ("q0", "qd0", "dt", "waypoints")
 DT_RANGE = (1e-4, 10.0)  # seconds between waypoints: 10 kHz to 0.1 Hz
@@ -24,18 +25,11 @@ class RetimeProblem:
 
 def read_chunk_json(path: str | Path) -> RetimeProblem:
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"chunk {path} is a folder; expected a CHUNK.json file")
+    text = read_text(path, "chunk file", "a CHUNK.json file")
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"chunk file not found: {path}") from None
-    except UnicodeDecodeError:
-        raise FileFormatError(f"{path} is not valid JSON (not UTF-8 text)") from None
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise FileFormatError(f"{path} is not valid JSON: {exc}") from None
-    except OSError as exc:
-        raise InputError(f"chunk {path} cannot be read: {exc.strerror}") from None
     if not isinstance(doc, dict):
         raise FileFormatError(f"{path}: expected a JSON object with keys {', '.join(KEYS)}; found {type(doc).__name__}")
     missing = [k for k in KEYS if k not in doc]
