@@ -17,6 +17,16 @@ console = Console()
 err_console = Console(stderr=True)
 
 
+def results_table(title: str | None, columns) -> Any:
+    """A rich Table with these column headers (filled with ``add_row``, shown by ``print_table``)."""
+    from rich.table import Table
+
+    t = Table(title=title)
+    for c in columns:
+        t.add_column(c)
+    return t
+
+
 def print_table(table, out: Console | None = None) -> None:
     """A results table that never cuts a value: as a table when it fits the terminal, else as one
     block per row (the first column's value, then every other column's header and value)."""

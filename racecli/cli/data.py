@@ -8,7 +8,18 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from racecli.cli._common import arg, command, console, json_opt, opt, overwrite_opt, print_json, print_table, provenance
+from racecli.cli._common import (
+    arg,
+    command,
+    console,
+    json_opt,
+    opt,
+    overwrite_opt,
+    print_json,
+    print_table,
+    provenance,
+    results_table,
+)
 
 demos_app = typer.Typer(help="Scripted demonstrations in robosuite (robomimic-format HDF5).", no_args_is_help=True)
 
@@ -31,9 +42,7 @@ def _run_demos(title: str, cfg, out: Path, overwrite: bool, json_out: bool, kind
     if json_out:
         print_json({**provenance({}, as_dict(cfg)), **rep.as_dict()})
         return
-    table = Table(title=title)
-    for c in ("kept", "attempts", "script success", "frames", extra[0], "seconds", "out"):
-        table.add_column(c)
+    table = results_table(title, ("kept", "attempts", "script success", "frames", extra[0], "seconds", "out"))
     table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames), extra[1](rep),
                   f"{rep.seconds:.1f}", rep.out)
     print_table(table)

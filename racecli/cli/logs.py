@@ -18,6 +18,7 @@ from racecli.cli._common import (
     print_json,
     print_table,
     provenance,
+    results_table,
 )
 
 eval_app = typer.Typer(help="Evaluation: simulated rollouts (`race eval sim`) and metrics on run logs (`race eval log`).", no_args_is_help=True)
@@ -185,9 +186,7 @@ def _eval_sim(*, delay_steps=None, out=None, resume=None, overwrite=False, json_
     live_rows: dict = {}
 
     def render():
-        t = Table(title=f"eval sim {task} (delay {d:g} s)")
-        for c in ("method", "episodes", "successes", "mean duration s"):
-            t.add_column(c)
+        t = results_table(f"eval sim {task} (delay {d:g} s)", ("method", "episodes", "successes", "mean duration s"))
         for m, (n, k, dur) in live_rows.items():
             t.add_row(m, str(n), str(k), f"{dur / max(k, 1):.2f}" if k else "-")
         return t
@@ -202,9 +201,8 @@ def _eval_sim(*, delay_steps=None, out=None, resume=None, overwrite=False, json_
     if json_out:
         print_json(doc)
         return
-    t = Table(title=f"eval sim {task}: {episodes} episodes per method, delay {d:g} s (demo mean {doc['demo_duration']:.2f} s)")
-    for c in ("method", "SR", "SOD", "joint error", "fallback rate", "K0", "smoothness", "consistency"):
-        t.add_column(c)
+    t = results_table(f"eval sim {task}: {episodes} episodes per method, delay {d:g} s (demo mean {doc['demo_duration']:.2f} s)",
+                      ("method", "SR", "SOD", "joint error", "fallback rate", "K0", "smoothness", "consistency"))
     f = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
     for p in doc["points"]:
         label = p["method"] if p["method"].startswith("race") else f"{p['method']}@{p['rate']:g}x"

@@ -5,9 +5,18 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
-from racecli.cli._common import command, json_opt, opt, overwrite_opt, print_error, print_json, print_table, provenance
+from racecli.cli._common import (
+    command,
+    json_opt,
+    opt,
+    overwrite_opt,
+    print_error,
+    print_json,
+    print_table,
+    provenance,
+    results_table,
+)
 
 
 def _robot_client(*, log: Path | None = None, overwrite=False, json_out=False, **settings):
@@ -30,9 +39,8 @@ def _robot_client(*, log: Path | None = None, overwrite=False, json_out=False, *
     if json_out:
         print_json(doc)
         return
-    t = Table(title=f"robot-client {cfg.method} on {cfg.robot}")
-    for c in ("seconds", "chunks", "executed", "refused", "fallbacks", "plan ms", "inference ms", "late ticks"):
-        t.add_column(c)
+    t = results_table(f"robot-client {cfg.method} on {cfg.robot}",
+                      ("seconds", "chunks", "executed", "refused", "fallbacks", "plan ms", "inference ms", "late ticks"))
     d = report.as_dict()
     t.add_row(f"{d['seconds']:.1f}", str(d["chunks"]), str(d["executed"]), str(d["refused"]), str(d["fallbacks"]),
               f"{d['plan_ms_mean']:.1f}", f"{d['inference_ms_mean']:.0f}", f"{d['late_ticks']}/{d['ticks']}")

@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
-from racecli.cli._common import console, handle_errors, print_json, print_table, provenance
+from racecli.cli._common import console, handle_errors, print_json, print_table, provenance, results_table
 
 
 @handle_errors
@@ -31,9 +30,7 @@ def run(
         if json_out:
             print_json({**provenance({"pipeline": str(pipeline)}, {"force": force}), "plan": rows})
             return
-        t = Table(title=f"pipeline {pipe.name} (dry run)")
-        for c in ("stage", "type", "action", "out"):
-            t.add_column(c)
+        t = results_table(f"pipeline {pipe.name} (dry run)", ("stage", "type", "action", "out"))
         for r in rows:
             t.add_row(r["stage"], r["type"], r["action"], r["out"])
         print_table(t)
@@ -43,9 +40,7 @@ def run(
     if json_out:
         print_json({**provenance({"pipeline": str(pipeline)}, {"force": force}), "stages": results})
         return
-    t = Table(title=f"pipeline {pipe.name}")
-    for c in ("stage", "status", "seconds", "out"):
-        t.add_column(c)
+    t = results_table(f"pipeline {pipe.name}", ("stage", "status", "seconds", "out"))
     for r in results:
         t.add_row(r["stage"], r["status"], str(r.get("seconds", "")), r["out"])
     print_table(t)
