@@ -8,18 +8,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from racecli.cli._common import (
-    arg,
-    command,
-    console,
-    json_opt,
-    opt,
-    overwrite_opt,
-    print_json,
-    print_table,
-    provenance,
-    results_table,
-)
+from racecli.cli._common import arg, command, console, json_opt, opt, overwrite_opt, print_json, print_table, provenance
 
 demos_app = typer.Typer(help="Scripted demonstrations in robosuite (robomimic-format HDF5).", no_args_is_help=True)
 
@@ -42,6 +31,8 @@ def _run_demos(title: str, cfg, out: Path, overwrite: bool, json_out: bool, kind
     if json_out:
         print_json({**provenance({}, as_dict(cfg)), **rep.as_dict()})
         return
+    from racecli.cli._common import results_table
+
     table = results_table(title, ("kept", "attempts", "script success", "frames", extra[0], "seconds", "out"))
     table.add_row(str(rep.kept), str(rep.attempts), f"{rep.script_success_rate:.0%}", str(rep.frames), extra[1](rep),
                   f"{rep.seconds:.1f}", rep.out)
