@@ -254,22 +254,25 @@ class TransferTask:
 
     marker_a: tuple[float, float, float] = (0.20, 0.14, 0.06)
     marker_b: tuple[float, float, float] = (0.20, -0.14, 0.06)
-    carried: bool = False
     success_time: float | None = None
     carried_time: float | None = None
     closest: list[float] = field(default_factory=lambda: [np.inf, np.inf])
 
     name = "so101-transfer"
 
+    @property
+    def carried(self) -> bool:
+        return self.carried_time is not None
+
     def restart(self) -> None:
-        self.carried, self.success_time, self.carried_time, self.closest = False, None, None, [np.inf, np.inf]
+        self.success_time, self.carried_time, self.closest = None, None, [np.inf, np.inf]
 
     def observe(self, t: float, tip: np.ndarray, grip: float) -> None:
         da = float(np.linalg.norm(tip - np.asarray(self.marker_a)))
         db = float(np.linalg.norm(tip - np.asarray(self.marker_b)))
         self.closest = [min(self.closest[0], da), min(self.closest[1], db)]
         if not self.carried and da < REACH_TOL and grip < CLOSED_BELOW:
-            self.carried, self.carried_time = True, t
+            self.carried_time = t
         elif self.carried and self.success_time is None and db < REACH_TOL and grip > OPEN_ABOVE:
             self.success_time = t
 

@@ -60,12 +60,15 @@ class RaceSimSO101(Robot):
             self._camera = threading.Thread(target=self._camera_loop, name="race-sim-camera", daemon=True)
             self._camera.start()
 
+    def _render(self):
+        h = self.config.camera_height
+        return self.sim.render("front", h, h * 4 // 3)
+
     def _camera_loop(self) -> None:
         period = 1.0 / self.config.fps
-        h = self.config.camera_height
         next_t = time.perf_counter()
         while not self._camera_stop.wait(max(0.0, next_t - time.perf_counter())):
-            frame = self.sim.render("front", h, h * 4 // 3)
+            frame = self._render()
             with self._camera_lock:
                 self._last_frame = frame
             next_t = max(next_t + period, time.perf_counter())
@@ -113,15 +116,14 @@ class RaceSimSO101(Robot):
             with self._camera_lock:
                 frame = self._last_frame
             if frame is None:  # the first frame of an episode: wait for it once
-                h = self.config.camera_height
-                frame = self.sim.render("front", h, h * 4 // 3)
+                frame = self._render()
                 with self._camera_lock:
-                    self._last_frame = self._last_frame if self._last_frame is not None else frame
+                    if self._last_frame is None:  # (unless the camera thread's came first)
+                        self._last_frame = frame
             return frame
         t = self.sim.time
         if self._frame_t is None or t - self._frame_t >= 1.0 / self.config.fps - 1e-9 or t < self._frame_t:
-            h = self.config.camera_height
-            self._last_frame, self._frame_t = self.sim.render("front", h, h * 4 // 3), t
+            self._last_frame, self._frame_t = self._render(), t
         return self._last_frame
 
     def send_action(self, action: dict) -> dict:
