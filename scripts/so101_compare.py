@@ -9,7 +9,7 @@ Each episode runs in real time (the simulated arm follows the wall clock) until 
 ``--limit`` seconds. Metrics come from the simulator's own record of every 2 ms physics step:
 time to success (simulator time); limits against the so101 profile's unscaled limits, of the
 executed motion (joint velocity and servo torque every step, acceleration as the mean over
-100 ms; over 10 ms too, reported only) and of the goal stream the client sent (velocity and
+200 ms; over 10 ms too, reported only) and of the goal stream the client sent (velocity and
 acceleration as means over 100 ms of the held goal, reported only: with race's servo
 feed-forward the goal leads the arm by design); jerk around chunk seams (third differences of
 the joint positions at 100 Hz, within 0.1 s of each seam); and race's planning time per chunk.
@@ -58,8 +58,10 @@ def metrics(sim, success_time, seams, limit_s) -> dict:
     # 100 Hz resampling (every 5th physics step)
     q100, qd100, t100 = q[::5], qd[::5], t[::5]
     acc = np.diff(qd100, axis=0) / 0.01
-    k = 10  # executed acceleration as the mean over 100 ms (the goal stream's window): a servo's
-    acc_w = (qd100[2 * k:] - qd100[:-2 * k]) / (2 * k * 0.01) if len(qd100) > 2 * k else np.zeros((0, 5))  # ms-scale transients left out
+    # executed acceleration as the mean over 200 ms (the change of the measured velocity across
+    # 20 samples of 10 ms), which leaves out a servo's millisecond transients
+    k = 10
+    acc_w = (qd100[2 * k:] - qd100[:-2 * k]) / (2 * k * 0.01) if len(qd100) > 2 * k else np.zeros((0, 5))
     jerk = np.diff(q100, n=3, axis=0) / 0.01**3
     v_ratio = float(np.max(np.abs(qd) / lim.velocity)) if len(qd) else 0.0
     a_ratio = float(np.max(np.abs(acc_w) / lim.acceleration)) if len(acc_w) else 0.0
@@ -220,7 +222,7 @@ def readme(doc) -> str:
         f"one lerobot `PolicyServer`, policy `{doc['inputs']['policy']}`. Made by `scripts/so101_compare.py`; "
         "every episode is in `episodes.jsonl`, the summary in `comparison.json`.", "",
         "Ratios are the largest over all episodes, against the `so101` profile's unscaled limits. "
-        "*exec.*: the simulated arm's joint velocity (every 2 ms), acceleration (means over 100 ms) and servo torque "
+        "*exec.*: the simulated arm's joint velocity (every 2 ms), acceleration (means over 200 ms) and servo torque "
         "(every 2 ms); *cmd.*: the goal stream the client sent (means over 100 ms; with race's servo feed-forward the "
         "goal leads the arm by design, so these are reported, not counted). *violations*: episodes where an executed "
         "ratio passed 1. *paired time*: mean time to "
