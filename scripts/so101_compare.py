@@ -145,7 +145,7 @@ def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra):
     report, _ = run_robot_client(cfg, robot=robot, until=lambda: sim.task.success)
     st = sim.task.success_time
     return {"success": st is not None, "time": st, **metrics(sim, st, report.seams, limit_s), **progress(sim), "chunks": report.chunks,
-            "refused": report.refused, "refusals": sorted(set(report.refusals))[:5], "clamped": report.clamped, "fallbacks": report.fallbacks,
+            "refused": report.refused, "refusals": sorted(set(report.refusals))[:5], "clamped": report.clamped, "guarded": report.guarded, "fallbacks": report.fallbacks,
             "late_ticks": report.late_ticks, "ticks": report.ticks,
             "plan_ms": float(np.mean(report.plan_ms)) if report.plan_ms else None,
             "plan_ms_p95": float(np.percentile(report.plan_ms, 95)) if report.plan_ms else None}
@@ -246,6 +246,7 @@ def main():
     ap.add_argument("--spare-waypoints", type=int, default=None, help="race-async: ask late (see race robot-client)")
     ap.add_argument("--margin", type=float, default=0.9, help="race client: planner limits = profile x margin")
     ap.add_argument("--end-at-rest", action="store_true", help="race: every plan ends at rest (see race robot-client)")
+    ap.add_argument("--no-torque-guard", action="store_true", help="race: goals not held within the servo's torque limit")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     a.policy = str(Path(a.policy).resolve())  # the server runs in the output folder
@@ -269,7 +270,7 @@ def main():
     robot.connect()
     extra = {"n_samples": 1, "margin": a.margin, "servo_kp": a.servo_kp, "servo_kv": a.servo_kv, "lookahead": a.lookahead,
              "actions_per_chunk": a.actions_per_chunk, "spare_waypoints": a.spare_waypoints,
-             "end_at_rest": a.end_at_rest}
+             "end_at_rest": a.end_at_rest, "torque_guard": not a.no_torque_guard}
     try:
         for seed in range(a.seed0, a.seed0 + a.episodes):
             for m in methods:

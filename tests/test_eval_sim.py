@@ -311,3 +311,23 @@ def test_the_shipped_lift_policy_rolls_out(tmp_path):
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert doc["points"][0]["inference_calls"] >= 1 and doc["points"][0]["fallback_rate"] is not None
+
+
+def test_demo_duration_is_measured_to_each_demos_first_success(tmp_path):
+    """SOD's numerator: a demo counts up to and including its first rewarded step (an episode
+    stops at the step its success is detected); a demo never rewarded counts whole."""
+    import h5py
+    import numpy as np
+
+    from racecli.datasets.robomimic import RobomimicWriter
+    from racecli.sim.evaluate import demo_duration_of
+
+    p = tmp_path / "demos.hdf5"
+    with h5py.File(p, "w") as f:
+        w = RobomimicWriter(f, None)
+        for n, first in ((42, 39), (30, None)):
+            r = np.zeros(n)
+            if first is not None:
+                r[first:] = 1.0
+            w.add_demo(np.zeros((n, 7)), np.zeros((n, 3)), r, np.zeros(n), {}, {})
+    assert demo_duration_of(p) == pytest.approx((40 + 30) / 2 / 20.0)

@@ -223,6 +223,41 @@ def test_servo_feedforward_removes_the_gravity_sag():
     assert errors[0.0] > 0.015 and errors[20.0] < 0.05 * errors[0.0], errors  # (1.2 deg of sag; 0.01 deg)
 
 
+def test_torque_guard_keeps_the_servo_within_its_effort_limit():
+    """A goal far from the arm (a take-over the arm lags behind, a jump in the plan) would make the
+    servo push with up to its stall torque, over the profile's effort limit; with the torque
+    guard, every 2 ms physics step of the simulated servo stays within the limit, and the arm
+    still gets there."""
+    from racecli.robot_client.config import RobotClientConfig
+    from racecli.robot_client.loop import ClientRun
+    from racecli.robots import Robot
+    from racecli.robots.calibration import Calibration
+    from racecli.sim.so101 import HOME, SO101Sim
+
+    profile = Robot.load("so101")
+    cal = Calibration.identity(profile.joint_names)
+    effort = profile.limits.effort
+    start = HOME[:5] + np.array([0.0, 0.3, -0.3, 0.0, 0.0])
+    target = start + np.array([0.15, -0.12, 0.15, 0.1, 0.0])
+    peak, reached = {}, {}
+    for guard in (False, True):
+        run = ClientRun(RobotClientConfig(servo_kp=20.0, servo_kv=1.0, torque_guard=guard), robot=_NoRobot(), link=None,
+                        profile=profile, calibration=cal)
+        sim = SO101Sim(record=True)
+        sim.reset(np.append(start, HOME[5]))
+        for _ in range(100):  # 1 s of 100 Hz ticks
+            q, qd = sim.joint_positions()[:5], sim.data.qvel[:5].copy()
+            goal = run._guard(run._goal(target), q, qd, 0.01)
+            sim.command(np.append(goal, HOME[5]))
+            sim.advance_to(sim.data.time + 0.01)
+        peak[guard] = float(np.max(np.abs(sim.trajectory().tau) / effort))
+        reached[guard] = float(np.abs(sim.joint_positions()[:5] - target).max())
+        if guard:
+            assert run.report.guarded > 0
+    assert peak[False] > 1.2 and peak[True] <= 1.0, peak
+    assert reached[True] < 0.01, reached
+
+
 class _NoRobot:
     action_features = {f"{m}.pos": float for m in ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex",
                                                      "wrist_roll", "gripper")}

@@ -89,7 +89,7 @@ def markdown(inputs: ReportInputs, title: str) -> str:
         recorded = {**{k: v for k, v in (doc.get("inputs") or {}).items() if v is not None},
                     **{k: v for k, v in (doc.get("config") or {}).items() if v is not None}}
         if doc.get("demo_duration") is not None:
-            recorded["demo mean duration (s)"] = doc["demo_duration"]
+            recorded["demo mean duration to success (s)"] = doc["demo_duration"]
         if doc.get("race_version"):
             recorded["race version"] = doc["race_version"]
         lines += [f"| {k} | {_md_cell(', '.join(map(str, v)) if isinstance(v, list) else v)} |" for k, v in recorded.items()]

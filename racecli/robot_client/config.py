@@ -44,6 +44,7 @@ class RobotClientConfig:
     servo_kp: float = option(0.0, "Stiffness of the robot's position servos (N m/rad): goals carry gravity, velocity and acceleration feed-forward so the arm tracks the plan (0: goals are the plan's positions).",
                              check=in_range(0.0, 1e6))
     servo_kv: float = option(0.0, "Damping of the robot's position servos (N m s/rad), with --servo-kp.", check=in_range(0.0, 1e6))
+    torque_guard: bool = option(True, "With --servo-kp: hold each goal so close to the measured position that the servo's torque, kp (goal - q) - kv qd, stays within the profile's effort limit over the next control period (a certified plan the arm lags behind cannot make the servo push harder).")
     control_hz: float = option(100.0, "Rate of the control loop (setpoints sent to the robot).", unit="Hz",
                                check=in_range(1.0, 1000.0))
     fps: float = option(30.0, "The policy's rate (its dataset's fps): waypoints are 1/fps apart.", unit="Hz",

@@ -16,7 +16,10 @@ Safety, in this order:
 - a lost server (no answer within ``server_timeout``) stops inference: the running plan finishes
   and the arm holds its last setpoint; the run ends with ``ServerLostError``;
 - with ``servo_kp`` (the robot's position servo stiffness), each goal carries the feed-forward
-  that makes the servo track the plan instead of sagging and lagging behind it (``_goal``);
+  that makes the servo track the plan instead of sagging and lagging behind it (``_goal``), and,
+  with ``torque_guard``, is held close enough to the measured position that the servo's torque
+  stays within the profile's effort limit until the next tick (``_guard``): the plan bounds the
+  torque of an arm that tracks it, the guard that of an arm that lags;
 - Ctrl-C (KeyboardInterrupt) and the end of ``duration`` hold the current setpoint's position;
   the log is closed in every case.
 """
@@ -40,6 +43,7 @@ FIRST_LATENCY = 0.1  # s: the latency assumed before the first chunk arrived
 JOINT_INSET = 0.005  # rad: where waypoints just past a joint limit are moved to, inside it
 CLAMP_MAX = 0.05  # rad: waypoints farther past a joint limit are not moved (the chunk is refused)
 FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
+GUARD_FRACTION = 0.97  # of the effort limit: the torque guard's bound (its prediction over a period is first order)
 
 
 @dataclass
@@ -49,6 +53,7 @@ class ClientReport:
     executed: int = 0
     refused: int = 0
     clamped: int = 0  # chunks with waypoints moved into the joint limits (at most CLAMP_MAX)
+    guarded: int = 0  # ticks whose goal the torque guard moved
     refusals: list[str] = field(default_factory=list)
     fallbacks: int = 0
     plan_ms: list[float] = field(default_factory=list)
@@ -62,7 +67,7 @@ class ClientReport:
     def as_dict(self) -> dict:
         pm, im = np.asarray(self.plan_ms or [np.nan]), np.asarray(self.inference_ms or [np.nan])
         return {"seconds": self.seconds, "chunks": self.chunks, "executed": self.executed, "refused": self.refused,
-                "clamped": self.clamped, "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "ticks": self.ticks,
+                "clamped": self.clamped, "guarded": self.guarded, "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "ticks": self.ticks,
                 "late_ticks": self.late_ticks, "max_verified_ratio": self.max_ratio, "stopped_by": self.stopped_by,
                 "plan_ms_mean": float(np.nanmean(pm)), "plan_ms_p95": float(np.nanpercentile(pm, 95)),
                 "inference_ms_mean": float(np.nanmean(im))}
@@ -236,6 +241,7 @@ class ClientRun:
                 else:
                     target, grip = hold_q, hold_g
                     goal = self._goal(target)
+                goal = self._guard(goal, q, qd, period)
                 self.robot.send_action(self.cal.to_robot(goal, grip))
                 if self.log is not None:
                     self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
@@ -345,6 +351,27 @@ class ClientRun:
         offset = np.clip((self.cfg.servo_kv * qd + tau) / kp, -FEEDFORWARD_MAX, FEEDFORWARD_MAX)
         lim = self.profile.limits
         return np.clip(q + offset, lim.lower, lim.upper)
+
+    def _guard(self, goal, q, qd, period: float) -> np.ndarray:
+        """The goal moved (per joint, as little as it takes) so that a servo of stiffness
+        ``servo_kp`` and damping ``servo_kv`` at the measured ``q``, ``qd`` pushes with at most
+        ``GUARD_FRACTION`` of the profile's effort limit, both now and one control ``period`` on
+        with the arm moved on at ``qd`` (the goal is held that long). Where the two bounds leave
+        no room (faster than 2 limit / (kp period)), the goal is their middle. Without
+        ``servo_kp`` or with ``torque_guard`` off: ``goal`` itself."""
+        kp, kv = self.cfg.servo_kp, self.cfg.servo_kv
+        if not kp or not self.cfg.torque_guard:
+            return goal
+        tau = GUARD_FRACTION * np.asarray(self.profile.limits.effort, float)
+        base = q + kv * qd / kp  # the goal at which the servo pushes with no torque now
+        ahead = base + qd * period  # ... and one period on
+        lo = np.maximum(base, ahead) - tau / kp
+        hi = np.minimum(base, ahead) + tau / kp
+        out = np.where(lo <= hi, np.clip(goal, lo, hi), 0.5 * (lo + hi))
+        if np.any(np.abs(out - goal) > 1e-12):
+            self.report.guarded += 1
+        lim = self.profile.limits
+        return np.clip(out, lim.lower, lim.upper)
 
     def _hold(self, q, g) -> None:
         """Hold position: the setpoint the arm was last sent, once more."""

@@ -16,16 +16,29 @@ from racecli.sim.config import EvalConfig
 
 
 def demo_duration_of(dataset: str | Path, fps: float = 20.0) -> float:
+    """The demonstrations' mean duration to their first success (s): a demo's steps up to and
+    including the first with reward >= 1, as an episode stops at the step its success is
+    detected (robomimic's demos run on for a few steps past it); a demo without rewards, or
+    never rewarded, counts whole."""
     from racecli.datasets.robomimic import demo_names, open_robomimic
 
     f = open_robomimic(dataset)
     try:
-        lens = [int(f["data"][n].attrs.get("num_samples", len(f["data"][n]["actions"]))) for n in demo_names(f)]
+        lens = [_steps_to_success(f["data"][n]) for n in demo_names(f)]
     finally:
         f.close()
     if not lens:
         raise FileFormatError(f"{dataset}: no demonstrations to measure")
     return float(np.mean(lens)) / fps
+
+
+def _steps_to_success(demo) -> int:
+    n = int(demo.attrs.get("num_samples", len(demo["actions"])))
+    if "rewards" in demo:
+        hit = np.flatnonzero(np.asarray(demo["rewards"][:n]) >= 1.0)
+        if len(hit):
+            return int(hit[0]) + 1
+    return n
 
 
 @dataclass(frozen=True)
