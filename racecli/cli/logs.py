@@ -202,12 +202,15 @@ def _eval_sim(*, delay_steps=None, out=None, resume=None, overwrite=False, json_
         print_json(doc)
         return
     t = results_table(f"eval sim {task}: {episodes} episodes per method, delay {d:g} s (demo mean {doc['demo_duration']:.2f} s)",
-                      ("method", "SR", "SOD", "joint error", "fallback rate", "K0", "smoothness", "consistency"))
+                      ("method", "SR [95 % CI]", "SOD [95 % CI]", "paired SOD", "joint error", "fallback rate", "K0",
+                       "smoothness", "consistency"))
     f = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
     for p in doc["points"]:
         label = p["method"] if p["method"].startswith("race") else f"{p['method']}@{p['rate']:g}x"
-        t.add_row(label, f"{p['sr']:.2f} ± {p['sr_se']:.2f}", f(p["sod"]), f(p["joint_error"]), f(p["fallback_rate"]),
-                  f(p["controllability"]), f(p["smoothness"]), f(p["consistency"]))
+        lo, hi = p["sr_wilson95"]
+        sod = f(p["sod"]) + (" [{:.3g}, {:.3g}]".format(*p["sod_bootstrap95"]) if p["sod_bootstrap95"] else "")
+        t.add_row(label, f"{p['sr']:.2f} [{lo:.2f}, {hi:.2f}]", sod, f(p["sod_paired"]) + f" ({p['paired_episodes']} ep.)",
+                  f(p["joint_error"]), f(p["fallback_rate"]), f(p["controllability"]), f(p["smoothness"]), f(p["consistency"]))
     print_table(t)
     run = doc["run"]
     extra = []

@@ -6,8 +6,10 @@ from racecli.core.metrics import (
     controllability,
     joint_error,
     smoothness,
+    sod_bootstrap_interval,
     speedup_over_demo,
     success_rate,
+    wilson_interval,
 )
 from racecli.core.path import ChunkPath, chunk_path
 from racecli.core.retime import STATUS_FALLBACK, STATUS_OK, RetimeResult, retime_chunk
@@ -18,6 +20,6 @@ from racecli.core.verify import VerifyReport, verify_trajectory
 __all__ = [
     "ChunkPath", "OBJECTIVES", "RetimeResult", "STATUS_FALLBACK", "STATUS_OK", "SearchResult",
     "VerifyReport", "best_of_n", "chunk_error", "chunk_path", "consistency", "controllability",
-    "joint_error", "retime_chunk", "RetimeSettings", "smoothness", "speedup_over_demo",
-    "success_rate", "verify_trajectory",
+    "joint_error", "retime_chunk", "RetimeSettings", "smoothness", "sod_bootstrap_interval",
+    "speedup_over_demo", "success_rate", "verify_trajectory", "wilson_interval",
 ]

@@ -112,3 +112,41 @@ def speedup_over_demo(demo_durations, episode_durations, successes) -> float:
     if not s.any():
         return float("nan")
     return float(d.mean() / e[s].mean())
+
+
+def wilson_interval(successes, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95 % for ``z`` = 1.96): unlike the normal
+    interval it stays inside [0, 1] and is not empty at 0 or n successes."""
+    s = np.asarray(successes, dtype=bool).ravel()
+    n = s.size
+    if n == 0:
+        raise InputError("wilson_interval needs at least one episode")
+    p = float(s.mean())
+    d = 1.0 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, float(c - h)), min(1.0, float(c + h))
+
+
+def sod_bootstrap_interval(demo_duration: float, episode_durations, successes, reps: int = 2000,
+                           level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """A percentile bootstrap interval of SOD: episodes resampled with replacement ``reps`` times
+    (a fixed ``seed``: the same rows give the same interval); resamples without a success are
+    left out. NaNs when no episode succeeded."""
+    e = np.asarray(episode_durations, dtype=float).ravel()
+    s = np.asarray(successes, dtype=bool).ravel()
+    if e.shape != s.shape:
+        raise ShapeError(f"episode durations {e.shape} and successes {s.shape} must match")
+    if demo_duration <= 0:
+        raise InputError(f"sod_bootstrap_interval needs a positive demo duration; found {demo_duration}")
+    if not s.any():
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, e.size, size=(reps, e.size))
+    ok = s[idx]
+    n_ok = ok.sum(axis=1)
+    keep = n_ok > 0
+    mean = (np.where(ok, e[idx], 0.0).sum(axis=1)[keep] / n_ok[keep])
+    sod = demo_duration / mean
+    a = (1.0 - level) / 2.0
+    return float(np.quantile(sod, a)), float(np.quantile(sod, 1.0 - a))

@@ -50,6 +50,7 @@ def key_rows(inputs: ReportInputs) -> list[dict]:
         for p in points(doc):
             rows.append({"source": doc.get("task", str(path)), "method": figures.label(p), "delay": p.get("delay"),
                          "episodes": p.get("episodes"), "sr": p.get("sr"), "sr_se": p.get("sr_se"), "sod": p.get("sod"),
+                         "sr_ci": p.get("sr_wilson95"), "sod_ci": p.get("sod_bootstrap95"), "sod_paired": p.get("sod_paired"),
                          "joint_error": p.get("joint_error"), "fallback_rate": p.get("fallback_rate")})
     for path, doc in inputs.retime_log:
         for s in doc["settings"]:
@@ -68,9 +69,21 @@ KEY_HEADERS = ["source", "method", "delay s", "episodes", "SR", "SOD / speedup",
 
 
 def _key_cells(r, fmt=None):
+    """(an eval sim point since the statistics were added: SR with its Wilson 95 % interval, SOD
+    with its bootstrap 95 % interval and, after "paired", over the episodes every method solved)"""
     fmt = fmt or plain
-    sr = "n/a" if r["sr"] is None else f"{r['sr']:.2f} ± {r['sr_se'] or 0:.2f}"
-    return [fmt(r["source"]), fmt(r["method"]), fmt(r["delay"]), fmt(r["episodes"]), sr, fmt(r["sod"]),
+    if r["sr"] is None:
+        sr = "n/a"
+    elif r.get("sr_ci"):
+        sr = f"{r['sr']:.2f} [{r['sr_ci'][0]:.2f}, {r['sr_ci'][1]:.2f}]"
+    else:
+        sr = f"{r['sr']:.2f} ± {r['sr_se'] or 0:.2f}"
+    sod = fmt(r["sod"])
+    if r.get("sod_ci") and r["sod"] is not None:
+        sod += f" [{r['sod_ci'][0]:.3g}, {r['sod_ci'][1]:.3g}]"
+    if r.get("sod_paired") is not None:
+        sod += f"; paired {r['sod_paired']:.3g}"
+    return [fmt(r["source"]), fmt(r["method"]), fmt(r["delay"]), fmt(r["episodes"]), sr, sod,
             fmt(r["joint_error"]), fmt(r["fallback_rate"])]
 
 

@@ -180,6 +180,14 @@ class StateFF(Executor):
     """Desired states as absolute joint targets at k x the rate."""
 
 
+class StateFFAsync(StateFF):
+    """state-ff with asynchronous inference: the next chunk is inferred while this one runs and
+    takes over when it is ready, its stale waypoints skipped (action-ff-async's schedule, with
+    desired states)."""
+
+    asynchronous = True
+
+
 class ActionFFAsync(ActionFF):
     asynchronous = True
 
@@ -480,6 +488,7 @@ def _race(asynchronous: bool):
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("action-ff", lambda dt, k, *_: ActionFF(dt, k), True, "action commands at k x the rate"),
     Method("state-ff", lambda dt, k, *_: StateFF(dt, k), True, "desired states at k x the rate"),
+    Method("state-ff-async", lambda dt, k, *_: StateFFAsync(dt, k), True, "state-ff with asynchronous inference"),
     Method("action-ff-async", lambda dt, k, *_: ActionFFAsync(dt, k), True, "action-ff with asynchronous inference"),
     Method("action-ff-inpaint", lambda dt, k, *_: ActionFFInpaint(dt, k), True,
            "action-ff-async, the next chunk inpainted on the running one"),

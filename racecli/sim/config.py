@@ -33,7 +33,7 @@ class EvalConfig:
     dataset: Path | None = option(None, "Demonstrations (HDF5) for SOD; default: the policy's training data.", stage=False)
     task: str = option("Lift", "robosuite task.", choices=TASKS, kind="task")
     methods: tuple[str, ...] = option(("state-ff@1", "state-ff@2", "race"),
-                                      "Comma-separated: action-ff@k, state-ff@k, action-ff-async@k, action-ff-inpaint@k, "
+                                      "Comma-separated: action-ff@k, state-ff@k, action-ff-async@k, action-ff-inpaint@k, state-ff-async@k, "
                                       "race, race-async.", check=_methods)
     episodes: int = option(50, "Episodes per method.", check=at_least(1))
     delay: float = option(0.0, "Inference delay.", unit="s of simulation", check=in_range(0.0, 10.0))

@@ -105,8 +105,34 @@ def _run_one(job: EpisodeJob) -> dict:
     return row
 
 
+def paired_episodes(by_method: dict) -> list[int]:
+    """The episodes (initial states) every method solved."""
+    solved = [{r["episode"] for r in rows if r["success"]} for rows in by_method.values()]
+    return sorted(set.intersection(*solved)) if solved else []
+
+
+def paired_sod(rows: list[dict], paired: list[int], demo_duration: float) -> float | None:
+    """SOD over the episodes every compared method solved (None when there are none)."""
+    d = [r["duration"] for r in rows if r["episode"] in set(paired)]
+    return float(demo_duration / np.mean(d)) if d else None
+
+
+def source_commit() -> str | None:
+    """The git commit race runs from, when it runs from a git checkout (None otherwise)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        return None
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
 def aggregate(rows: list[dict], demo_duration: float) -> dict:
-    from racecli.core import speedup_over_demo, success_rate
+    from racecli.core import sod_bootstrap_interval, speedup_over_demo, success_rate, wilson_interval
 
     succ = [r["success"] for r in rows]
     sr = success_rate(succ)
@@ -123,8 +149,9 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
     plans = sum(r["plans"] for r in rows)
     deferred = sum(r.get("deferred", 0) for r in rows)
     return {
-        "episodes": len(rows), "sr": sr.value, "sr_se": sr.stderr,
+        "episodes": len(rows), "sr": sr.value, "sr_se": sr.stderr, "sr_wilson95": list(wilson_interval(succ)),
         "sod": speedup_over_demo([demo_duration], durs, succ) if any(succ) else None,
+        "sod_bootstrap95": list(sod_bootstrap_interval(demo_duration, durs, succ)) if any(succ) else None,
         "mean_success_duration": float(np.mean([d for d, s in zip(durs, succ) if s])) if any(succ) else None,
         "joint_error": sum(r["joint_error_sum"] for r in rows) / je_n if je_n else None,
         "chunk_error": ce, "smoothness": mean("smoothness"), "controllability": mean("controllability"),
@@ -318,11 +345,14 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
                                   f"run again with --resume {out_dir} to finish") from None
     ordered = [rows[(m, e)] for m in methods for e in range(episodes)]
     points = []
+    by_method = {m: [r for r in ordered if r["method"] == m] for m in methods}
+    paired = paired_episodes(by_method)
     for m, (name, rate) in zip(methods, parsed):
-        mrows = [r for r in ordered if r["method"] == m]
-        points.append({"method": name, "rate": rate, "delay": cfg.delay, **aggregate(mrows, demo_duration)})
+        points.append({"method": name, "rate": rate, "delay": cfg.delay, **aggregate(by_method[m], demo_duration),
+                       "sod_paired": paired_sod(by_method[m], paired, demo_duration), "paired_episodes": len(paired)})
     doc = {
-        "schema_version": SCHEMA_VERSION, "kind": "race.eval.sim", "race_version": __version__, "task": task,
+        "schema_version": SCHEMA_VERSION, "kind": "race.eval.sim", "race_version": __version__,
+        "commit": source_commit(), "task": task,
         "demo_duration": demo_duration, "points": points, "inputs": inputs, "config": config,
         "retries": {"worker_failures": stats.worker_failures, "retried_episodes": stats.retried_jobs},
         "videos": [{"method": r["method"], "episode": r["episode"], "seed": r["seed"], "success": r["success"],

@@ -2,6 +2,19 @@
 
 Inference delay is simulated in simulation time: a chunk inferred from the observation at t_obs
 becomes available at t_obs + delay, whatever this machine's speed.
+
+The same for every method, so that none is favoured:
+- **time** is the simulator's (robosuite runs ``int(control_timestep / 0.002)`` physics steps per
+  control step: at 40 Hz 24 ms, not 25 ms); episode durations and the horizon are in it;
+- every method that sends joint states (state-ff, race) runs, and has its success checked, at
+  ``CONTROL_HZ``; a baseline holds each waypoint for its duration at its speed-up. action-ff sends
+  robosuite's OSC deltas, which act per control step, so it runs at k x 20 Hz (its k x is then
+  the simulator's: 2.08x at 40 Hz, 4.17x at 80 Hz);
+- the **gripper** moves at the demonstrations' rate times the method's speed-up (k for the
+  baselines, the running plan's for race), whatever the control rate (robosuite moves its command
+  a fixed step per control step; §3.1 speeds the gripper up for every method alike);
+- **joint error** is against the reference at that time: race's plan, or for a baseline the line
+  from the waypoint it left to the one it is approaching, at the time it is due there.
 """
 
 from __future__ import annotations
@@ -15,6 +28,8 @@ from racecli.sim.robosuite_env import make_env, reset_env
 
 POLICY_DT = 0.05  # s between a policy's actions (robomimic's 20 Hz)
 KP = 1000.0  # joint position gains (fixed impedance, critically damped)
+CONTROL_HZ = 100.0  # the control and success-check rate of every method that sends joint states
+GRIPPER_RATE = 4.0  # per s: robosuite's Panda gripper command moves 0.2 per control step at the demos' 20 Hz
 
 
 @dataclass
@@ -131,13 +146,15 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
                        lookahead=lookahead, smoothing=smoothing)
     states = ex.uses_states
     sampler = world.sampler if states else world.command_sampler
-    hz = ex.control_hz
+    hz = CONTROL_HZ if states else ex.control_hz
     key = (states, hz)
     if key not in env_cache:
         kw = joint_position_kwargs(env_kwargs_base, hz) if states else osc_kwargs(env_kwargs_base, hz)
         env_cache[key] = make_env(task, kw)
     env = env_cache[key]
     obs = reset_env(env, seed)
+    t_sim0 = float(env.sim.data.time)
+    pace = _pace_gripper(env, ex)
     sampler.reset()
     if getattr(sampler, "reseed", None):
         sampler.reseed(seed)
@@ -156,8 +173,9 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         log.episode(episode, "start", 0.0)
     if recorder is not None:
         recorder.capture(env, 0.0)
-    steps = int(round(horizon_s * hz))
-    for _ in range(steps):
+    t_sim = 0.0
+    ref = _Reference()
+    while t_sim < horizon_s - 1e-9:
         q = np.array(obs["robot0_joint_pos"])
         qd = np.array(obs["robot0_joint_vel"])
         if ex.wants_inference(t, pending is not None):
@@ -234,7 +252,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
             else:
                 action = np.asarray(sp.q, dtype=float).copy()
         if sp is not None and states:
-            e = float(np.linalg.norm(q - sp.q))
+            e = float(np.linalg.norm(q - (sp.q if ex.retimes else ref.at(ex, t, q))))
             res.joint_error_sum += e
             res.joint_error_n += 1
             res.chunk_error_sum[sp.index] = res.chunk_error_sum.get(sp.index, 0.0) + e
@@ -242,10 +260,12 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         if log is not None:
             log.joint_state(t, q, qd, q_des=sp.q if (sp is not None and states) else None, gripper=float(obs["robot0_gripper_qpos"][0]))
         c0 = clock()
+        pace()
         obs, _, _, _ = env.step(action)
         tm["simulation"] += clock() - c0
         tm["steps"] = tm.get("steps", 0) + 1
         t = round(t + h, 9)
+        t_sim = round(float(env.sim.data.time) - t_sim0, 9)
         if recorder is not None:
             recorder.capture(env, t)
         history.append((t, policy_obs(obs), _sim_state(env, cams)))
@@ -253,10 +273,56 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
             history = history[-200:]
         if env._check_success():
             res.success = True
-            res.duration = t
+            res.duration = t_sim
             if recorder is not None:
                 recorder.capture(env, t, last=True)  # the moment of success is on the video
             break
     if log is not None:
         log.episode(episode, "end", t, success=res.success)
     return res
+
+
+def _pace_gripper(env, ex):
+    """Make the gripper move at ``GRIPPER_RATE`` times the executor's speed-up (its ``pace``) per
+    second of simulation, whatever the control rate; returns the function that updates it before
+    each control step. (robosuite's Panda gripper moves its command 0.2 per control step.)"""
+    gripper = env.robots[0].gripper["right"]
+    step_s = int(env.control_timestep / env.model_timestep) * env.model_timestep
+    size = [GRIPPER_RATE * step_s]
+
+    def format_action(action):
+        gripper.current_action = np.clip(gripper.current_action + np.array([-1.0, 1.0]) * size[0] * np.sign(action),
+                                         -1.0, 1.0)
+        return gripper.current_action
+
+    if hasattr(gripper, "current_action"):
+        gripper.format_action = format_action
+
+    def update():
+        size[0] = GRIPPER_RATE * max(ex.pace, 0.0) * step_s
+
+    return update
+
+
+class _Reference:
+    """A baseline's time-aligned reference: at time t, the point on the line from the waypoint it
+    left to the one it approaches, at the fraction of that waypoint's duration gone by (the
+    first waypoint of a chunk starts from where the previous reference was when it took over)."""
+
+    def __init__(self):
+        self.chunk_id, self.start, self.last = None, None, None
+
+    def at(self, ex, t: float, q) -> np.ndarray:
+        w = np.asarray(ex.chunk.waypoints, float)
+        if ex.chunk_id != self.chunk_id:
+            self.chunk_id = ex.chunk_id
+            self.start = self.last if self.last is not None else np.asarray(q, float)
+        x = ex.offset + (t - ex.t_start) / ex.step_dt()  # waypoints gone by (setpoint approaches w[floor(x)])
+        if x >= len(w):
+            out = w[-1]
+        else:
+            k = max(int(np.floor(x + 1e-9)), ex.offset)
+            prev = w[k - 1] if k > ex.offset else self.start
+            out = prev + (w[k] - prev) * min(max(x - k, 0.0), 1.0)
+        self.last = out
+        return out
