@@ -10,6 +10,12 @@ from racecli.cli import app
 runner = CliRunner()
 
 
+def _stable(doc: dict) -> dict:
+    """results.json but its wall-clock ``costs``, which a re-run reproduces in keys only."""
+    assert set(doc["costs"]) == set(doc["config"]["methods"])
+    return {k: v for k, v in doc.items() if k != "costs"}
+
+
 def _run(pol, raw, out, *extra):
     r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift",
                             "--methods", "state-ff@2,race-async", "--episodes", "2", "--horizon", "1.0",
@@ -79,7 +85,9 @@ def test_eval_sim_resume_and_settings_check(tiny_policy, tmp_path):
                             "--delay", "0.1", "--n-candidates", "3", "--resume", str(out), "--json"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout[r.stdout.index("{\n"):])["run"]["resumed_episodes"] == 2
-    assert json.loads((out / "results.json").read_text()) == full
+    resumed = json.loads((out / "results.json").read_text())
+    assert set(resumed["costs"]) == set(full["costs"])  # (wall-clock: the re-run episodes took their own time)
+    assert {k: v for k, v in resumed.items() if k != "costs"} == {k: v for k, v in full.items() if k != "costs"}
     # a resumed run must have the settings of the first
     r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift",
                             "--methods", "state-ff@2,race-async", "--episodes", "2", "--horizon", "1.0",
@@ -144,7 +152,7 @@ def test_eval_sim_on_ray_matches_local_and_retries_a_killed_worker(tiny_policy, 
     raw, pol = tiny_policy
     local = _run(pol, raw, tmp_path / "local")
     on_ray = _run(pol, raw, tmp_path / "ray", "--backend", "ray", "--workers", "2")  # ray.init(num_cpus=2)
-    assert on_ray == local  # the whole results.json
+    assert _stable(on_ray) == _stable(local)  # the whole results.json but its wall-clock costs
     from faults import KillOneWorker, busy_ray_worker
 
     with KillOneWorker(busy_ray_worker) as killer:
@@ -221,7 +229,8 @@ def test_eval_sim_ctrl_c_keeps_finished_episodes_and_resumes(tiny_policy, tmp_pa
     assert doc["run"]["resumed_episodes"] == len(kept) and doc["points"][0]["episodes"] == n
     fresh = runner.invoke(app, [*args, "--out", str(tmp_path / "fresh"), "--json"])
     assert fresh.exit_code == 0
-    assert json.loads((tmp_path / "fresh" / "results.json").read_text()) == json.loads((out / "results.json").read_text())
+    assert _stable(json.loads((tmp_path / "fresh" / "results.json").read_text())) == \
+        _stable(json.loads((out / "results.json").read_text()))
 
 
 def test_aggregate_takes_rows_resumed_from_an_older_run_directory():

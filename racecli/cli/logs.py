@@ -203,14 +203,16 @@ def _eval_sim(*, delay_steps=None, out=None, resume=None, overwrite=False, json_
         return
     t = results_table(f"eval sim {task}: {episodes} episodes per method, delay {d:g} s (demo mean {doc['demo_duration']:.2f} s)",
                       ("method", "SR [95 % CI]", "SOD [95 % CI]", "paired SOD", "joint error", "fallback rate", "K0",
-                       "smoothness", "consistency"))
+                       "smoothness", "consistency", "ms inference / executor"))
     f = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
-    for p in doc["points"]:
+    for m, p in zip(cfg.methods, doc["points"]):
         label = p["method"] if p["method"].startswith("race") else f"{p['method']}@{p['rate']:g}x"
         lo, hi = p["sr_wilson95"]
+        cost = doc["costs"][m]
         sod = f(p["sod"]) + (" [{:.3g}, {:.3g}]".format(*p["sod_bootstrap95"]) if p["sod_bootstrap95"] else "")
         t.add_row(label, f"{p['sr']:.2f} [{lo:.2f}, {hi:.2f}]", sod, f(p["sod_paired"]) + f" ({p['paired_episodes']} ep.)",
-                  f(p["joint_error"]), f(p["fallback_rate"]), f(p["controllability"]), f(p["smoothness"]), f(p["consistency"]))
+                  f(p["joint_error"]), f(p["fallback_rate"]), f(p["controllability"]), f(p["smoothness"]), f(p["consistency"]),
+                  f"{f(cost['inference_ms_per_call'])} / {f(cost['executor_ms_per_chunk'])}")
     print_table(t)
     run = doc["run"]
     extra = []

@@ -105,6 +105,8 @@ def markdown(inputs: ReportInputs, title: str) -> str:
             recorded["demo mean duration to success (s)"] = doc["demo_duration"]
         if doc.get("race_version"):
             recorded["race version"] = doc["race_version"]
+        if doc.get("commit"):
+            recorded["commit"] = doc["commit"]
         lines += [f"| {k} | {_md_cell(', '.join(map(str, v)) if isinstance(v, list) else v)} |" for k, v in recorded.items()]
     return "\n".join(lines) + "\n"
 

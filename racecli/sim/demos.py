@@ -77,7 +77,7 @@ def generate_demos(out: str | Path, cfg: DemosConfig, *, overwrite: bool = False
                     attempts += 1
                     rng = np.random.default_rng(ep_seed)
                     obs = reset_env(env, ep_seed)
-                    script = SCRIPTS[task](rng)
+                    script = SCRIPTS[task](rng, env)
                     acts, states, rews, obs_l, next_l = [], [], [], [], []
                     after = 0
                     for _ in range(horizon):

@@ -86,14 +86,16 @@ def _run_one(job: EpisodeJob) -> dict:
         from racecli.io.video import FrameRecorder
 
         recorder = FrameRecorder(f"{job.method}  (episode {job.episode})")
+    timers: dict = {}
     try:
-        r = run_episode(world, job.method, job.episode, job.seed, job.cfg, log=log, recorder=recorder)
+        r = run_episode(world, job.method, job.episode, job.seed, job.cfg, log=log, timers=timers, recorder=recorder)
     finally:
         if log is not None:
             log.close()
         if recorder is not None:
             recorder.close()  # its GL context, freed while current
     row = asdict(r)
+    row["timers"] = {k: float(v) for k, v in timers.items()}
     if recorder is not None:
         from racecli.io.atomic import atomic_path
         from racecli.io.video import encode_webm
@@ -160,6 +162,18 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
         "smoothing_shift": mean("smoothing_shift"),
         "inference_calls": float(np.mean([r["inference_calls"] for r in rows])),
     }
+
+
+def costs(rows: list[dict]) -> dict:
+    """Wall-clock costs on the machine that ran the point (rows of older runs have none): policy
+    inference per call (all N samples of Best-of-N) and the executor's work per chunk (planning,
+    ranking, checking, and its setpoints until the next chunk), in ms."""
+    tm = [r["timers"] for r in rows if r.get("timers")]
+    calls = sum(t.get("calls", 0.0) for t in tm)
+    if not tm or not calls:
+        return {"inference_ms_per_call": None, "executor_ms_per_chunk": None}
+    return {"inference_ms_per_call": 1e3 * sum(t.get("inference", 0.0) for t in tm) / calls,
+            "executor_ms_per_chunk": 1e3 * sum(t.get("planning", 0.0) for t in tm) / calls}
 
 
 RESULT_AFFECTING = ("task", "methods", "episodes", "delay", "seed", "n_candidates", "horizon_s", "use_tts", "use_topp",
@@ -353,6 +367,8 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
     doc = {
         "schema_version": SCHEMA_VERSION, "kind": "race.eval.sim", "race_version": __version__,
         "commit": source_commit(), "task": task,
+        # (wall-clock, so apart from the points, which a re-run reproduces exactly)
+        "costs": {m: costs(by_method[m]) for m in methods},
         "demo_duration": demo_duration, "points": points, "inputs": inputs, "config": config,
         "retries": {"worker_failures": stats.worker_failures, "retried_episodes": stats.retried_jobs},
         "videos": [{"method": r["method"], "episode": r["episode"], "seed": r["seed"], "success": r["success"],

@@ -321,7 +321,7 @@ class _Reference:
         if x >= len(w):
             out = w[-1]
         else:
-            k = max(int(np.floor(x + 1e-9)), ex.offset)
+            k = min(max(int(np.floor(x + 1e-9)), ex.offset), len(w) - 1)
             prev = w[k - 1] if k > ex.offset else self.start
             out = prev + (w[k] - prev) * min(max(x - k, 0.0), 1.0)
         self.last = out

@@ -9,7 +9,10 @@ OSC_POS_SCALE = 0.05  # m per unit action (robosuite OSC_POSE output_max)
 
 
 class _Script:
-    def __init__(self, rng: np.random.Generator):
+    """``env``: the robosuite environment after its reset (where a task's goal is not in the
+    observation: the Can's target bin)."""
+
+    def __init__(self, rng: np.random.Generator, env=None):
         self.rng = rng
         self.speed = rng.uniform(0.35, 0.9)  # fraction of the max command per step at full error
         self.phase = 0
@@ -88,4 +91,43 @@ class StackScript(_Script):
         return a
 
 
-SCRIPTS = {"Lift": LiftScript, "Stack": StackScript}
+class CanScript(_Script):
+    """PickPlaceCan: grasp the can in the left bin, carry it above the walls to its quadrant of
+    the right bin (``env.target_bin_placements``) and drop it there."""
+
+    CARRY_Z = 1.05  # m: above both bins' walls
+    DROP_Z = 0.95
+
+    def __init__(self, rng: np.random.Generator, env):
+        super().__init__(rng, env)
+        self.target = np.asarray(env.target_bin_placements[env.object_to_id["can"]], float)
+
+    def plan(self, obs):
+        can, eef = obs["Can_pos"], obs["robot0_eef_pos"]
+        if self.phase == 0:  # above the can
+            a, done = self._move(can + [0, 0, 0.10], eef, 0.012)
+        elif self.phase == 1:  # down around it (the bin's floor may stop the fingers first)
+            a, done = self._move(can, eef, 0.012)
+            self.hold += 1
+            done = done or self.hold > 40
+        elif self.phase == 2:  # close
+            self.grip = 1.0
+            self.hold += 1
+            a, done = np.zeros(3), self.hold > 8
+        elif self.phase == 3:  # up, clear of the walls
+            a, done = self._move(np.array([eef[0], eef[1], self.CARRY_Z]), eef, 0.02)
+        elif self.phase == 4:  # over the target quadrant, the can's offset from the gripper kept
+            off = can - eef
+            a, done = self._move(np.array([self.target[0], self.target[1], self.CARRY_Z]) - off * [1, 1, 0], eef, 0.015)
+        elif self.phase == 5:  # lower
+            a, done = self._move(np.array([eef[0], eef[1], self.DROP_Z]), eef, 0.02)
+        else:  # release
+            self.grip = -1.0
+            a, done = np.zeros(3), False
+        if done:
+            self.phase += 1
+            self.hold = 0
+        return a
+
+
+SCRIPTS = {"Lift": LiftScript, "Stack": StackScript, "Can": CanScript}
