@@ -17,8 +17,13 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
 runner = CliRunner()
 
 
+# smoothness (eq. 2) of a denoised chunk: squared differences of the output of a linear solve,
+# whose last digits follow the CPU's BLAS kernels (3.7e-9 relative seen between two x86 CPUs)
+LOOSE = {"smoothness": 1e-7}
+
+
 def _close(a, b, path="") -> list:
-    """Differences between two JSON values: numbers to 1e-9 relative, the rest exactly."""
+    """Differences between two JSON values: numbers to 1e-9 relative (``LOOSE``: per key), the rest exactly."""
     if isinstance(a, dict) and isinstance(b, dict):
         if set(a) != set(b):
             return [f"{path}: keys {sorted(set(a) ^ set(b))}"]
@@ -28,7 +33,8 @@ def _close(a, b, path="") -> list:
             return [f"{path}: length {len(a)} != {len(b)}"]
         return [d for i, (x, y) in enumerate(zip(a, b)) for d in _close(x, y, f"{path}[{i}]")]
     if isinstance(a, float) or isinstance(b, float):
-        if a is None or b is None or not math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+        rel = LOOSE.get(path.rsplit(".", 1)[-1], 1e-9)
+        if a is None or b is None or not math.isclose(a, b, rel_tol=rel, abs_tol=1e-12):
             return [f"{path}: {a} != {b}"]
         return []
     return [] if a == b else [f"{path}: {a!r} != {b!r}"]
