@@ -102,7 +102,9 @@ def markdown(inputs: ReportInputs, title: str) -> str:
         recorded = {**{k: v for k, v in (doc.get("inputs") or {}).items() if v is not None},
                     **{k: v for k, v in (doc.get("config") or {}).items() if v is not None}}
         if doc.get("demo_duration") is not None:
-            recorded["demo mean duration to success (s)"] = doc["demo_duration"]
+            # (runs since 2026-12-18 measure each demo to its first success; older ones whole)
+            to = " to first success" if doc.get("demo_duration_to") == "first success" else ""
+            recorded[f"demo mean duration{to} (s)"] = doc["demo_duration"]
         if doc.get("race_version"):
             recorded["race version"] = doc["race_version"]
         if doc.get("commit"):

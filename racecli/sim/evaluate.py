@@ -369,7 +369,7 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
         "commit": source_commit(), "task": task,
         # (wall-clock, so apart from the points, which a re-run reproduces exactly)
         "costs": {m: costs(by_method[m]) for m in methods},
-        "demo_duration": demo_duration, "points": points, "inputs": inputs, "config": config,
+        "demo_duration": demo_duration, "demo_duration_to": "first success", "points": points, "inputs": inputs, "config": config,
         "retries": {"worker_failures": stats.worker_failures, "retried_episodes": stats.retried_jobs},
         "videos": [{"method": r["method"], "episode": r["episode"], "seed": r["seed"], "success": r["success"],
                     "duration": r["duration"], **r["video"]} for r in ordered if r.get("video")],
