@@ -20,6 +20,7 @@ from racecli.io.quiet import native_stderr_silenced
 
 PANDA_ARM = [f"panda_joint{i}" for i in range(1, 8)]
 TASK_TEXT = {"Lift": "lift the cube", "Stack": "stack the red cube on the green cube",
+             "PickPlaceCan": "put the can in its bin",
              "NutAssemblySquare": "put the square nut on the square peg"}
 
 

@@ -42,8 +42,8 @@ def label(p) -> str:
     return name + (f" ({p['delay']:g} s delay)" if p.get("delay") else "")
 
 
-FAMILIES = ("action-ff", "action-ff-async", "action-ff-inpaint", "state-ff", "race", "race-async", "state-ff-async")
-FAMILY_COLORS = dict(zip(FAMILIES, ["#7f7f7f", "#bcbd22", "#8c564b", "#1f77b4", "#d62728", "#ff7f0e", "#17becf"]))
+FAMILIES = ("action-ff", "action-ff-async", "action-ff-inpaint", "state-ff", "race", "race-async", "state-ff-async", "sail")
+FAMILY_COLORS = dict(zip(FAMILIES, ["#7f7f7f", "#bcbd22", "#8c564b", "#1f77b4", "#d62728", "#ff7f0e", "#17becf", "#9467bd"]))
 RATE_MARKERS = {1.0: "o", 2.0: "s", 4.0: "^"}
 VARIANT_MARKERS = ["*", "P", "X", "D", "h", "p", "v", "<", ">", "d"]  # race settings (smoothing, look-ahead, ...)
 

@@ -22,7 +22,7 @@ def _method(v) -> str | None:
         name, _ = parse_method(v)
     except Exception:
         return f"one of {', '.join(METHODS)} (baselines as NAME@k)"
-    if name in ("action-ff-async", "action-ff-inpaint", "state-ff-async"):
+    if name in ("action-ff-async", "action-ff-inpaint", "state-ff-async", "sail"):
         return "race, race-async, state-ff@k or action-ff@k"
     return None
 

@@ -18,6 +18,8 @@ from racecli.runtime.executors import (
     make_executor,
     parse_method,
 )
+from racecli.runtime.sail import Sail, speed_profile
 
 __all__ = ["DEFERRED", "EXECUTED", "EXECUTORS", "METHODS", "ActionFF", "ActionFFAsync", "ActionFFInpaint", "PolicyChunk",
-           "REFUSED", "Executor", "Method", "Race", "Setpoint", "StateFF", "make_executor", "parse_method"]
+           "REFUSED", "Executor", "Method", "Race", "Sail", "Setpoint", "StateFF", "make_executor", "parse_method",
+           "speed_profile"]

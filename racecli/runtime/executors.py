@@ -88,6 +88,7 @@ class Executor:
     retimes = False
     wants_candidates = False
     lookahead = 0
+    continuous_reference = False  # the setpoint is itself a continuous reference in time (joint error is measured to it)
 
     def __init__(self, dt: float, rate: float = 1.0):
         if rate <= 0:
@@ -205,6 +206,7 @@ class Race(Executor):
     is sampled at the control rate. Optional Best-of-N over the chunk's candidates."""
 
     retimes = True
+    continuous_reference = True
     control_hz = 100.0  # the plan is a continuous trajectory: sampled at this rate
     def __init__(self, dt: float, robot, asynchronous: bool = False, best_of: str | None = "smoothness",
                  use_topp: bool = True, settings: RetimeSettings = DEFAULT_SETTINGS, lookahead: int = 0, smoothing: float = 0.0):
@@ -485,6 +487,12 @@ def _race(asynchronous: bool):
     return make
 
 
+def _sail(dt, rate, *_):
+    from racecli.runtime.sail import Sail
+
+    return Sail(dt, rate)
+
+
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("action-ff", lambda dt, k, *_: ActionFF(dt, k), True, "action commands at k x the rate"),
     Method("state-ff", lambda dt, k, *_: StateFF(dt, k), True, "desired states at k x the rate"),
@@ -492,6 +500,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("action-ff-async", lambda dt, k, *_: ActionFFAsync(dt, k), True, "action-ff with asynchronous inference"),
     Method("action-ff-inpaint", lambda dt, k, *_: ActionFFInpaint(dt, k), True,
            "action-ff-async, the next chunk inpainted on the running one"),
+    Method("sail", _sail, True, "SAIL-style: up to k x, slowed where the chunk is complex, guided async (runtime/sail.py)"),
     Method("race", _race(False), False, "RACE: each chunk retimed, Best-of-N"),
     Method("race-async", _race(True), False, "RACE with asynchronous inference"),
 )}

@@ -34,7 +34,7 @@ class EvalConfig:
     task: str = option("Lift", "robosuite task.", choices=TASKS, kind="task")
     methods: tuple[str, ...] = option(("state-ff@1", "state-ff@2", "race"),
                                       "Comma-separated: action-ff@k, state-ff@k, action-ff-async@k, action-ff-inpaint@k, state-ff-async@k, "
-                                      "race, race-async.", check=_methods)
+                                      "sail@k, race, race-async.", check=_methods)
     episodes: int = option(50, "Episodes per method.", check=at_least(1))
     delay: float = option(0.0, "Inference delay.", unit="s of simulation", check=in_range(0.0, 10.0))
     seed: int = option(0, "Seed of the initial states (episode k uses seed*100003 + k).")

@@ -19,7 +19,7 @@ def _cameras(v) -> str | None:
 class DemosConfig:
     """Scripted closed-loop demonstrations in robosuite (Panda, OSC_POSE deltas at 20 Hz)."""
 
-    task: str = option("Lift", "Task with a scripted demonstrator: Lift|Stack|Can.", choices="racecli.sim.scripted:SCRIPTS",
+    task: str = option("Lift", "Task with a scripted demonstrator: Lift|Stack|Can|Square.", choices="racecli.sim.scripted:SCRIPTS",
                        kind="task with a scripted demonstrator")
     n: int = option(50, "Successful demonstrations to keep.", check=at_least(1, 100_000))
     seed: int = option(0, "Seed of the first attempt's initial state.")

@@ -7,7 +7,7 @@ import os
 
 from racecli.errors import DependencyError, UnknownNameError
 
-TASKS = {"Lift": "Lift", "Stack": "Stack", "Can": "PickPlaceCan", "NutAssemblySquare": "NutAssemblySquare"}
+TASKS = {"Lift": "Lift", "Stack": "Stack", "Can": "PickPlaceCan", "Square": "NutAssemblySquare"}
 CONTROL_FREQ = 20
 ROBOMIMIC_ROBOSUITE_TYPE = 1  # robomimic's EnvType.ROBOSUITE_TYPE
 

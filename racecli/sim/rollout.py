@@ -252,7 +252,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
             else:
                 action = np.asarray(sp.q, dtype=float).copy()
         if sp is not None and states:
-            e = float(np.linalg.norm(q - (sp.q if ex.retimes else ref.at(ex, t, q))))
+            e = float(np.linalg.norm(q - (sp.q if ex.continuous_reference else ref.at(ex, t, q))))
             res.joint_error_sum += e
             res.joint_error_n += 1
             res.chunk_error_sum[sp.index] = res.chunk_error_sum.get(sp.index, 0.0) + e
