@@ -95,3 +95,52 @@ def test_finetune_bad_inputs(relabeled, tmp_path):
     with h5py.File(bare, "w") as f:
         f.create_group("data").create_group("demo_0").create_group("obs")
     err([str(bare), "--out", str(tmp_path / "d")], "obs/object")
+
+
+def test_ema_saves_the_average_and_resumes_from_the_raw_weights(relabeled, tmp_path):
+    import torch
+    from safetensors.torch import load_file
+
+    from racecli.learn.averaging import ema_decay
+    from racecli.learn.finetune import CKPT_DIR, TRAINING_STATE, load_training_state
+
+    _, rel = relabeled
+    out = tmp_path / "ema"
+    r = runner.invoke(app, ["finetune", str(rel), "--out", str(out), "--steps", "4", "--batch-size", "4", "--save-every", "2",
+                            "--ema"])
+    assert r.exit_code == 0, r.output
+    state = load_training_state(out / CKPT_DIR / "step_0000004" / TRAINING_STATE)
+    saved = load_file(out / "model.safetensors")
+    raw, shadow = state["ema"]["raw"], state["ema"]["shadow"]
+    assert state["ema"]["updates"] == 4
+    moved = [k for k in shadow if not torch.equal(shadow[k], raw[k])]
+    assert moved  # the average lags the raw weights
+    for k in moved[:5]:
+        torch.testing.assert_close(saved[k], shadow[k])  # the policy file holds the average
+    assert ema_decay(1) == pytest.approx(1 - 2 ** -0.75) and ema_decay(10 ** 9) == 0.9999
+    # resuming needs the same setting, and goes on from the raw weights
+    r = runner.invoke(app, ["finetune", str(rel), "--out", str(out), "--steps", "6", "--batch-size", "4", "--resume"])
+    assert r.exit_code == 2 and "--ema" in r.stderr
+    r = runner.invoke(app, ["finetune", str(rel), "--out", str(out), "--steps", "6", "--batch-size", "4", "--resume", "--ema"])
+    assert r.exit_code == 0, r.output
+    assert load_training_state(out / CKPT_DIR / "step_0000006" / TRAINING_STATE)["ema"]["updates"] == 6
+
+
+def test_float16_weights_halve_the_file_and_load_as_float32(relabeled, tmp_path):
+    from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+    from safetensors.torch import load_file
+
+    _, rel = relabeled
+    full, half = tmp_path / "fp32", tmp_path / "fp16"
+    for out, extra in ((full, []), (half, ["--weights", "float16"])):
+        r = runner.invoke(app, ["finetune", str(rel), "--out", str(out), "--steps", "2", "--batch-size", "4", *extra])
+        assert r.exit_code == 0, r.output
+    assert (half / "model.safetensors").stat().st_size < 0.55 * (full / "model.safetensors").stat().st_size
+    w32, w16 = load_file(full / "model.safetensors"), load_file(half / "model.safetensors")
+    k = next(k for k, v in w16.items() if v.is_floating_point())
+    assert w16[k].dtype.is_floating_point and w16[k].element_size() == 2
+    assert (w16[k].float() - w32[k]).abs().max() < 1e-2  # the same training run, rounded
+    p = DiffusionPolicy.from_pretrained(half)
+    assert next(p.parameters()).element_size() == 4
+    r = runner.invoke(app, ["finetune", str(rel), "--out", str(tmp_path / "x"), "--steps", "2", "--weights", "bf16"])
+    assert r.exit_code == 2 and "float16" in r.stderr

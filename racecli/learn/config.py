@@ -34,6 +34,10 @@ class FinetuneConfig:
     observations: tuple[str, ...] = option((), "Observation kinds the policy sees, comma-separated: state, environment "
                                            "(object state), images (every camera). Default: state and images for a "
                                            "dataset with cameras, else state and environment.", check=_kinds)
+    ema: bool = option(False, "Average the weights as the original Diffusion Policy does (EMA, decay 1 - (1 + step)^-0.75, at "
+                             "most 0.9999); the saved policy is the average.")
+    weights: str = option("float32", "Precision of the saved policy's weights: float32|float16 (half the size; "
+                          "loaded as float32). Checkpoints stay float32.", choices=("float32", "float16"), kind="precision")
     lr: float | None = option(None, "Learning rate (default: the policy's preset).", check=optional(in_range(0.0, 1.0, lo_open=True)),
                               cli=False)
 

@@ -96,13 +96,21 @@ def check_checkpoint(path: Path, option: str = "--from") -> str:
     return t
 
 
-def save_checkpoint(dirpath: Path, policy, pre, post, optimizer=None, scheduler=None, step: int = 0, extra: dict | None = None):
+def save_checkpoint(dirpath: Path, policy, pre, post, optimizer=None, scheduler=None, step: int = 0, extra: dict | None = None,
+                    average=None):
+    """A checkpoint folder: the policy (the weight average when ``average`` is given), its
+    processors, and the training state (optimizer, scheduler, and the average with the raw
+    weights) that ``--resume`` continues from."""
     import torch
 
     tmp = dirpath.with_name(f".{dirpath.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    policy.save_pretrained(tmp)
+    if average is not None:
+        with average.swapped():
+            policy.save_pretrained(tmp)
+    else:
+        policy.save_pretrained(tmp)
     pre.save_pretrained(tmp)
     post.save_pretrained(tmp)
     state = {"step": step}
@@ -110,11 +118,27 @@ def save_checkpoint(dirpath: Path, policy, pre, post, optimizer=None, scheduler=
         state["optimizer"] = optimizer.state_dict()
     if scheduler is not None:
         state["scheduler"] = scheduler.state_dict()
+    if average is not None:
+        state["ema"] = average.state_dict()
     torch.save(state, tmp / TRAINING_STATE)
     (tmp / "race_train.json").write_text(json.dumps({"step": step, **(extra or {})}, indent=1, default=str))
     if dirpath.exists():
         shutil.rmtree(dirpath)
     os.replace(tmp, dirpath)
+
+
+def half_weights(model_file: Path) -> None:
+    """Rewrite a saved policy's floating-point tensors as float16 (atomically, metadata kept)."""
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    with safe_open(str(model_file), framework="pt") as f:
+        meta = f.metadata()
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    tensors = {k: (v.half() if v.is_floating_point() else v).contiguous() for k, v in tensors.items()}
+    tmp = model_file.with_name(f".{model_file.name}.tmp")
+    save_file(tensors, str(tmp), metadata=meta)
+    os.replace(tmp, model_file)
 
 
 def train_step(policy, batch, optimizer, scheduler, clip: float):
@@ -261,12 +285,23 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
     sched_cfg = cfg.get_scheduler_preset()
     scheduler = sched_cfg.build(optimizer, steps) if sched_cfg is not None else None
     step0 = 0
+    average = None
+    if settings.ema:
+        from racecli.learn.averaging import WeightAverage
+
+        average = WeightAverage(policy)
     if resume_dir is not None:
         state = load_training_state(resume_dir / TRAINING_STATE)
         step0 = int(state["step"])
         optimizer.load_state_dict(state["optimizer"])
         if scheduler is not None and "scheduler" in state:
             scheduler.load_state_dict(state["scheduler"])
+        if average is not None:
+            if "ema" not in state:
+                raise InputError(f"--resume --ema: {resume_dir} was trained without --ema (it holds no weight average)")
+            average.load_state_dict(state["ema"])
+        elif "ema" in state:
+            raise InputError(f"--resume: {resume_dir} was trained with --ema; resume it with --ema")
     drop = getattr(cfg, "drop_n_last_frames", 0) or 0
     gen = torch.Generator().manual_seed(seed + step0)
     sampler = EpisodeAwareSampler(meta.episodes["dataset_from_index"], meta.episodes["dataset_to_index"],
@@ -276,7 +311,7 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
     provenance = {"schema_version": 1, "race_version": __version__, "dataset": str(dataset), "training_root": str(root),
                   "target": target, "policy": policy_type, "preset": preset_name,
                   "observations": sorted(cfg.input_features), "video_backend": VIDEO_BACKEND, "from": str(from_ckpt) if from_ckpt else None,
-                  "seed": seed, "batch_size": batch_size, "steps": steps}
+                  "seed": seed, "batch_size": batch_size, "steps": steps, "ema": settings.ema, "weights": settings.weights}
     (out / "race_config.json").write_text(json.dumps({**provenance, "policy_config": json.loads(json.dumps(cfg.__dict__, default=str))}, indent=1))
     log_path = out / "train_log.csv"
     new_log = not log_path.exists()
@@ -300,6 +335,8 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
         while step < steps:
             ts = time.perf_counter()
             loss = train_step(policy, pre(next(it)), optimizer, scheduler, clip)
+            if average is not None:
+                average.update()
             step += 1
             step_times.append(time.perf_counter() - ts)
             loss_v = float(loss.item())
@@ -309,17 +346,19 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
             if progress:
                 progress(step, steps, loss_v)
             if save_every and step % save_every == 0 and step < steps:
-                save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance)
+                save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance, average)
     except KeyboardInterrupt:
-        save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance)
+        save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance, average)
         logf.close()
         raise
     logf.close()
     # the final policy at OUT (what from_pretrained(OUT) loads), and a resumable checkpoint
-    save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance)
+    save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance, average)
     for f in (out / CKPT_DIR / f"step_{step:07d}").iterdir():
         if f.name != TRAINING_STATE:
             shutil.copy(f, out / f.name)
+    if settings.weights == "float16":
+        half_weights(out / "model.safetensors")
     el = time.perf_counter() - t0
     med = sorted(step_times)[len(step_times) // 2] if step_times else float("nan")
     return FinetuneReport(str(out), step, loss_v, el, med, str(dataset), target, policy_type)
