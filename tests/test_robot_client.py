@@ -258,6 +258,69 @@ def test_torque_guard_keeps_the_servo_within_its_effort_limit():
     assert reached[True] < 0.01, reached
 
 
+def test_torque_response_matches_the_matrix_exponential():
+    """The guard's eigendecomposition against scipy's expm of the augmented system, on the
+    SO-101's mass matrix at a pose."""
+    from scipy.linalg import expm
+
+    from racecli.robot_client.torque_guard import torque_response
+    from racecli.robots import Robot
+    from racecli.sim.so101 import HOME
+
+    p = Robot.load("so101")
+    q, qd = HOME[:5] + 0.2, np.array([0.5, -0.3, 0.8, 0.1, -0.4])
+    M, tau_ext, kp, kv = p.mass_matrix(q), p.inverse_dynamics(q, qd, np.zeros(5)), 20.0, 1.0
+    n = 5
+    Mi = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-kp * Mi, -kv * Mi]])
+    B = np.vstack([np.zeros((n, n)), kp * Mi])
+    c = np.concatenate([np.zeros(n), -Mi @ tau_ext])
+    w = np.array([0.01, -0.02, 0.03, 0.0, 0.01])
+    P, r = torque_response(M, tau_ext, qd, kp, kv, [0.004, 0.02])
+    for k, t in enumerate([0.004, 0.02]):
+        aug = np.zeros((4 * n, 4 * n))
+        aug[:2 * n, :2 * n], aug[:2 * n, 2 * n:] = A, np.eye(2 * n)
+        E = expm(aug * t)
+        z = E[:2 * n, :2 * n] @ np.concatenate([np.zeros(n), qd]) + E[:2 * n, 2 * n:] @ (B @ w + c)
+        np.testing.assert_allclose(P[k] @ w + r[k], kp * (w - z[:n]) - kv * z[n:], atol=1e-9)
+
+
+def test_torque_guard_holds_for_coupled_joints_and_long_ticks():
+    """Goals stepped from rest to random nearby poses and back, held 10 or 20 ms (a late tick),
+    with the velocity estimated from positions as the loop does: the guard's coupled prediction
+    keeps every 2 ms physics step of every servo within the limit (a per-joint bound does not:
+    a joint pushed hard accelerates its neighbours the other way), and the arm still arrives."""
+    from racecli.robot_client.config import RobotClientConfig
+    from racecli.robot_client.loop import ClientRun
+    from racecli.robots import Robot
+    from racecli.robots.calibration import Calibration
+    from racecli.sim.so101 import HOME, SO101Sim
+
+    profile = Robot.load("so101")
+    cal = Calibration.identity(profile.joint_names)
+    start = HOME[:5] + np.array([0.0, 0.3, -0.3, 0.0, 0.0])
+    for tick in (0.01, 0.02):
+        for trial in (0, 6, 9):
+            target = start + np.random.default_rng(trial).uniform(-0.35, 0.35, 5)
+            run = ClientRun(RobotClientConfig(servo_kp=20.0, servo_kv=1.0), robot=_NoRobot(), link=None, profile=profile,
+                            calibration=cal)
+            sim = SO101Sim(record=True)
+            sim.reset(np.append(start, HOME[5]))
+            q_prev, qd = sim.joint_positions()[:5], np.zeros(5)
+            for i in range(int(1.0 / tick)):
+                q = sim.joint_positions()[:5]
+                qd = 0.7 * qd + 0.3 * (q - q_prev) / tick
+                q_prev = q
+                goal = run._guard(run._goal(target if i * tick < 0.5 else start), q, qd, tick)
+                sim.command(np.append(goal, HOME[5]))
+                sim.advance_to(sim.data.time + tick)
+                if abs((i + 1) * tick - 0.5) < 1e-9:
+                    assert np.abs(q - target).max() < 0.01, (tick, trial)
+            peak = float(np.max(np.abs(sim.trajectory().tau) / profile.limits.effort))
+            assert peak <= 1.0, (tick, trial, peak)
+            assert run.report.guarded > 0
+
+
 class _NoRobot:
     action_features = {f"{m}.pos": float for m in ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex",
                                                      "wrist_roll", "gripper")}

@@ -44,6 +44,7 @@ JOINT_INSET = 0.005  # rad: where waypoints just past a joint limit are moved to
 CLAMP_MAX = 0.05  # rad: waypoints farther past a joint limit are not moved (the chunk is refused)
 FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
 GUARD_FRACTION = 0.97  # of the effort limit: the torque guard's bound (its prediction over a period is first order)
+GUARD_WINDOW = 50  # ticks: the longest of the last ones is how long the guard expects a goal to be held
 
 
 @dataclass
@@ -201,6 +202,8 @@ class ClientRun:
         worker.start()
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
         q_prev, qd = q.copy(), np.zeros_like(q)
+        t_prev_obs = None  # when the previous observation was read
+        intervals: deque = deque(maxlen=GUARD_WINDOW)  # the last ticks' actual lengths (s)
         pending = False
         running = False  # a checked chunk is being executed
         next_tick = self._t0
@@ -217,9 +220,13 @@ class ClientRun:
                     self.report.stopped_by = "until"
                     break
                 obs = self.robot.get_observation()
+                t_obs = self.clock()
                 q, g = self.cal.to_profile(obs)
-                qd = 0.7 * qd + 0.3 * (q - q_prev) * hz
-                q_prev = q
+                if t_prev_obs is not None and t_obs > t_prev_obs:
+                    # (over the time that actually passed: a late tick is no faster motion)
+                    qd = 0.7 * qd + 0.3 * (q - q_prev) / (t_obs - t_prev_obs)
+                    intervals.append(t_obs - t_prev_obs)
+                q_prev, t_prev_obs = q, t_obs
                 if self._lost is not None:
                     if not running or self.ex.remaining(t) <= 0:
                         raise ServerLostError(f"{self._lost}; the arm holds its last setpoint") from None
@@ -241,7 +248,8 @@ class ClientRun:
                 else:
                     target, grip = hold_q, hold_g
                     goal = self._goal(target)
-                goal = self._guard(goal, q, qd, period)
+                # (a goal is held until the next tick: for as long as the longest recent tick, at least a period)
+                goal = self._guard(goal, q, qd, max([period, *intervals]))
                 self.robot.send_action(self.cal.to_robot(goal, grip))
                 if self.log is not None:
                     self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
@@ -352,25 +360,26 @@ class ClientRun:
         lim = self.profile.limits
         return np.clip(q + offset, lim.lower, lim.upper)
 
-    def _guard(self, goal, q, qd, period: float) -> np.ndarray:
-        """The goal moved (per joint, as little as it takes) so that a servo of stiffness
-        ``servo_kp`` and damping ``servo_kv`` at the measured ``q``, ``qd`` pushes with at most
-        ``GUARD_FRACTION`` of the profile's effort limit, both now and one control ``period`` on
-        with the arm moved on at ``qd`` (the goal is held that long). Where the two bounds leave
-        no room (faster than 2 limit / (kp period)), the goal is their middle. Without
-        ``servo_kp`` or with ``torque_guard`` off: ``goal`` itself."""
+    def _guard(self, goal, q, qd, hold: float) -> np.ndarray:
+        """The goal moved towards the one that balances gravity now, by as little as it takes and
+        by the same fraction on every joint, so that servos of stiffness ``servo_kp`` and damping
+        ``servo_kv`` push with at most ``GUARD_FRACTION`` of the profile's effort limits from the
+        measured ``q``, ``qd`` until ``hold`` seconds on (the goal is held that long: the loop
+        passes the longest of its recent ticks, at least one period). The arm's response to the
+        held goal is predicted with all joints coupled through the mass matrix
+        (``torque_guard.guarded_goal``). Without ``servo_kp`` or with ``torque_guard`` off:
+        ``goal`` itself."""
         kp, kv = self.cfg.servo_kp, self.cfg.servo_kv
         if not kp or not self.cfg.torque_guard:
             return goal
-        tau = GUARD_FRACTION * np.asarray(self.profile.limits.effort, float)
-        base = q + kv * qd / kp  # the goal at which the servo pushes with no torque now
-        ahead = base + qd * period  # ... and one period on
-        lo = np.maximum(base, ahead) - tau / kp
-        hi = np.minimum(base, ahead) + tau / kp
-        out = np.where(lo <= hi, np.clip(goal, lo, hi), 0.5 * (lo + hi))
-        if np.any(np.abs(out - goal) > 1e-12):
+        from racecli.robot_client.torque_guard import guarded_goal
+
+        p = self.profile
+        tau = GUARD_FRACTION * np.asarray(p.limits.effort, float)
+        out, kept = guarded_goal(goal, q, qd, p.mass_matrix(q), p.inverse_dynamics(q, qd, np.zeros_like(q)), kp, kv, tau, hold)
+        if kept < 1.0:
             self.report.guarded += 1
-        lim = self.profile.limits
+        lim = p.limits
         return np.clip(out, lim.lower, lim.upper)
 
     def _hold(self, q, g) -> None:

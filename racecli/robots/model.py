@@ -144,6 +144,12 @@ class Robot:
         qdd = self.check_vector("qdd", qdd)
         return np.array(pin.rnea(self.model, self.data, q, qd, qdd))
 
+    def mass_matrix(self, q) -> np.ndarray:
+        """The joint-space inertia matrix M(q) (pinocchio CRBA), symmetric."""
+        pin = _pin()
+        M = np.array(pin.crba(self.model, self.data, self.check_vector("q", q)))
+        return np.triu(M) + np.triu(M, 1).T
+
     def check_vector(self, name: str, v) -> np.ndarray:
         v = np.asarray(v, dtype=float)
         if v.shape != (self.nq,):

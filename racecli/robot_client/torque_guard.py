@@ -1,0 +1,88 @@
+"""How far a position servo's goal may be from the arm so that, held for a while, no servo's
+torque passes its limit: the arm's closed loop about held goals, all joints together.
+
+Each servo pushes with ``tau = kp (g - q) - kv qd``. About the measured state (``q0``, ``qd0``),
+with the mass matrix ``M`` and the external torque ``tau_ext`` (gravity and Coriolis) held
+constant over the hold, the arm follows ``M qdd = tau - tau_ext``: with ``z = (q - q0, qd)`` and
+the goal offset ``w = g - q0``, ``z' = A z + B w + c``, a linear system whose solution over time
+``t`` is ``z(t) = Phi(t) z0 + Gamma(t) (B w + c)`` (one matrix exponential of the augmented
+system per sample time, here from one eigendecomposition). The torque at ``t`` is then linear in ``w``: ``tau(t) = P(t) w + r(t)``.
+The coupling through ``M`` matters: a joint pushed hard accelerates its neighbours the other
+way, and their servos' torques rise before the next tick.
+
+``guarded_goal`` moves the wanted goal towards a base goal (the one that balances ``tau_ext`` now)
+as far as it must, the same fraction for every joint (the goal keeps its direction), so that
+``|tau| <= limit`` at the start and at ``samples`` times over the hold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SCREEN = 0.6  # of the limit: below it now and at the hold's end to first order, a goal is kept as it is
+
+
+def torque_response(M, tau_ext, qd0, kp: float, kv: float, times) -> tuple[np.ndarray, np.ndarray]:
+    """(P, r), shapes (K, n, n) and (K, n): ``tau(t_k) = P[k] w + r[k]`` for a goal offset ``w``
+    held from the measured state (velocity ``qd0``). ``A`` is diagonalised once (its eigenvalues
+    solve ``det(M s^2 + kv s + kp) = 0``, never zero): ``exp(A t) = V exp(L t) V^-1`` and
+    ``Gamma(t) = A^-1 (exp(A t) - 1)``."""
+    M = np.asarray(M, dtype=float)
+    n = M.shape[0]
+    Mi = np.linalg.inv(M)
+    A = np.zeros((2 * n, 2 * n))
+    A[:n, n:] = np.eye(n)
+    A[n:, :n] = -kp * Mi
+    A[n:, n:] = -kv * Mi
+    lam, V = np.linalg.eig(A)
+    Vi = np.linalg.inv(V)
+    z0 = np.concatenate([np.zeros(n), np.asarray(qd0, dtype=float)])
+    c = np.concatenate([np.zeros(n), -Mi @ np.asarray(tau_ext, dtype=float)])
+    B = np.zeros((2 * n, n))
+    B[n:] = kp * Mi
+    H = np.hstack([kp * np.eye(n), kv * np.eye(n)])  # tau = kp w - H z
+    HV, Viz0, Vic, ViB = H @ V, Vi @ z0, Vi @ c, Vi @ B
+    P, r = [], []
+    for t in times:
+        e = np.exp(lam * float(t))
+        g = (e - 1.0) / lam  # Gamma's eigenvalues
+        P.append(kp * np.eye(n) - np.real(HV @ (g[:, None] * ViB)))
+        r.append(-np.real(HV @ (e * Viz0 + g * Vic)))
+    return np.asarray(P), np.asarray(r)
+
+
+def guarded_goal(goal, q0, qd0, M, tau_ext, kp: float, kv: float, limit, hold: float, samples: int = 8):
+    """(goal, fraction): the goal moved towards the base goal ``q0 + (tau_ext + kv qd0) / kp``
+    by the least common fraction that keeps every servo's torque within ``limit`` now and at
+    ``samples`` times over the ``hold``; ``fraction`` is how much of the wanted move from the
+    base goal was kept (1: unchanged). Where even the base goal passes the limit (the arm's own
+    motion is too fast for it), the fraction with the smallest excess is taken."""
+    q0, qd0, tau_ext = (np.asarray(v, dtype=float) for v in (q0, qd0, tau_ext))
+    limit = np.broadcast_to(np.asarray(limit, dtype=float), q0.shape)
+    goal = np.asarray(goal, dtype=float)
+    # far from every limit now and (to first order) at the end of the hold: nothing to predict
+    now = kp * (goal - q0) - kv * qd0
+    if np.all(np.abs(now) <= SCREEN * limit) and np.all(np.abs(now - kp * qd0 * hold) <= SCREEN * limit):
+        return goal, 1.0
+    times = hold * np.arange(1, samples + 1) / samples
+    P, r = torque_response(M, tau_ext, qd0, kp, kv, times)
+    P = np.concatenate([kp * np.eye(len(q0))[None], P])  # t = 0: tau0 = kp w - kv qd0
+    r = np.concatenate([(-kv * qd0)[None], r])
+    w_base = (tau_ext + kv * qd0) / kp
+    d = np.asarray(goal, dtype=float) - q0 - w_base
+    a = np.einsum("kij,j->ki", P, w_base) + r  # tau(t_k) at the base goal
+    b = np.einsum("kij,j->ki", P, d)  # ... its change per unit of the fraction
+    if np.all(np.abs(a + b) <= limit):
+        return goal, 1.0
+    if np.all(np.abs(a) <= limit):
+        # largest alpha in [0, 1] with -limit <= a + alpha b <= limit everywhere
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(b > 0, (limit - a) / b, np.inf)
+            down = np.where(b < 0, (-limit - a) / b, np.inf)
+        alpha = float(np.clip(min(up.min(), down.min()), 0.0, 1.0))
+    else:
+        # the least worst: sampled over the fraction
+        alphas = np.linspace(0.0, 1.0, 21)
+        excess = [np.max(np.abs(a + al * b) - limit) for al in alphas]
+        alpha = float(alphas[int(np.argmin(excess))])
+    return q0 + w_base + alpha * d, alpha
