@@ -276,13 +276,14 @@ def test_torque_response_matches_the_matrix_exponential():
     B = np.vstack([np.zeros((n, n)), kp * Mi])
     c = np.concatenate([np.zeros(n), -Mi @ tau_ext])
     w = np.array([0.01, -0.02, 0.03, 0.0, 0.01])
-    P, r = torque_response(M, tau_ext, qd, kp, kv, [0.004, 0.02])
+    P, r, Pv, rv = torque_response(M, tau_ext, qd, kp, kv, [0.004, 0.02])
     for k, t in enumerate([0.004, 0.02]):
         aug = np.zeros((4 * n, 4 * n))
         aug[:2 * n, :2 * n], aug[:2 * n, 2 * n:] = A, np.eye(2 * n)
         E = expm(aug * t)
         z = E[:2 * n, :2 * n] @ np.concatenate([np.zeros(n), qd]) + E[:2 * n, 2 * n:] @ (B @ w + c)
         np.testing.assert_allclose(P[k] @ w + r[k], kp * (w - z[:n]) - kv * z[n:], atol=1e-9)
+        np.testing.assert_allclose(Pv[k] @ w + rv[k], z[n:], atol=1e-9)
 
 
 def test_torque_guard_holds_for_coupled_joints_and_long_ticks():

@@ -43,7 +43,7 @@ FIRST_LATENCY = 0.1  # s: the latency assumed before the first chunk arrived
 JOINT_INSET = 0.005  # rad: where waypoints just past a joint limit are moved to, inside it
 CLAMP_MAX = 0.05  # rad: waypoints farther past a joint limit are not moved (the chunk is refused)
 FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
-GUARD_FRACTION = 0.97  # of the effort limit: the torque guard's bound (its prediction over a period is first order)
+GUARD_FRACTION = 0.85  # of the effort limit: the torque guard's bound (the rest absorbs the errors of the measured state, ~0.1 N m)
 GUARD_WINDOW = 50  # ticks: the longest of the last ones is how long the guard expects a goal to be held
 
 
@@ -204,6 +204,7 @@ class ClientRun:
         q_prev, qd = q.copy(), np.zeros_like(q)
         t_prev_obs = None  # when the previous observation was read
         intervals: deque = deque(maxlen=GUARD_WINDOW)  # the last ticks' actual lengths (s)
+        lags: deque = deque(maxlen=GUARD_WINDOW)  # the last ticks' times from reading the arm to sending its goal (s)
         pending = False
         running = False  # a checked chunk is being executed
         next_tick = self._t0
@@ -240,6 +241,14 @@ class ClientRun:
                 if chunk is not None:
                     pending = False
                     running = self._take(chunk, meta, t, q, qd, running) or running
+                    # (planning took a while and the arm moved on: the goal is computed from where it is now)
+                    obs = self.robot.get_observation()
+                    t_obs = self.clock()
+                    q, _ = self.cal.to_profile(obs)
+                    if t_obs > t_prev_obs:
+                        qd = 0.7 * qd + 0.3 * (q - q_prev) / (t_obs - t_prev_obs)
+                    q_prev, t_prev_obs = q, t_obs
+                    t = t_obs - self._t0
                 if running:
                     sp = self.ex.setpoint(t, q, qd)
                     target, grip = sp.q, sp.gripper
@@ -248,9 +257,12 @@ class ClientRun:
                 else:
                     target, grip = hold_q, hold_g
                     goal = self._goal(target)
-                # (a goal is held until the next tick: for as long as the longest recent tick, at least a period)
-                goal = self._guard(goal, q, qd, max([period, *intervals]))
+                # (a goal acts from when it is sent, the arm having moved on meanwhile at about qd, until
+                # the next one: the longest recent lag and tick, at least a period)
+                lag = max(lags, default=0.0)
+                goal = self._guard(goal, q + qd * lag, qd, max([period, *intervals]))
                 self.robot.send_action(self.cal.to_robot(goal, grip))
+                lags.append(self.clock() - t_obs)
                 if self.log is not None:
                     self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
                 self.report.ticks += 1
@@ -363,7 +375,8 @@ class ClientRun:
     def _guard(self, goal, q, qd, hold: float) -> np.ndarray:
         """The goal moved towards the one that balances gravity now, by as little as it takes and
         by the same fraction on every joint, so that servos of stiffness ``servo_kp`` and damping
-        ``servo_kv`` push with at most ``GUARD_FRACTION`` of the profile's effort limits from the
+        ``servo_kv`` push with at most ``GUARD_FRACTION`` of the profile's effort limits (and the
+        joints move within that fraction of their velocity limits) from the
         measured ``q``, ``qd`` until ``hold`` seconds on (the goal is held that long: the loop
         passes the longest of its recent ticks, at least one period). The arm's response to the
         held goal is predicted with all joints coupled through the mass matrix
@@ -376,7 +389,8 @@ class ClientRun:
 
         p = self.profile
         tau = GUARD_FRACTION * np.asarray(p.limits.effort, float)
-        out, kept = guarded_goal(goal, q, qd, p.mass_matrix(q), p.inverse_dynamics(q, qd, np.zeros_like(q)), kp, kv, tau, hold)
+        out, kept = guarded_goal(goal, q, qd, p.mass_matrix(q), p.inverse_dynamics(q, qd, np.zeros_like(q)), kp, kv, tau, hold,
+                                 velocity_limit=GUARD_FRACTION * np.asarray(p.limits.velocity, float))
         if kept < 1.0:
             self.report.guarded += 1
         lim = p.limits

@@ -12,7 +12,9 @@ way, and their servos' torques rise before the next tick.
 
 ``guarded_goal`` moves the wanted goal towards a base goal (the one that balances ``tau_ext`` now)
 as far as it must, the same fraction for every joint (the goal keeps its direction), so that
-``|tau| <= limit`` at the start and at ``samples`` times over the hold.
+``|tau| <= limit`` (and the joint velocities within theirs: a goal held back and then released
+makes the servo catch up faster than the plan) at the start and at ``samples`` times over the
+hold.
 """
 
 from __future__ import annotations
@@ -23,8 +25,9 @@ SCREEN = 0.6  # of the limit: below it now and at the hold's end to first order,
 
 
 def torque_response(M, tau_ext, qd0, kp: float, kv: float, times) -> tuple[np.ndarray, np.ndarray]:
-    """(P, r), shapes (K, n, n) and (K, n): ``tau(t_k) = P[k] w + r[k]`` for a goal offset ``w``
-    held from the measured state (velocity ``qd0``). ``A`` is diagonalised once (its eigenvalues
+    """(P, r, Pv, rv), shapes (K, n, n) and (K, n): ``tau(t_k) = P[k] w + r[k]`` and the joint
+    velocities ``qd(t_k) = Pv[k] w + rv[k]`` for a goal offset ``w`` held from the measured state
+    (velocity ``qd0``). ``A`` is diagonalised once (its eigenvalues
     solve ``det(M s^2 + kv s + kp) = 0``, never zero): ``exp(A t) = V exp(L t) V^-1`` and
     ``Gamma(t) = A^-1 (exp(A t) - 1)``."""
     M = np.asarray(M, dtype=float)
@@ -42,47 +45,60 @@ def torque_response(M, tau_ext, qd0, kp: float, kv: float, times) -> tuple[np.nd
     B[n:] = kp * Mi
     H = np.hstack([kp * np.eye(n), kv * np.eye(n)])  # tau = kp w - H z
     HV, Viz0, Vic, ViB = H @ V, Vi @ z0, Vi @ c, Vi @ B
-    P, r = [], []
+    P, r, Pv, rv = [], [], [], []
     for t in times:
         e = np.exp(lam * float(t))
         g = (e - 1.0) / lam  # Gamma's eigenvalues
         P.append(kp * np.eye(n) - np.real(HV @ (g[:, None] * ViB)))
         r.append(-np.real(HV @ (e * Viz0 + g * Vic)))
-    return np.asarray(P), np.asarray(r)
+        Pv.append(np.real(V[n:] @ (g[:, None] * ViB)))
+        rv.append(np.real(V[n:] @ (e * Viz0 + g * Vic)))
+    return np.asarray(P), np.asarray(r), np.asarray(Pv), np.asarray(rv)
 
 
-def guarded_goal(goal, q0, qd0, M, tau_ext, kp: float, kv: float, limit, hold: float, samples: int = 8):
+def guarded_goal(goal, q0, qd0, M, tau_ext, kp: float, kv: float, limit, hold: float, samples: int = 8,
+                 velocity_limit=None):
     """(goal, fraction): the goal moved towards the base goal ``q0 + (tau_ext + kv qd0) / kp``
-    by the least common fraction that keeps every servo's torque within ``limit`` now and at
-    ``samples`` times over the ``hold``; ``fraction`` is how much of the wanted move from the
-    base goal was kept (1: unchanged). Where even the base goal passes the limit (the arm's own
-    motion is too fast for it), the fraction with the smallest excess is taken."""
+    by the least common fraction that keeps every servo's torque within ``limit`` (and, given
+    ``velocity_limit``, every joint's velocity within it) now and at ``samples`` times over the
+    ``hold``; ``fraction`` is how much of the wanted move from the base goal was kept (1:
+    unchanged). Where even the base goal passes a limit (the arm's own motion is too fast for
+    it), the fraction with the smallest excess is taken."""
     q0, qd0, tau_ext = (np.asarray(v, dtype=float) for v in (q0, qd0, tau_ext))
+    n = len(q0)
     limit = np.broadcast_to(np.asarray(limit, dtype=float), q0.shape)
+    vlim = None if velocity_limit is None else np.broadcast_to(np.asarray(velocity_limit, dtype=float), q0.shape)
     goal = np.asarray(goal, dtype=float)
     # far from every limit now and (to first order) at the end of the hold: nothing to predict
     now = kp * (goal - q0) - kv * qd0
-    if np.all(np.abs(now) <= SCREEN * limit) and np.all(np.abs(now - kp * qd0 * hold) <= SCREEN * limit):
+    if (np.all(np.abs(now) <= SCREEN * limit) and np.all(np.abs(now - kp * qd0 * hold) <= SCREEN * limit)
+            and (vlim is None or np.all(np.abs(qd0) <= SCREEN * vlim))):
         return goal, 1.0
     times = hold * np.arange(1, samples + 1) / samples
-    P, r = torque_response(M, tau_ext, qd0, kp, kv, times)
-    P = np.concatenate([kp * np.eye(len(q0))[None], P])  # t = 0: tau0 = kp w - kv qd0
-    r = np.concatenate([(-kv * qd0)[None], r])
+    P, r, Pv, rv = torque_response(M, tau_ext, qd0, kp, kv, times)
+    rows = [kp * np.eye(n)[None], P]  # t = 0: tau0 = kp w - kv qd0
+    offs = [(-kv * qd0)[None], r]
+    lims = [np.broadcast_to(limit, (1 + samples, n))]
+    if vlim is not None:
+        rows.append(Pv)
+        offs.append(rv)
+        lims.append(np.broadcast_to(vlim, (samples, n)))
+    R, o, lim = np.concatenate(rows), np.concatenate(offs), np.concatenate(lims)
     w_base = (tau_ext + kv * qd0) / kp
-    d = np.asarray(goal, dtype=float) - q0 - w_base
-    a = np.einsum("kij,j->ki", P, w_base) + r  # tau(t_k) at the base goal
-    b = np.einsum("kij,j->ki", P, d)  # ... its change per unit of the fraction
-    if np.all(np.abs(a + b) <= limit):
+    d = goal - q0 - w_base
+    a = np.einsum("kij,j->ki", R, w_base) + o  # the constrained quantities at the base goal
+    b = np.einsum("kij,j->ki", R, d)  # ... their change per unit of the fraction
+    if np.all(np.abs(a + b) <= lim):
         return goal, 1.0
-    if np.all(np.abs(a) <= limit):
-        # largest alpha in [0, 1] with -limit <= a + alpha b <= limit everywhere
+    if np.all(np.abs(a) <= lim):
+        # largest alpha in [0, 1] with -lim <= a + alpha b <= lim everywhere
         with np.errstate(divide="ignore", invalid="ignore"):
-            up = np.where(b > 0, (limit - a) / b, np.inf)
-            down = np.where(b < 0, (-limit - a) / b, np.inf)
+            up = np.where(b > 0, (lim - a) / b, np.inf)
+            down = np.where(b < 0, (-lim - a) / b, np.inf)
         alpha = float(np.clip(min(up.min(), down.min()), 0.0, 1.0))
     else:
-        # the least worst: sampled over the fraction
+        # the least worst, relative to each limit: sampled over the fraction
         alphas = np.linspace(0.0, 1.0, 21)
-        excess = [np.max(np.abs(a + al * b) - limit) for al in alphas]
+        excess = [np.max((np.abs(a + al * b) - lim) / lim) for al in alphas]
         alpha = float(alphas[int(np.argmin(excess))])
     return q0 + w_base + alpha * d, alpha
