@@ -16,6 +16,7 @@ import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 from racecli.datasets.lerobot_io import VIDEO_BACKEND, torchvision_video_warning_off
 from racecli.errors import DependencyError, FileFormatError, InputError, OutputExistsError
@@ -96,12 +97,25 @@ def check_checkpoint(path: Path, option: str = "--from") -> str:
     return t
 
 
-def save_checkpoint(dirpath: Path, policy, pre, post, optimizer=None, scheduler=None, step: int = 0, extra: dict | None = None,
-                    average=None):
-    """A checkpoint folder: the policy (the weight average when ``average`` is given), its
+@dataclass
+class Training:
+    """What a checkpoint keeps besides the policy for ``--resume``: the optimizer, the scheduler
+    (if any) and the weight average (``--ema``, if any)."""
+
+    optimizer: Any = None
+    scheduler: Any = None
+    average: Any = None
+
+
+def save_checkpoint(dirpath: Path, policy, pre, post, training: Training | None = None, step: int = 0,
+                    extra: dict | None = None):
+    """A checkpoint folder: the policy (the weight average when training keeps one), its
     processors, and the training state (optimizer, scheduler, and the average with the raw
     weights) that ``--resume`` continues from."""
     import torch
+
+    training = training or Training()
+    optimizer, scheduler, average = training.optimizer, training.scheduler, training.average
 
     tmp = dirpath.with_name(f".{dirpath.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -302,6 +316,7 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
             average.load_state_dict(state["ema"])
         elif "ema" in state:
             raise InputError(f"--resume: {resume_dir} was trained with --ema; resume it with --ema")
+    training = Training(optimizer, scheduler, average)
     drop = getattr(cfg, "drop_n_last_frames", 0) or 0
     gen = torch.Generator().manual_seed(seed + step0)
     sampler = EpisodeAwareSampler(meta.episodes["dataset_from_index"], meta.episodes["dataset_to_index"],
@@ -346,14 +361,14 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
             if progress:
                 progress(step, steps, loss_v)
             if save_every and step % save_every == 0 and step < steps:
-                save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance, average)
+                save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, training, step, provenance)
     except KeyboardInterrupt:
-        save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance, average)
+        save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, training, step, provenance)
         logf.close()
         raise
     logf.close()
     # the final policy at OUT (what from_pretrained(OUT) loads), and a resumable checkpoint
-    save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, optimizer, scheduler, step, provenance, average)
+    save_checkpoint(out / CKPT_DIR / f"step_{step:07d}", policy, pre, post, training, step, provenance)
     for f in (out / CKPT_DIR / f"step_{step:07d}").iterdir():
         if f.name != TRAINING_STATE:
             shutil.copy(f, out / f.name)

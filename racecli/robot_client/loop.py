@@ -385,11 +385,11 @@ class ClientRun:
         kp, kv = self.cfg.servo_kp, self.cfg.servo_kv
         if not kp or not self.cfg.torque_guard:
             return goal
-        from racecli.robot_client.torque_guard import guarded_goal
+        from racecli.robot_client.torque_guard import ArmState, Servo, guarded_goal
 
         p = self.profile
         tau = GUARD_FRACTION * np.asarray(p.limits.effort, float)
-        out, kept = guarded_goal(goal, q, qd, p.mass_matrix(q), p.inverse_dynamics(q, qd, np.zeros_like(q)), kp, kv, tau, hold,
+        out, kept = guarded_goal(goal, ArmState.of(p, q, qd), Servo(kp, kv), tau, hold,
                                  velocity_limit=GUARD_FRACTION * np.asarray(p.limits.velocity, float))
         if kept < 1.0:
             self.report.guarded += 1

@@ -19,18 +19,45 @@ hold.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 SCREEN = 0.6  # of the limit: below it now and at the hold's end to first order, a goal is kept as it is
 
 
-def torque_response(M, tau_ext, qd0, kp: float, kv: float, times) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class Servo:
+    """A position servo's loop: ``tau = kp (goal - q) - kv qd`` (N m / rad, N m s / rad)."""
+
+    kp: float
+    kv: float
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """The measured state and, there, the arm's mass matrix and the torque it needs at zero
+    acceleration (gravity and Coriolis)."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    mass_matrix: np.ndarray
+    external_torque: np.ndarray
+
+    @classmethod
+    def of(cls, robot, q, qd) -> ArmState:
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        return cls(q, qd, robot.mass_matrix(q), robot.inverse_dynamics(q, qd, np.zeros_like(q)))
+
+
+def torque_response(arm: ArmState, servo: Servo, times) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(P, r, Pv, rv), shapes (K, n, n) and (K, n): ``tau(t_k) = P[k] w + r[k]`` and the joint
     velocities ``qd(t_k) = Pv[k] w + rv[k]`` for a goal offset ``w`` held from the measured state
     (velocity ``qd0``). ``A`` is diagonalised once (its eigenvalues
     solve ``det(M s^2 + kv s + kp) = 0``, never zero): ``exp(A t) = V exp(L t) V^-1`` and
     ``Gamma(t) = A^-1 (exp(A t) - 1)``."""
-    M = np.asarray(M, dtype=float)
+    kp, kv = servo.kp, servo.kv
+    M = np.asarray(arm.mass_matrix, dtype=float)
     n = M.shape[0]
     Mi = np.linalg.inv(M)
     A = np.zeros((2 * n, 2 * n))
@@ -39,8 +66,8 @@ def torque_response(M, tau_ext, qd0, kp: float, kv: float, times) -> tuple[np.nd
     A[n:, n:] = -kv * Mi
     lam, V = np.linalg.eig(A)
     Vi = np.linalg.inv(V)
-    z0 = np.concatenate([np.zeros(n), np.asarray(qd0, dtype=float)])
-    c = np.concatenate([np.zeros(n), -Mi @ np.asarray(tau_ext, dtype=float)])
+    z0 = np.concatenate([np.zeros(n), np.asarray(arm.qd, dtype=float)])
+    c = np.concatenate([np.zeros(n), -Mi @ np.asarray(arm.external_torque, dtype=float)])
     B = np.zeros((2 * n, n))
     B[n:] = kp * Mi
     H = np.hstack([kp * np.eye(n), kv * np.eye(n)])  # tau = kp w - H z
@@ -56,15 +83,15 @@ def torque_response(M, tau_ext, qd0, kp: float, kv: float, times) -> tuple[np.nd
     return np.asarray(P), np.asarray(r), np.asarray(Pv), np.asarray(rv)
 
 
-def guarded_goal(goal, q0, qd0, M, tau_ext, kp: float, kv: float, limit, hold: float, samples: int = 8,
-                 velocity_limit=None):
+def guarded_goal(goal, arm: ArmState, servo: Servo, limit, hold: float, velocity_limit=None, samples: int = 8):
     """(goal, fraction): the goal moved towards the base goal ``q0 + (tau_ext + kv qd0) / kp``
     by the least common fraction that keeps every servo's torque within ``limit`` (and, given
     ``velocity_limit``, every joint's velocity within it) now and at ``samples`` times over the
     ``hold``; ``fraction`` is how much of the wanted move from the base goal was kept (1:
     unchanged). Where even the base goal passes a limit (the arm's own motion is too fast for
     it), the fraction with the smallest excess is taken."""
-    q0, qd0, tau_ext = (np.asarray(v, dtype=float) for v in (q0, qd0, tau_ext))
+    q0, qd0, tau_ext = (np.asarray(v, dtype=float) for v in (arm.q, arm.qd, arm.external_torque))
+    kp, kv = servo.kp, servo.kv
     n = len(q0)
     limit = np.broadcast_to(np.asarray(limit, dtype=float), q0.shape)
     vlim = None if velocity_limit is None else np.broadcast_to(np.asarray(velocity_limit, dtype=float), q0.shape)
@@ -75,7 +102,7 @@ def guarded_goal(goal, q0, qd0, M, tau_ext, kp: float, kv: float, limit, hold: f
             and (vlim is None or np.all(np.abs(qd0) <= SCREEN * vlim))):
         return goal, 1.0
     times = hold * np.arange(1, samples + 1) / samples
-    P, r, Pv, rv = torque_response(M, tau_ext, qd0, kp, kv, times)
+    P, r, Pv, rv = torque_response(arm, servo, times)
     rows = [kp * np.eye(n)[None], P]  # t = 0: tau0 = kp w - kv qd0
     offs = [(-kv * qd0)[None], r]
     lims = [np.broadcast_to(limit, (1 + samples, n))]
