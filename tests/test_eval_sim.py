@@ -340,3 +340,18 @@ def test_demo_duration_is_measured_to_each_demos_first_success(tmp_path):
                 r[first:] = 1.0
             w.add_demo(np.zeros((n, 7)), np.zeros((n, 3)), r, np.zeros(n), {}, {})
     assert demo_duration_of(p) == pytest.approx((40 + 30) / 2 / 20.0)
+
+
+def test_eval_sim_with_a_given_demo_duration_needs_no_dataset(tiny_policy, tmp_path):
+    """A committed policy re-runs without its demonstrations: ``--demo-duration`` gives SOD's
+    numerator, recorded as given."""
+    raw, pol = tiny_policy
+    args = ["eval", "sim", "--policy", str(pol), "--task", "Lift", "--methods", "state-ff@2", "--episodes", "1",
+            "--horizon", "0.5", "--no-logs", "--json"]
+    r = runner.invoke(app, [*args, "--demo-duration", "2.5", "--out", str(tmp_path / "given")])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "given" / "results.json").read_text())
+    assert doc["demo_duration"] == 2.5 and doc["demo_duration_source"] == "--demo-duration"
+    assert doc["inputs"]["dataset"] is None
+    r = runner.invoke(app, [*args, "--demo-duration", "0", "--out", str(tmp_path / "zero")])
+    assert r.exit_code == 2 and "--demo-duration" in r.stderr

@@ -31,6 +31,9 @@ class EvalConfig:
     policy: Path | None = option(None, "State-target policy (race finetune --target state).", stage=False)
     command_policy: Path | None = option(None, "Command-target policy, for action-ff methods.", stage=False)
     dataset: Path | None = option(None, "Demonstrations (HDF5) for SOD; default: the policy's training data.", stage=False)
+    demo_duration: float | None = option(None, "The demonstrations' mean duration to their first success, for SOD, "
+                                         "instead of measuring it on --dataset (a results README gives it).", unit="s",
+                                         check=optional(in_range(0.0, 3600.0, lo_open=True)))
     task: str = option("Lift", "robosuite task.", choices=TASKS, kind="task")
     methods: tuple[str, ...] = option(("state-ff@1", "state-ff@2", "race"),
                                       "Comma-separated: action-ff@k, state-ff@k, action-ff-async@k, action-ff-inpaint@k, state-ff-async@k, "

@@ -308,8 +308,8 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
         check_checkpoint(cfg.command_policy, "--command-policy")
         _check_policy_cameras(cfg.command_policy, cfg.task, "--command-policy")
     Robot.load(cfg.robot, margin=DEFAULT_MARGIN if cfg.margin is None else cfg.margin, limits_toml=cfg.limits)
-    dataset = demos_of(cfg)
-    if cfg.dataset is None:  # inferred from the policy: not checked above
+    dataset = demos_of(cfg) if cfg.demo_duration is None else cfg.dataset
+    if cfg.dataset is None and dataset is not None:  # inferred from the policy: not checked above
         check_not_input(out_dir, [dataset], what="--out")
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out {out_dir} is a file; expected a run folder")
@@ -317,10 +317,11 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
         raise InputError(f"output folder {out_dir.parent} does not exist")
     methods, episodes, task = list(cfg.methods), cfg.episodes, cfg.task
     parsed = [parse_method(m) for m in methods]
-    demo_duration = demo_duration_of(dataset)
+    demo_duration = demo_duration_of(dataset) if cfg.demo_duration is None else float(cfg.demo_duration)
     config = cfg.recorded()
     inputs = {"policy": str(cfg.policy) if cfg.policy else None,
-              "command_policy": str(cfg.command_policy) if cfg.command_policy else None, "dataset": str(dataset)}
+              "command_policy": str(cfg.command_policy) if cfg.command_policy else None,
+              "dataset": str(dataset) if dataset is not None else None}
     _prepare_run_dir(out_dir, {"task": task, **config, **inputs, "logs": cfg.logs}, resume, overwrite)
     rows: dict = {}
     jobs = []
@@ -369,7 +370,8 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
         "commit": source_commit(), "task": task,
         # (wall-clock, so apart from the points, which a re-run reproduces exactly)
         "costs": {m: costs(by_method[m]) for m in methods},
-        "demo_duration": demo_duration, "demo_duration_to": "first success", "points": points, "inputs": inputs, "config": config,
+        "demo_duration": demo_duration,
+        "demo_duration_to": "first success", "demo_duration_source": "--demo-duration" if cfg.demo_duration is not None else "dataset", "points": points, "inputs": inputs, "config": config,
         "retries": {"worker_failures": stats.worker_failures, "retried_episodes": stats.retried_jobs},
         "videos": [{"method": r["method"], "episode": r["episode"], "seed": r["seed"], "success": r["success"],
                     "duration": r["duration"], **r["video"]} for r in ordered if r.get("video")],
