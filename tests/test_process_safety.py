@@ -244,3 +244,48 @@ def test_concurrent_report(tmp_path):
     (tmp_path / "in" / "eval.json").write_text(r.stdout)
     _concurrent(tmp_path, ["report", tmp_path / "in" / "eval.json", "--out", tmp_path / "r.html", "--overwrite"],
                 tmp_path / "r.html", valid_html)
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for status in Path("/proc").glob("[0-9]*/status"):
+        try:
+            ppid = next(line for line in status.read_text().splitlines() if line.startswith("PPid:"))
+        except (OSError, StopIteration):
+            continue
+        if int(ppid.split()[1]) == pid:
+            out.append(int(status.parent.name))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and PR_SET_PDEATHSIG")
+def test_a_killed_parallel_run_leaves_no_worker_behind(tiny_policy, tmp_path):
+    """SIGTERM to `race eval sim --workers 2` while its pool runs: the workers end with it instead
+    of working through their queued episodes as orphans."""
+    raw, pol = tiny_policy
+    p = race("eval", "sim", "--policy", pol, "--dataset", raw, "--methods", "state-ff@1,state-ff@2", "--episodes", "6",
+             "--horizon", "3", "--workers", "2", "--no-logs", "--out", tmp_path / "run")
+    deadline = time.time() + 120
+    workers: list[int] = []
+    while time.time() < deadline and len(workers) < 2 and p.poll() is None:
+        time.sleep(0.2)
+        workers = [c for c in _children(p.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text(errors="ignore")]
+    assert len(workers) == 2, "the pool did not start"
+    time.sleep(1.0)
+    p.send_signal(signal.SIGTERM)
+    p.wait(timeout=30)
+    p.stdout.close()
+    p.stderr.close()
+    def running(pid: int) -> bool:
+        try:
+            state = next(line for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("State:"))
+        except (OSError, StopIteration):
+            return False
+        return "Z" not in state  # (a zombie has ended)
+
+    for _ in range(100):
+        alive = [w for w in workers if running(w)]
+        if not alive:
+            break
+        time.sleep(0.1)
+    assert not alive, f"workers {alive} outlived their run"

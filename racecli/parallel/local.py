@@ -5,6 +5,25 @@ from __future__ import annotations
 from racecli.parallel.worker import call_job
 
 
+def die_with_parent(parent: int) -> None:
+    """In a pool worker: end when the process that started it does (Linux: PR_SET_PDEATHSIG), so
+    that a run killed from outside (SIGTERM, SIGKILL) leaves no worker behind, working through
+    the jobs already queued to it and then waiting for ever."""
+    import os
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent was gone before that
+        os._exit(1)
+
+
 def run_local(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
     """``initializer``: ("module:function" or None, its arguments); ``pool``: a ``WorkerPool``."""
     from racecli.errors import JobsFailedError, RaceError
@@ -25,6 +44,7 @@ def run_local(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
                 on_result(key, value)
         return
     import multiprocessing as mp
+    import os
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
@@ -32,7 +52,7 @@ def run_local(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
     attempts: dict = {}
     ctx = mp.get_context("spawn")
     while todo:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=die_with_parent, initargs=(os.getpid(),))
         broken = False
         try:
             pending = {pool.submit(call_job, fn, init, init_args, args): (key, args) for key, args in todo}
