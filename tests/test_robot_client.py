@@ -276,7 +276,7 @@ def test_torque_response_matches_the_matrix_exponential():
     B = np.vstack([np.zeros((n, n)), kp * Mi])
     c = np.concatenate([np.zeros(n), -Mi @ tau_ext])
     w = np.array([0.01, -0.02, 0.03, 0.0, 0.01])
-    P, r, Pv, rv = torque_response(ArmState(q, qd, M, tau_ext), Servo(kp, kv), [0.004, 0.02])
+    P, r, Pv, rv = torque_response(ArmState(q, qd, p), Servo(kp, kv), [0.004, 0.02])
     for k, t in enumerate([0.004, 0.02]):
         aug = np.zeros((4 * n, 4 * n))
         aug[:2 * n, :2 * n], aug[:2 * n, 2 * n:] = A, np.eye(2 * n)

@@ -47,6 +47,31 @@ GUARD_FRACTION = 0.85  # of the effort limit: the torque guard's bound (the rest
 GUARD_WINDOW = 50  # ticks: the longest of the last ones is how long the guard expects a goal to be held
 
 
+class _MeasuredArm:
+    """The arm as the control loop reads it: its position and the time it was read, and its
+    velocity estimated over the time that actually passed between reads (a late tick is no
+    faster motion); ``intervals``: the last ticks' actual lengths (s)."""
+
+    def __init__(self, robot, cal, clock, q0):
+        self.robot, self.cal, self.clock = robot, cal, clock
+        self.q, self.qd = np.asarray(q0, float).copy(), np.zeros_like(np.asarray(q0, float))
+        self.t: float | None = None
+        self.intervals: deque = deque(maxlen=GUARD_WINDOW)
+
+    def read(self, tick: bool = True):
+        """Read the robot (``tick``: once per control tick, which counts as a tick's length);
+        returns (observation, gripper)."""
+        obs = self.robot.get_observation()
+        t = self.clock()
+        q, g = self.cal.to_profile(obs)
+        if self.t is not None and t > self.t:
+            self.qd = 0.7 * self.qd + 0.3 * (q - self.q) / (t - self.t)
+            if tick:
+                self.intervals.append(t - self.t)
+        self.q, self.t = q, t
+        return obs, g
+
+
 @dataclass
 class ClientReport:
     seconds: float = 0.0
@@ -201,9 +226,7 @@ class ClientRun:
         worker = threading.Thread(target=self._infer_loop, name="race-inference", daemon=True)
         worker.start()
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
-        q_prev, qd = q.copy(), np.zeros_like(q)
-        t_prev_obs = None  # when the previous observation was read
-        intervals: deque = deque(maxlen=GUARD_WINDOW)  # the last ticks' actual lengths (s)
+        arm = _MeasuredArm(self.robot, self.cal, self.clock, q)
         lags: deque = deque(maxlen=GUARD_WINDOW)  # the last ticks' times from reading the arm to sending its goal (s)
         pending = False
         running = False  # a checked chunk is being executed
@@ -220,14 +243,8 @@ class ClientRun:
                 if self.until is not None and self.until():
                     self.report.stopped_by = "until"
                     break
-                obs = self.robot.get_observation()
-                t_obs = self.clock()
-                q, g = self.cal.to_profile(obs)
-                if t_prev_obs is not None and t_obs > t_prev_obs:
-                    # (over the time that actually passed: a late tick is no faster motion)
-                    qd = 0.7 * qd + 0.3 * (q - q_prev) / (t_obs - t_prev_obs)
-                    intervals.append(t_obs - t_prev_obs)
-                q_prev, t_prev_obs = q, t_obs
+                obs, g = arm.read()
+                q, qd, t_obs = arm.q, arm.qd, arm.t
                 if self._lost is not None:
                     if not running or self.ex.remaining(t) <= 0:
                         raise ServerLostError(f"{self._lost}; the arm holds its last setpoint") from None
@@ -242,12 +259,8 @@ class ClientRun:
                     pending = False
                     running = self._take(chunk, meta, t, q, qd, running) or running
                     # (planning took a while and the arm moved on: the goal is computed from where it is now)
-                    obs = self.robot.get_observation()
-                    t_obs = self.clock()
-                    q, _ = self.cal.to_profile(obs)
-                    if t_obs > t_prev_obs:
-                        qd = 0.7 * qd + 0.3 * (q - q_prev) / (t_obs - t_prev_obs)
-                    q_prev, t_prev_obs = q, t_obs
+                    arm.read(tick=False)
+                    q, qd, t_obs = arm.q, arm.qd, arm.t
                     t = t_obs - self._t0
                 if running:
                     sp = self.ex.setpoint(t, q, qd)
@@ -260,7 +273,7 @@ class ClientRun:
                 # (a goal acts from when it is sent, the arm having moved on meanwhile at about qd, until
                 # the next one: the longest recent lag and tick, at least a period)
                 lag = max(lags, default=0.0)
-                goal = self._guard(goal, q + qd * lag, qd, max([period, *intervals]))
+                goal = self._guard(goal, q + qd * lag, qd, max([period, *arm.intervals]))
                 self.robot.send_action(self.cal.to_robot(goal, grip))
                 lags.append(self.clock() - t_obs)
                 if self.log is not None:
@@ -389,7 +402,7 @@ class ClientRun:
 
         p = self.profile
         tau = GUARD_FRACTION * np.asarray(p.limits.effort, float)
-        out, kept = guarded_goal(goal, ArmState.of(p, q, qd), Servo(kp, kv), tau, hold,
+        out, kept = guarded_goal(goal, ArmState(np.asarray(q, float), np.asarray(qd, float), p), Servo(kp, kv), tau, hold,
                                  velocity_limit=GUARD_FRACTION * np.asarray(p.limits.velocity, float))
         if kept < 1.0:
             self.report.guarded += 1

@@ -20,6 +20,8 @@ hold.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -36,18 +38,22 @@ class Servo:
 
 @dataclass(frozen=True)
 class ArmState:
-    """The measured state and, there, the arm's mass matrix and the torque it needs at zero
-    acceleration (gravity and Coriolis)."""
+    """The measured state of ``robot`` (anything with ``mass_matrix(q)`` and
+    ``inverse_dynamics(q, qd, qdd)``, such as a ``Robot`` profile) and, there, its mass matrix and
+    the torque it needs at zero acceleration (gravity and Coriolis), computed when first asked
+    for: a goal far from every limit needs neither."""
 
     q: np.ndarray
     qd: np.ndarray
-    mass_matrix: np.ndarray
-    external_torque: np.ndarray
+    robot: Any
 
-    @classmethod
-    def of(cls, robot, q, qd) -> ArmState:
-        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
-        return cls(q, qd, robot.mass_matrix(q), robot.inverse_dynamics(q, qd, np.zeros_like(q)))
+    @cached_property
+    def mass_matrix(self) -> np.ndarray:
+        return np.asarray(self.robot.mass_matrix(self.q), dtype=float)
+
+    @cached_property
+    def external_torque(self) -> np.ndarray:
+        return np.asarray(self.robot.inverse_dynamics(self.q, self.qd, np.zeros_like(self.q)), dtype=float)
 
 
 def torque_response(arm: ArmState, servo: Servo, times) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -90,7 +96,7 @@ def guarded_goal(goal, arm: ArmState, servo: Servo, limit, hold: float, velocity
     ``hold``; ``fraction`` is how much of the wanted move from the base goal was kept (1:
     unchanged). Where even the base goal passes a limit (the arm's own motion is too fast for
     it), the fraction with the smallest excess is taken."""
-    q0, qd0, tau_ext = (np.asarray(v, dtype=float) for v in (arm.q, arm.qd, arm.external_torque))
+    q0, qd0 = np.asarray(arm.q, dtype=float), np.asarray(arm.qd, dtype=float)
     kp, kv = servo.kp, servo.kv
     n = len(q0)
     limit = np.broadcast_to(np.asarray(limit, dtype=float), q0.shape)
@@ -101,6 +107,7 @@ def guarded_goal(goal, arm: ArmState, servo: Servo, limit, hold: float, velocity
     if (np.all(np.abs(now) <= SCREEN * limit) and np.all(np.abs(now - kp * qd0 * hold) <= SCREEN * limit)
             and (vlim is None or np.all(np.abs(qd0) <= SCREEN * vlim))):
         return goal, 1.0
+    tau_ext = arm.external_torque
     times = hold * np.arange(1, samples + 1) / samples
     P, r, Pv, rv = torque_response(arm, servo, times)
     rows = [kp * np.eye(n)[None], P]  # t = 0: tau0 = kp w - kv qd0
