@@ -2,7 +2,7 @@
 q_des, a chunk and a plan every 0.1 s), then run retime-log over it and report peak RSS and chunks/s.
 Peak RSS of the generating process and of the retiming process are measured separately.
 
-    .venv/bin/python benchmarks/bench_log_memory.py --gb 1.0
+    .venv/bin/python benchmarks/bench_log_memory.py --gb 1.0 [--log /tmp/big.mcap]
 """
 
 import argparse
@@ -53,15 +53,25 @@ def generate(path: Path, gb: float) -> dict:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--gb", type=float, default=1.0)
-    ap.add_argument("--keep", action="store_true")
+    ap.add_argument("--log", type=Path, help="Keep the generated log here, or reuse it if it exists (then --gb is ignored).")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
-        log = Path(d) / "big.mcap"
-        t0 = time.perf_counter()
-        g = generate(log, a.gb)
-        gen_s = time.perf_counter() - t0
-        gen_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        print(f"generated {g['bytes'] / 1e9:.2f} GB: {g['joint_states']} joint states, {g['chunks']} chunks in {gen_s:.0f} s (peak RSS {gen_rss:.0f} MB)")
+        log = a.log or Path(d) / "big.mcap"
+        if log.exists():
+            from racecli.io.log_reader import LogReader
+            from racecli.robots import Robot
+
+            n = sum(raw.topic == "/race/chunk" for raw in LogReader(log, Robot.load("panda").joint_names)._records())
+            g = {"chunks": n, "bytes": log.stat().st_size}
+            print(f"reusing {log}: {g['bytes'] / 1e9:.2f} GB, {n} chunks")
+        else:
+            if a.log:
+                log.parent.mkdir(parents=True, exist_ok=True)
+            t0 = time.perf_counter()
+            g = generate(log, a.gb)
+            gen_s = time.perf_counter() - t0
+            gen_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            print(f"generated {g['bytes'] / 1e9:.2f} GB: {g['joint_states']} joint states, {g['chunks']} chunks in {gen_s:.0f} s (peak RSS {gen_rss:.0f} MB)")
         race = str(Path(sys.executable).with_name("race"))
         cmd = [race, "retime-log", str(log), "--robot", "panda", "--json"]
         t0 = time.perf_counter()

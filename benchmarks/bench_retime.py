@@ -9,8 +9,9 @@
 - "best-of-N": ranking N candidates by certified duration (the plan retime_chunk would return):
   looping the toppra solver's certification vs ``best_of_n`` with the fast solver (one compiled
   call for all N).
-- ``--log``: ``race retime-log``'s chunks/s on the sample log (sample_data/run_panda.mcap), in
-  process, one worker.
+- ``--log``: ``race retime-log``'s chunks/s on the sample log (sample_data/run_panda.mcap), and
+  on that log written 100 times over (its chunk shapes, without the fixed costs), in process, one
+  worker.
 - ``--table``: the L x G x N table of uncertified profiles (see lxgxn_table).
 
     .venv/bin/python benchmarks/bench_retime.py [--reps 30] [--chunks 10] [--json OUT]
@@ -118,8 +119,41 @@ def best_of(robot, reps: int) -> list:
     return out
 
 
-def log_throughput() -> dict:
-    """race retime-log over the sample log, in process (the reader, the retimer, the summaries)."""
+def repeated_log(src, dst, repeats: int) -> int:
+    """Write ``src`` (a race log) ``repeats`` times over into ``dst``, each copy shifted in time
+    past the previous one (times, chunk ids and episode numbers shifted): a long log of the
+    source's chunk shapes. Returns its chunk count."""
+    from racecli.io.log_reader import LogReader
+    from racecli.io.race_log import RaceLogWriter
+
+    reader = LogReader(src, Robot.load("panda").joint_names)
+    msgs = [(raw.topic, raw.log_time, json.loads(raw.data)) for raw, _ in reader.events()]
+    span = max(t for _, t, _ in msgs) / 1e9 + 1.0
+    n_chunks = sum(topic == "/race/chunk" for topic, _, _ in msgs)
+    n_episodes = 1 + max(m["episode"] for topic, _, m in msgs if topic == "/race/episode")
+    shift = {"t": 1, "t_obs": 1, "t_ready": 1, "t_start": 1}
+    with RaceLogWriter(dst, "panda", reader.joint_names, overwrite=True, handle_sigint=False) as log:
+        for r in range(repeats):
+            off = r * span
+            for topic, t, m in msgs:
+                m = dict(m)
+                for k in shift:
+                    if isinstance(m.get(k), list):
+                        m[k] = [x + off for x in m[k]]
+                    elif isinstance(m.get(k), (int, float)) and not isinstance(m.get(k), bool):
+                        m[k] = m[k] + off
+                for k, n in (("id", n_chunks), ("chunk_id", n_chunks), ("episode", n_episodes)):
+                    if k in m:
+                        m[k] += r * n
+                log.write(topic, t / 1e9 + off, m)
+    return n_chunks * repeats
+
+
+def log_throughput(repeats: int = 100) -> dict:
+    """race retime-log in process, one worker (the reader, the retimer, the summaries): over the
+    sample log (31 chunks: fixed costs such as loading the robot weigh in), and over the sample log
+    written ``repeats`` times over (the steady rate on the sample log's chunk shapes)."""
+    import tempfile
     from pathlib import Path
 
     from racecli.logs.config import RetimeLogConfig
@@ -128,16 +162,30 @@ def log_throughput() -> dict:
     log = Path(__file__).resolve().parent.parent / "sample_data" / "run_panda.mcap"
     cfg = RetimeLogConfig(robot="panda")
     retime_log(log, cfg)  # warm
-    best = np.inf
-    for _ in range(5):
-        t = time.perf_counter()
-        rep = retime_log(log, cfg)
-        best = min(best, time.perf_counter() - t)
+
+    def best_s(path, n):
+        best = np.inf
+        for _ in range(n):
+            t = time.perf_counter()
+            rep = retime_log(path, cfg)
+            best = min(best, time.perf_counter() - t)
+        return best, rep
+
+    best, rep = best_s(log, 5)
     chunks = rep.settings[0].chunks
     print()
     print(f"race retime-log, sample log ({chunks} chunks, {rep.messages} messages): {best * 1e3:.1f} ms, "
           f"{chunks / best:.0f} chunks/s (best of 5, one worker)")
-    return {"chunks": chunks, "messages": rep.messages, "seconds": best, "chunks_per_s": chunks / best}
+    with tempfile.TemporaryDirectory() as d:
+        long = Path(d) / "long.mcap"
+        repeated_log(log, long, repeats)
+        long_best, long_rep = best_s(long, 3)
+    long_chunks = long_rep.settings[0].chunks
+    print(f"race retime-log, sample log x {repeats} ({long_chunks} chunks, {long_rep.messages} messages): "
+          f"{long_best:.2f} s, {long_chunks / long_best:.0f} chunks/s (best of 3, one worker)")
+    return {"chunks": chunks, "messages": rep.messages, "seconds": best, "chunks_per_s": chunks / best,
+            "repeated": {"repeats": repeats, "chunks": long_chunks, "messages": long_rep.messages, "seconds": long_best,
+                         "chunks_per_s": long_chunks / long_best}}
 
 
 def main():

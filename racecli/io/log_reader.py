@@ -12,6 +12,7 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,8 +30,8 @@ from racecli.io.log_schema import (
     PlanEvent,
 )
 
-__all__ = ["ChunkEvent", "EpisodeEvent", "JointStateEvent", "LogInfo", "LogOrderError", "LogReader", "PlanEvent",
-           "RawMessage", "TruncatedLogError"]
+__all__ = ["ChunkEvent", "EpisodeEvent", "JointStateEvent", "JointStateRecord", "LogInfo", "LogOrderError", "LogReader",
+           "PlanEvent", "RawMessage", "TruncatedLogError"]
 
 ROS_JOINT_STATE = "sensor_msgs/msg/JointState"
 ROS_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
@@ -48,8 +49,9 @@ class LogOrderError(InputError):
     pass
 
 
-@dataclass(frozen=True)
-class RawMessage:
+class RawMessage(NamedTuple):
+    """One message as stored, with its channel's topic and schema (a tuple: one is made per message)."""
+
     topic: str
     schema_name: str
     schema_encoding: str
@@ -68,6 +70,47 @@ class LogInfo:
     topics: dict  # topic -> schema name
     n_messages: int = 0
     truncated: bool = False
+
+
+_LEADING_T = b'{"t":'
+
+
+def _where(path: Path, raw: RawMessage) -> str:
+    """Where a message is, for error lines: the file, topic and log time."""
+    return f"{path}: {raw.topic} at t={raw.log_time / 1e9:.6f} s"
+
+
+def _leading_t(data: bytes) -> float | None:
+    """The value of a JSON object's first field when it is ``"t"`` (as race's writer puts it),
+    without decoding the rest; None when the message does not start that way."""
+    if not data.startswith(_LEADING_T):
+        return None
+    end = data.find(b",", 5)
+    try:
+        return float(data[5:end])
+    except ValueError:
+        return None
+
+
+class JointStateRecord(NamedTuple):
+    """A race joint state not decoded yet (``LogReader.events(lazy_joint_states=True)``): its time
+    ``t``, read from the message's leading ``"t"`` field, and ``decode()`` for the whole event,
+    parsed and checked as every decoded message is."""
+
+    t: float
+    raw: RawMessage
+    nq: int
+    path: Path
+
+    def decode(self) -> JointStateEvent:
+        where = _where(self.path, self.raw)
+        try:
+            ev = _race_event(TOPIC_JOINT_STATE, json.loads(self.raw.data), where, self.nq)
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
+        if ev.t != self.t:  # a second "t" later in the object
+            raise FileFormatError(f"{where}: malformed message (field t given twice: {self.t} and {ev.t})")
+        return ev
 
 
 class LogReader:
@@ -92,62 +135,52 @@ class LogReader:
 
     # ------------------------------------------------------------------ low level
     def _records(self) -> Iterator[RawMessage]:
-        from mcap import records as R
-        from mcap.stream_reader import StreamReader
+        from racecli.io import mcap_records as M
 
-        schemas: dict[int, object] = {}
-        channels: dict[int, object] = {}
+        schemas: dict[int, tuple] = {}
+        channels: dict[int, tuple] = {}  # id -> (topic, schema name, schema encoding, schema data, message encoding)
         n = 0
         with open(self.path, "rb") as fh:
             try:
-                reader = StreamReader(fh, skip_magic=False, validate_crcs=True)
-                for rec in reader.records:
-                    if isinstance(rec, R.Schema):
-                        schemas[rec.id] = rec
-                    elif isinstance(rec, R.Channel):
-                        channels[rec.id] = rec
-                        sch = schemas.get(rec.schema_id)
-                        self.info.topics[rec.topic] = sch.name if sch is not None else ""
-                    elif isinstance(rec, R.Metadata):
-                        if rec.name == "race":
-                            self.info.metadata = dict(rec.metadata)
-                    elif isinstance(rec, R.Message):
-                        ch = channels.get(rec.channel_id)
+                for op, rec in M.records(fh):
+                    if op == M.MESSAGE:
+                        ch = channels.get(rec[0])
                         if ch is None:
-                            raise FileFormatError(f"{self.path}: message on unknown channel {rec.channel_id}")
-                        sch = schemas.get(ch.schema_id)
+                            raise FileFormatError(f"{self.path}: message on unknown channel {rec[0]}")
                         n += 1
                         self.info.n_messages = n
-                        yield RawMessage(
-                            ch.topic,
-                            sch.name if sch is not None else "",
-                            sch.encoding if sch is not None else "",
-                            sch.data if sch is not None else b"",
-                            ch.message_encoding,
-                            rec.log_time,
-                            rec.publish_time,
-                            rec.data,
-                        )
-                    elif isinstance(rec, R.Footer):
+                        yield RawMessage(ch[0], ch[1], ch[2], ch[3], ch[4], rec[1], rec[2], rec[3])
+                    elif op == M.SCHEMA:
+                        schemas[rec[0]] = rec
+                    elif op == M.CHANNEL:
+                        cid, sid, topic, encoding = rec
+                        sch = schemas.get(sid)
+                        channels[cid] = (topic, *(sch[1:] if sch is not None else ("", "", b"")), encoding)
+                        self.info.topics[topic] = sch[1] if sch is not None else ""
+                    elif op == M.METADATA:
+                        if rec[0] == "race":
+                            self.info.metadata = dict(rec[1])
+                    elif op == M.FOOTER:
                         return
             except RaceError:
                 raise
-            except Exception as exc:  # truncated/damaged: mcap raises EndOfFile, struct.error, CRC errors...
+            except Exception as exc:  # truncated/damaged: McapDamage, a decompressor's error...
                 self.info.truncated = True
                 with open(self.path, "rb") as probe:
-                    is_mcap = probe.read(8) == b"\x89MCAP0\r\n"
+                    is_mcap = probe.read(8) == M.MAGIC
                 if not is_mcap:
                     raise FileFormatError(f"{self.path} is not a readable MCAP file ({type(exc).__name__}: {exc})") from None
                 if not self.recover:
                     raise TruncatedLogError(self.path, n, f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__) from None
                 return
-        # a file that ends without a footer is truncated too
-        self.info.truncated = True
-        if not self.recover:
-            raise TruncatedLogError(self.path, n, "no footer")
 
     # ------------------------------------------------------------------ events
-    def events(self) -> Iterator[tuple[RawMessage, object | None]]:
+    def events(self, lazy_joint_states: bool = False, skip: tuple[str, ...] = ()) -> Iterator[tuple[RawMessage, object | None]]:
+        """``(raw, event)`` for every message in file order; ``event`` is None for a message that is
+        not one of the expected kinds, or on a race topic in ``skip`` (not decoded). With
+        ``lazy_joint_states`` race joint states come as ``JointStateRecord`` (time only;
+        ``decode()`` parses and checks the rest), for readers that use few of them
+        (``retime_log`` needs one per chunk)."""
         decoders: dict[str, object] = {}
         last_t: dict[str, int] = {}
         ros_chunk_id = 0
@@ -160,9 +193,17 @@ class LogReader:
                 )
             last_t[raw.topic] = raw.log_time
             event = None
-            where = f"{self.path}: {raw.topic} at t={raw.log_time / 1e9:.6f} s"
             if raw.topic in RACE_TOPICS and raw.message_encoding == "json":
                 self.info.kind = "race"
+                if raw.topic in skip:
+                    yield raw, None
+                    continue
+                if lazy_joint_states and raw.topic == TOPIC_JOINT_STATE:
+                    t = _leading_t(raw.data)
+                    if t is not None:
+                        yield raw, JointStateRecord(t, raw, nq, self.path)
+                        continue
+                where = _where(self.path, raw)
                 try:
                     m = json.loads(raw.data)
                     event = _race_event(raw.topic, m, where, nq)
@@ -175,6 +216,7 @@ class LogReader:
                     yield raw, None
                     continue
                 self.info.kind = "ros2"
+                where = _where(self.path, raw)
                 dec = decoders.get(raw.schema_name)
                 if dec is None:
                     from mcap.records import Schema

@@ -3,6 +3,8 @@ the moment the chunk takes over (the logged plan's ``t_start`` when there is one
 
 from __future__ import annotations
 
+import json
+import re
 from collections import Counter, deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -14,7 +16,7 @@ from racecli.core import best_of_n, retime_chunk, smoothness
 from racecli.core.handoff import discard_count
 from racecli.errors import InputError
 from racecli.io.atomic import sha256_file
-from racecli.io.log_reader import ChunkEvent, JointStateEvent, LogReader
+from racecli.io.log_reader import ChunkEvent, JointStateEvent, JointStateRecord, LogReader
 from racecli.io.race_log import SCHEMAS, TOPIC_PLAN, RaceLogWriter
 from racecli.logs.config import RetimeLogConfig
 
@@ -126,32 +128,42 @@ def parse_sweep(spec: str | None, margin: float) -> list[tuple[str, float]]:
 
 
 
-def _plan_starts(in_path, reader_factory) -> dict[int, float]:
-    """chunk_id -> t_start of the plans logged in the input. Uses the MCAP summary and index when
-    the file has them (no plan channel: nothing to read; else only that channel's messages);
-    a file without a summary (truncated) is scanned."""
-    import json
+_PLAN_HEAD = re.compile(rb'\{"chunk_id":(-?[0-9]+),"t_start":([^,}]+)[,}]')
 
+
+def _plan_start(data: bytes) -> tuple[int, float]:
+    """(chunk_id, t_start) of a /race/plan message: read from its leading fields when race's writer
+    wrote it (a plan holds its samples; decoding them all is most of the cost), else decoded."""
+    m = _PLAN_HEAD.match(data)
+    if m is not None:
+        try:
+            return int(m.group(1)), float(m.group(2))
+        except ValueError:
+            pass
+    d = json.loads(data)
+    return int(d["chunk_id"]), float(d["t_start"])
+
+
+def _plan_starts(in_path, reader: LogReader) -> dict[int, float]:
+    """chunk_id -> t_start of the plans logged in the input (``reader``: a LogReader of it that
+    recovers). A file whose MCAP summary lists no plan channel has none: nothing is read."""
     from mcap.reader import make_reader
 
-    starts = {}
     try:
         with open(in_path, "rb") as fh:
-            r = make_reader(fh)
-            summary = r.get_summary()
-            if summary is not None and summary.chunk_indexes:
-                if not any(c.topic == TOPIC_PLAN for c in summary.channels.values()):
-                    return starts
-                for _, _, msg in r.iter_messages(topics=[TOPIC_PLAN]):
-                    m = json.loads(msg.data)
-                    starts[int(m["chunk_id"])] = float(m["t_start"])
-                return starts
-    except Exception:  # a damaged summary: scan as for a truncated file
-        starts = {}
-    for raw in reader_factory()._records():
+            summary = make_reader(fh).get_summary()
+        if summary is not None and summary.chunk_indexes and not any(c.topic == TOPIC_PLAN for c in summary.channels.values()):
+            return {}
+    except Exception:  # a damaged or missing summary: scan
+        pass
+    starts = {}
+    for raw in reader._records():
         if raw.topic == TOPIC_PLAN:
-            m = json.loads(raw.data)
-            starts[int(m["chunk_id"])] = float(m["t_start"])
+            try:
+                cid, t = _plan_start(raw.data)
+            except (ValueError, KeyError, TypeError):
+                continue  # the main pass reports a malformed message where it matters
+            starts[cid] = t
     return starts
 
 
@@ -173,7 +185,7 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
     robots = [(name, m, cfg.robot_at(m)) for name, m in settings]
     joint_names = robots[0][2].joint_names
     reader = LogReader(in_path, joint_names, recover, joint_state_topic, chunk_topic)
-    starts = _plan_starts(in_path, lambda: LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))
+    starts = _plan_starts(in_path, LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))
     summaries = [SettingSummary(name, m) for name, m, _ in robots]
     rows: list[ChunkRow] = []
     plan_topics = [TOPIC_PLAN if len(robots) == 1 else f"{TOPIC_PLAN}/{name}" for name, _, _ in robots]
@@ -192,11 +204,12 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
             writer.add_channel(t, SCHEMAS[TOPIC_PLAN])
     n_events = 0
     pending: list[tuple[float, ChunkEvent]] = []
-    recent: deque[JointStateEvent] = deque(maxlen=JOINT_STATE_WINDOW)  # bounded: constant memory
+    # bounded: constant memory; race joint states stay undecoded (JointStateRecord) until one is used
+    recent: deque[JointStateEvent | JointStateRecord] = deque(maxlen=JOINT_STATE_WINDOW)
 
     unordered = 0  # joint states in the window whose t is below their predecessor's
 
-    def state_at(T: float) -> JointStateEvent | None:
+    def state_at(T: float) -> JointStateEvent | JointStateRecord | None:
         """The joint state with the largest t at or before T (the last such one from the right
         while the window's t are in order, as they are in race's own logs)."""
         if unordered == 0:
@@ -210,9 +223,10 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
                 best = js
         return best
 
-    def resolve(T: float, ch: ChunkEvent, js: JointStateEvent | None):
-        if js is None:
+    def resolve(T: float, ch: ChunkEvent, found: JointStateEvent | JointStateRecord | None):
+        if found is None:
             raise InputError(f"{in_path}: chunk {ch.id} (takes over at t={T:.6f} s) comes before any joint state")
+        js = found.decode() if isinstance(found, JointStateRecord) else found
         for k, (name, _margin, robot) in enumerate(robots):
             waypoints, selected = ch.waypoints, ch.selected
             if best_of and ch.candidates is not None and len(ch.candidates) > 1:
@@ -233,7 +247,7 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
                 writer.plan(ch.id, T, res, plan_hz, topic=plan_topics[k])
 
     try:
-        for raw, ev in reader.events():
+        for raw, ev in reader.events(lazy_joint_states=True, skip=(TOPIC_PLAN,)):
             if writer is not None:
                 topic = "/race/plan_logged" if raw.topic == TOPIC_PLAN else raw.topic
                 writer.copy_channel(topic, raw.schema_name, raw.schema_encoding, raw.schema_data, raw.message_encoding)
@@ -241,7 +255,7 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
             if ev is None:
                 continue
             n_events += 1
-            if isinstance(ev, JointStateEvent):
+            if isinstance(ev, (JointStateEvent, JointStateRecord)):
                 if len(recent) == recent.maxlen and len(recent) > 1 and recent[1].t < recent[0].t:
                     unordered -= 1  # (the pair about to leave the window)
                 if recent and ev.t < recent[-1].t:
