@@ -397,3 +397,57 @@ def test_reader_checks_each_field_against_the_model(tmp_path, robots):
                                        "qd_obs": [0.0] * 7, "waypoints": [[0.0] * 7], "n_candidates": 1})
     with pytest.raises(FileFormatError, match=r"dt must be a number > 0; found fast"):
         list(LogReader(path, robots("panda").joint_names).events())
+
+
+def _rewrite_joint_states(src, dst, robots, edit):
+    """``src`` copied message by message into ``dst``, each joint state's JSON passed through
+    ``edit(index, dict) -> bytes``."""
+    from racecli.io.log_reader import LogReader
+
+    with RaceLogWriter(dst, "panda", robots("panda").joint_names, handle_sigint=False) as log:
+        k = 0
+        for raw, _ in LogReader(src, robots("panda").joint_names).events():
+            data = raw.data
+            if raw.topic == "/race/joint_state":
+                data = edit(k, json.loads(data))
+                k += 1
+            log.add_channel(raw.topic, SCHEMAS[raw.topic])
+            log.write_raw(raw.topic, raw.log_time, data)
+
+
+def test_retime_log_decodes_joint_states_lazily_with_the_same_result(run_log, tmp_path, robots):
+    """retime-log reads a race joint state's time from its leading field and decodes only the one
+    a chunk takes over from; a log whose joint states start with another field is decoded in full.
+    Both give the same plans; a malformed joint state where a chunk takes over is still refused by
+    name, and one no chunk uses is not decoded."""
+    from racecli.errors import FileFormatError
+    from racecli.logs.config import RetimeLogConfig
+    from racecli.logs.retime_log import retime_log
+
+    reordered = tmp_path / "reordered.mcap"
+    _rewrite_joint_states(run_log, reordered, robots, lambda k, m: json.dumps({"q": m.pop("q"), **m}).encode())
+    cfg = RetimeLogConfig(robot="panda")
+    lazy, full = retime_log(run_log, cfg), retime_log(reordered, cfg)
+    assert lazy.rows and lazy.rows == full.rows
+
+    used = {round(r.t_start, 9) for r in lazy.rows}
+    times = []
+    _rewrite_joint_states(run_log, tmp_path / "probe.mcap", robots, lambda k, m: (times.append(m["t"]), json.dumps(m).encode())[1])
+    # the last joint state at or before each take-over is the one decoded
+    taken = {max(i for i, t in enumerate(times) if t <= T + 1e-12) for T in used}
+    unused = next(i for i in range(len(times)) if i not in taken and i + 1 not in taken)
+
+    def spoil(index):
+        def edit(k, m):
+            if k == index:
+                m["q"] = "broken"
+            return json.dumps(m, separators=(",", ":")).encode()
+        return edit
+
+    bad_unused = tmp_path / "bad_unused.mcap"
+    _rewrite_joint_states(run_log, bad_unused, robots, spoil(unused))
+    assert retime_log(bad_unused, cfg).rows == lazy.rows
+    bad_used = tmp_path / "bad_used.mcap"
+    _rewrite_joint_states(run_log, bad_used, robots, spoil(min(taken)))
+    with pytest.raises(FileFormatError, match=r"/race/joint_state at t=.*q must be a list of numbers; found broken"):
+        retime_log(bad_used, cfg)
