@@ -3,7 +3,7 @@ and seeded initial states as `race eval sim`, one process) with the executor wat
 chunk it is handed. Writes one JSON and prints a table per method.
 
     .venv/bin/python scripts/delay_takeover.py --policy sample_data/lift_policy --task Lift \\
-        --methods race,race-async --delays 0,0.1 --smoothing 3 --lookahead 7 --episodes 20 \\
+        --points race:0:20,race-async:0.1:20,race:0.1:10 --smoothing 3 --lookahead 7 \\
         --out runs/takeover.json
 
 Per take-over (a chunk the executor ran):
@@ -85,33 +85,32 @@ def run(args) -> dict:
 
     made = E.make_executor
     out = {"schema_version": 1, "args": vars(args) | {"policy": str(args.policy), "out": str(args.out)}, "points": []}
-    for delay in args.delays:
-        for method in args.methods:
-            cfg = EvalConfig(policy=args.policy, task=args.task, methods=(method,), episodes=args.episodes, delay=delay,
-                             seed=args.seed, lookahead=args.lookahead, smoothing=args.smoothing, horizon=args.horizon,
-                             logs=False)
-            evaluate._init_worker(cfg)
-            world = evaluate._WORKER["world"]
-            episodes = []
-            t0 = time.perf_counter()
-            for e in range(args.episodes):
-                rec = {"takeovers": [], "deferred": 0, "ticks": 0, "waiting_ticks": 0}
+    for method, delay, n in args.points:
+        cfg = EvalConfig(policy=args.policy, task=args.task, methods=(method,), episodes=n, delay=delay,
+                         seed=args.seed, lookahead=args.lookahead, smoothing=args.smoothing, horizon=args.horizon,
+                         logs=False)
+        evaluate._init_worker(cfg)
+        world = evaluate._WORKER["world"]
+        episodes = []
+        t0 = time.perf_counter()
+        for e in range(n):
+            rec = {"takeovers": [], "deferred": 0, "ticks": 0, "waiting_ticks": 0}
 
-                def watched(*a, _rec=rec, **k):
-                    return Watch(made(*a, **k), _rec)
+            def watched(*a, _rec=rec, **k):
+                return Watch(made(*a, **k), _rec)
 
-                E.make_executor = watched
-                try:
-                    r = run_episode(world, method, e, cfg.seed * 100_003 + e, cfg)
-                finally:
-                    E.make_executor = made
-                rec.update({"episode": e, "success": bool(r.success), "duration": float(r.duration),
-                            "inference_calls": int(r.inference_calls)})
-                episodes.append(rec)
-                print(f"{method} delay {delay}: episode {e} {'ok' if r.success else 'fail'} {r.duration:.2f} s "
-                      f"({len(rec['takeovers'])} take-overs, {rec['deferred']} deferred)", flush=True)
-            out["points"].append({"method": method, "delay": delay, "control_hz": CONTROL_HZ, "episodes": episodes,
-                                  "wall_s": time.perf_counter() - t0, "summary": summarize(episodes)})
+            E.make_executor = watched
+            try:
+                r = run_episode(world, method, e, cfg.seed * 100_003 + e, cfg)
+            finally:
+                E.make_executor = made
+            rec.update({"episode": e, "success": bool(r.success), "duration": float(r.duration),
+                        "inference_calls": int(r.inference_calls)})
+            episodes.append(rec)
+            print(f"{method} delay {delay}: episode {e} {'ok' if r.success else 'fail'} {r.duration:.2f} s "
+                  f"({len(rec['takeovers'])} take-overs, {rec['deferred']} deferred)", flush=True)
+        out["points"].append({"method": method, "delay": delay, "control_hz": CONTROL_HZ, "episodes": episodes,
+                              "wall_s": time.perf_counter() - t0, "summary": summarize(episodes)})
     return out
 
 
@@ -155,13 +154,20 @@ def table(out: dict) -> str:
     return "\n".join(lines)
 
 
+def _points(text: str) -> list:
+    out = []
+    for item in text.split(","):
+        method, delay, episodes = item.split(":")
+        out.append((method, float(delay), int(episodes)))
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--policy", type=Path, required=True)
     ap.add_argument("--task", default="Lift")
-    ap.add_argument("--methods", type=lambda s: s.split(","), default=["race", "race-async"])
-    ap.add_argument("--delays", type=lambda s: [float(x) for x in s.split(",")], default=[0.0, 0.1])
-    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--points", type=_points, default=_points("race:0:20,race-async:0.1:20"),
+                    help="METHOD:DELAY:EPISODES,... (episodes 0.. of each, seeded as race eval sim seeds them)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--smoothing", type=float, default=3.0)
     ap.add_argument("--lookahead", type=int, default=7)
