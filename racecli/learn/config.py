@@ -28,7 +28,7 @@ class FinetuneConfig:
                          choices="racecli.learn.dataset_view:TARGETS", kind="target")
     steps: int = option(1000, "Training steps (with --resume: the total to reach).", check=at_least(1))
     batch_size: int = option(32, "Samples per step.", check=at_least(1))
-    preset: str = option("cpu-small", "Policy size and horizons: cpu-small|cpu-small-image|paper.")
+    preset: str = option("cpu-small", "Policy size and horizons: cpu-small|cpu-small-h32|cpu-small-image|paper.")
     seed: int = option(0, "Seed of the initial weights and of the sampling order.")
     save_every: int = option(0, "Checkpoint every K steps (0: only at the end).", check=at_least(0))
     observations: tuple[str, ...] = option((), "Observation kinds the policy sees, comma-separated: state, environment "

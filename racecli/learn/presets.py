@@ -23,6 +23,11 @@ PRESETS = {
                                 num_inference_steps=10, drop_n_last_frames=8, vision_backbone="resnet18",
                                 pretrained_backbone_weights=None, use_group_norm=True, spatial_softmax_num_keypoints=32,
                                 crop_fraction=0.9),
+        # cpu-small's network with the paper's horizons (32 predicted, 16 executed): what the action
+        # horizon does, at a size a CPU trains
+        "cpu-small-h32": dict(n_obs_steps=2, horizon=32, n_action_steps=16, down_dims=(64, 128, 256),
+                              diffusion_step_embed_dim=64, noise_scheduler_type="DDIM", num_train_timesteps=100,
+                              num_inference_steps=10, drop_n_last_frames=15),
         # the paper's simulation setting: prediction horizon 32, action horizon 16
         "paper": dict(n_obs_steps=2, horizon=32, n_action_steps=16, drop_n_last_frames=15),
     },
