@@ -435,7 +435,7 @@ def test_retime_log_decodes_joint_states_lazily_with_the_same_result(run_log, tm
     _rewrite_joint_states(run_log, tmp_path / "probe.mcap", robots, lambda k, m: (times.append(m["t"]), json.dumps(m).encode())[1])
     # the last joint state at or before each take-over is the one decoded
     taken = {max(i for i, t in enumerate(times) if t <= T + 1e-12) for T in used}
-    unused = next(i for i in range(len(times)) if i not in taken and i + 1 not in taken)
+    unused = next(i for i in range(1, len(times)) if i not in taken and i + 1 not in taken)  # (the first is always checked)
 
     def spoil(index):
         def edit(k, m):

@@ -185,6 +185,7 @@ class LogReader:
         last_t: dict[str, int] = {}
         ros_chunk_id = 0
         nq = len(self.joint_names)
+        first_state_checked = False  # (lazily: the first joint state is decoded, so a log of another robot is refused there)
         for raw in self._records():
             prev = last_t.get(raw.topic)
             if prev is not None and raw.log_time < prev:
@@ -198,11 +199,12 @@ class LogReader:
                 if raw.topic in skip:
                     yield raw, None
                     continue
-                if lazy_joint_states and raw.topic == TOPIC_JOINT_STATE:
+                if lazy_joint_states and raw.topic == TOPIC_JOINT_STATE and first_state_checked:
                     t = _leading_t(raw.data)
                     if t is not None:
                         yield raw, JointStateRecord(t, raw, nq, self.path)
                         continue
+                first_state_checked = first_state_checked or raw.topic == TOPIC_JOINT_STATE
                 where = _where(self.path, raw)
                 try:
                     m = json.loads(raw.data)
