@@ -451,3 +451,25 @@ def test_retime_log_decodes_joint_states_lazily_with_the_same_result(run_log, tm
     _rewrite_joint_states(run_log, bad_used, robots, spoil(min(taken)))
     with pytest.raises(FileFormatError, match=r"/race/joint_state at t=.*q must be a list of numbers; found broken"):
         retime_log(bad_used, cfg)
+
+
+def test_retime_log_refuses_a_malformed_logged_plan(run_log, tmp_path, robots):
+    """A logged plan gives its chunk's take-over time; one whose fields break the schema is
+    refused by name, not passed over."""
+    from racecli.errors import FileFormatError
+    from racecli.io.log_reader import LogReader
+    from racecli.logs.config import RetimeLogConfig
+    from racecli.logs.retime_log import retime_log
+
+    bad = tmp_path / "bad_plan.mcap"
+    with RaceLogWriter(bad, "panda", robots("panda").joint_names, handle_sigint=False) as log:
+        spoiled = False
+        for raw, _ in LogReader(run_log, robots("panda").joint_names).events():
+            data = raw.data
+            if raw.topic == "/race/plan" and not spoiled:
+                data, spoiled = json.dumps({**json.loads(data), "chunk_id": "first"}).encode(), True
+            log.add_channel(raw.topic, SCHEMAS[raw.topic])
+            log.write_raw(raw.topic, raw.log_time, data)
+    assert spoiled
+    with pytest.raises(FileFormatError, match=r"/race/plan at t=.*chunk_id must be an integer; found first"):
+        retime_log(bad, RetimeLogConfig(robot="panda"))

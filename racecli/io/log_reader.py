@@ -31,7 +31,7 @@ from racecli.io.log_schema import (
 )
 
 __all__ = ["ChunkEvent", "EpisodeEvent", "JointStateEvent", "JointStateRecord", "LogInfo", "LogOrderError", "LogReader",
-           "PlanEvent", "RawMessage", "TruncatedLogError"]
+           "PlanEvent", "RawMessage", "TruncatedLogError", "decode_race_message"]
 
 ROS_JOINT_STATE = "sensor_msgs/msg/JointState"
 ROS_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
@@ -103,13 +103,9 @@ class JointStateRecord(NamedTuple):
     path: Path
 
     def decode(self) -> JointStateEvent:
-        where = _where(self.path, self.raw)
-        try:
-            ev = _race_event(TOPIC_JOINT_STATE, json.loads(self.raw.data), where, self.nq)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
+        ev = decode_race_message(self.raw, self.path, self.nq)
         if ev.t != self.t:  # a second "t" later in the object
-            raise FileFormatError(f"{where}: malformed message (field t given twice: {self.t} and {ev.t})")
+            raise FileFormatError(f"{_where(self.path, self.raw)}: malformed message (field t given twice: {self.t} and {ev.t})")
         return ev
 
 
@@ -205,12 +201,7 @@ class LogReader:
                         yield raw, JointStateRecord(t, raw, nq, self.path)
                         continue
                 first_state_checked = first_state_checked or raw.topic == TOPIC_JOINT_STATE
-                where = _where(self.path, raw)
-                try:
-                    m = json.loads(raw.data)
-                    event = _race_event(raw.topic, m, where, nq)
-                except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-                    raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
+                event = decode_race_message(raw, self.path, nq)
             elif raw.schema_name in (ROS_JOINT_STATE, ROS_TRAJECTORY) and raw.message_encoding == "cdr":
                 is_js = raw.schema_name == ROS_JOINT_STATE and raw.topic == self.joint_state_topic
                 is_chunk = raw.schema_name == ROS_TRAJECTORY and (self.chunk_topic is None or raw.topic == self.chunk_topic)
@@ -275,6 +266,16 @@ class LogReader:
                 f"{self.path}: none of the expected topics ({', '.join(RACE_TOPICS)}, or ROS 2 {ROS_JOINT_STATE} on "
                 f"{self.joint_state_topic} and {ROS_TRAJECTORY}); topics found: {found}"
             )
+
+
+def decode_race_message(raw: RawMessage, path: Path, nq: int):
+    """The event of one race message (JSON on a race topic), decoded, parsed and checked; a
+    message that is not valid JSON or breaks its schema is a FileFormatError naming where it is."""
+    where = _where(path, raw)
+    try:
+        return _race_event(raw.topic, json.loads(raw.data), where, nq)
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
 
 
 def _race_event(topic, m, where, nq):

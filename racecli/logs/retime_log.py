@@ -3,7 +3,6 @@ the moment the chunk takes over (the logged plan's ``t_start`` when there is one
 
 from __future__ import annotations
 
-import json
 import re
 from collections import Counter, deque
 from dataclasses import asdict, dataclass, field
@@ -16,7 +15,7 @@ from racecli.core import best_of_n, retime_chunk, smoothness
 from racecli.core.handoff import discard_count
 from racecli.errors import InputError
 from racecli.io.atomic import sha256_file
-from racecli.io.log_reader import ChunkEvent, JointStateEvent, JointStateRecord, LogReader
+from racecli.io.log_reader import ChunkEvent, JointStateEvent, JointStateRecord, LogReader, decode_race_message
 from racecli.io.race_log import SCHEMAS, TOPIC_PLAN, RaceLogWriter
 from racecli.logs.config import RetimeLogConfig
 
@@ -131,40 +130,33 @@ def parse_sweep(spec: str | None, margin: float) -> list[tuple[str, float]]:
 _PLAN_HEAD = re.compile(rb'\{"chunk_id":(-?[0-9]+),"t_start":([^,}]+)[,}]')
 
 
-def _plan_start(data: bytes) -> tuple[int, float]:
+def _plan_start(raw, reader: LogReader) -> tuple[int, float]:
     """(chunk_id, t_start) of a /race/plan message: read from its leading fields when race's writer
-    wrote it (a plan holds its samples; decoding them all is most of the cost), else decoded."""
-    m = _PLAN_HEAD.match(data)
+    wrote it (a plan holds its samples; decoding them all is most of the cost), else decoded and
+    checked like every message (a malformed one is a FileFormatError)."""
+    m = _PLAN_HEAD.match(raw.data)
     if m is not None:
         try:
             return int(m.group(1)), float(m.group(2))
         except ValueError:
             pass
-    d = json.loads(data)
-    return int(d["chunk_id"]), float(d["t_start"])
+    plan = decode_race_message(raw, reader.path, len(reader.joint_names))
+    return int(plan.chunk_id), float(plan.t_start)
 
 
-def _plan_starts(in_path, reader: LogReader) -> dict[int, float]:
-    """chunk_id -> t_start of the plans logged in the input (``reader``: a LogReader of it that
+def _plan_starts(reader: LogReader) -> dict[int, float]:
+    """chunk_id -> t_start of the plans logged in the log ``reader`` reads (a LogReader that
     recovers). A file whose MCAP summary lists no plan channel has none: nothing is read."""
     from mcap.reader import make_reader
 
     try:
-        with open(in_path, "rb") as fh:
+        with open(reader.path, "rb") as fh:
             summary = make_reader(fh).get_summary()
         if summary is not None and summary.chunk_indexes and not any(c.topic == TOPIC_PLAN for c in summary.channels.values()):
             return {}
     except Exception:  # a damaged or missing summary: scan
         pass
-    starts = {}
-    for raw in reader._records():
-        if raw.topic == TOPIC_PLAN:
-            try:
-                cid, t = _plan_start(raw.data)
-            except (ValueError, KeyError, TypeError):
-                continue  # the main pass reports a malformed message where it matters
-            starts[cid] = t
-    return starts
+    return dict(_plan_start(raw, reader) for raw in reader._records() if raw.topic == TOPIC_PLAN)
 
 
 def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path | None = None, *, overwrite: bool = False,
@@ -185,7 +177,7 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
     robots = [(name, m, cfg.robot_at(m)) for name, m in settings]
     joint_names = robots[0][2].joint_names
     reader = LogReader(in_path, joint_names, recover, joint_state_topic, chunk_topic)
-    starts = _plan_starts(in_path, LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))
+    starts = _plan_starts(LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))
     summaries = [SettingSummary(name, m) for name, m, _ in robots]
     rows: list[ChunkRow] = []
     plan_topics = [TOPIC_PLAN if len(robots) == 1 else f"{TOPIC_PLAN}/{name}" for name, _, _ in robots]
