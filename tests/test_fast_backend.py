@@ -101,5 +101,13 @@ def test_fast_and_toppra_backends_give_the_same_plan(robots):
             b = retime_chunk(r, w, q0, qd0, dt, RetimeSettings("toppra"))
             assert (a.status, a.gridpoints, a.rows_added) == (b.status, b.gridpoints, b.rows_added), (kind, seed)
             assert a.duration == pytest.approx(b.duration, rel=1e-6)
+    # slowed entries (start not controllable, nominal timing over the limits): the same entry, grid, rows and plan
+    for kind, L, seed in (("noisy", 8, 5001), ("noisy", 16, 3), ("misaligned", 16, 5003), ("misaligned", 32, 5010)):
+        w, q0, qd0, dt = policy_chunk(np.random.default_rng(seed), "panda", kind, L=L)
+        a = retime_chunk(r, w, q0, qd0, dt, RetimeSettings("fast"))
+        b = retime_chunk(r, w, q0, qd0, dt, RetimeSettings("toppra"))
+        assert "entered at" in a.reason and a.reason == b.reason, (a.reason, b.reason)
+        assert (a.status, a.gridpoints, a.rows_added) == (b.status, b.gridpoints, b.rows_added), (kind, seed)
+        assert a.duration == pytest.approx(b.duration, rel=1e-6)
     with pytest.raises(Exception, match="toppra"):
         retime_chunk(r, w, q0, qd0, dt, RetimeSettings("cuda"))

@@ -1,7 +1,8 @@
 """Behaviour kept: `race retime-log` on the shipped sample log gives the figures stored in
 tests/data, per setting and per chunk (stored before the outer layer was reorganised; stored again
 when certification moved to cutting planes and local grid refinement, which changed the plans:
-same ok counts, total retimed time within 3 %)."""
+same ok counts, total retimed time within 3 %; and again when a slowed entry became part of the
+certification loop: the 25 slowed entries 0.005-0.35 % shorter, nothing else changed)."""
 
 import json
 import math

@@ -238,6 +238,31 @@ def test_certified_plans_are_the_same_or_shorter_than_before_the_cutting_planes(
     assert shorter + same == sum(c["status"] == "ok" for c in doc["chunks"]) >= 50
 
 
+def test_slowed_entries_are_certified_and_no_slower_than_when_each_entry_was_a_separate_call():
+    """169 fixed chunks (panda and ur5, noisy / misaligned) whose start is not controllable and
+    whose nominal timing exceeds the limits: the certification loop now enters slower itself,
+    keeping its grid and rows, where each entry tried was a separate certification from the
+    original grid. Every chunk is still a certified slowed entry; durations moved by at most
+    0.1 % (different grids and rows), and more chunks got shorter than longer."""
+    from racecli.core import RetimeSettings
+    from racecli.robots import Robot
+
+    doc = json.loads((Path(__file__).parent / "data" / "slowed_entries_before_one_loop.json").read_text())
+    models = {name: Robot.load(name) for name in ("panda", "ur5")}
+    shorter = longer = 0
+    for c in doc["chunks"]:
+        robot = models[c["robot"]]
+        res = retime_chunk(robot, *policy_chunk(np.random.default_rng(c["seed"]), c["robot"], c["kind"], L=c["L"]),
+                           RetimeSettings())
+        assert res.status == "fallback" and "entered at" in res.reason, (c, res.reason)
+        assert res.ratios.max <= 1 + 1e-4, c
+        assert verify_trajectory(robot, res).max_ratio <= 1.0 + 1e-3, c
+        assert abs(res.duration / c["duration"] - 1) <= 1e-3, (c, res.duration)
+        shorter += res.duration < c["duration"] * (1 - 1e-9)
+        longer += res.duration > c["duration"] * (1 + 1e-9)
+    assert len(doc["chunks"]) >= 150 and shorter > longer
+
+
 @pytest.mark.parametrize("solver", ["fast", "toppra"])
 def test_end_at_rest_plans_stop_at_the_last_waypoint_within_the_limits(robots, solver):
     """``RetimeSettings(end_at_rest=True)``: the certified plan ends with zero velocity at the last

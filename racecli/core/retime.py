@@ -19,7 +19,6 @@ velocity; the result always says why.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
@@ -172,8 +171,19 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
         return result(STATUS_OK, f"hold: near-zero motion ({motion:.2e} rad), held for the nominal time", _nominal_timing(path))
 
     x0 = start_x0(path.qd0) if x0 is None else float(x0)
-    cert = solver_for(robot, solver).certify(path, np.linspace(0.0, nominal, G), x0, settings.terminal)
-    timing = cert.timing
+    cert = solver_for(robot, solver).certify(path, np.linspace(0.0, nominal, G), x0, settings.terminal,
+                                             slow_entry=slow_entry)
+    timing, refused = cert.timing, cert.refusal
+    if cert.certified and refused is not None and refused.entry is not None and timing is not None:
+        # the start state was not controllable and the nominal timing exceeds the limits: the
+        # chunk is entered at the top of K0 instead, a plan certified along the whole path whose
+        # one departure from the boundary condition is a lower start velocity (the tracking
+        # controller decelerates). It stays a fallback (the next chunk is asked for after the
+        # next waypoint).
+        ratio = float(np.sqrt(refused.entry / x0)) if x0 > 0 else 0.0
+        return result(STATUS_FALLBACK, f"{_why(cert, x0)}; the nominal timing exceeds the limits "
+                      f"({cert.nominal.max:.2f}x): entered at {ratio:.2f} of the start velocity instead",
+                      timing, cert.k0, cert.ratios, cert.rows)
     if cert.certified and timing is not None:
         # (the nominal timing runs at sdot = 1: only where that keeps the start velocity, and
         # never for a plan that must end at rest)
@@ -182,14 +192,16 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
             return result(STATUS_OK, "nominal timing is within limits and faster than the certified plan",
                           _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
         return result(STATUS_OK, "", timing, cert.k0, cert.ratios, cert.rows)
-    fallback = result(STATUS_FALLBACK, _why(cert, x0), _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
-    if not slow_entry:
-        return fallback
-    return _slowed_entry(robot, (waypoints, q0, qd0, dt), settings, fallback, x0)
+    return result(STATUS_FALLBACK, _why(cert, x0), _nominal_timing(path), cert.k0 if refused is None else refused.k0,
+                  cert.nominal, cert.rows if refused is None else refused.rows)
 
 
 def _why(cert: Certification, x0: float) -> str:
-    """The reason a chunk has no certified plan, in words."""
+    """The reason a chunk has no certified plan from ``x0``, in words (a refused start, when the
+    loop went on from a lower one: the refusal)."""
+    if cert.refusal is not None:
+        reason = C.describe(C.START_NOT_CONTROLLABLE, x0, cert.refusal.k0, -1, cert.points)
+        return reason + (" (rows added to certify between gridpoints)" if cert.refusal.rows else "")
     if cert.status == C.SOLVER_FAILED:
         return cert.detail
     if cert.status == C.NOT_CERTIFIED:
@@ -198,32 +210,3 @@ def _why(cert: Certification, x0: float) -> str:
     if cert.status == C.START_NOT_CONTROLLABLE and cert.rows:
         reason += " (rows added to certify between gridpoints)"
     return reason
-
-
-def _slowed_entry(robot, chunk: tuple[Any, Any, Any, float], settings: RetimeSettings, fallback: RetimeResult,
-                  x0: float) -> RetimeResult:
-    """A fallback whose nominal timing exceeds the limits is no safe fallback. When only the start
-    state is the problem (the path is controllable, but sdot_0^2 = x0 is above K0), the chunk is
-    entered at the top of K0 instead: a plan certified along the whole path whose one departure
-    from the boundary condition is a lower start velocity (the tracking controller decelerates).
-    It stays a ``fallback`` (the next chunk is asked for after the next waypoint)."""
-    lo, hi = fallback.k0
-    if (fallback.ratios.max <= 1.0 + CERTIFY_TOLERANCE or not (np.isfinite(hi) and np.isfinite(lo))
-            or hi <= max(lo, 0.0) or hi >= x0):
-        return fallback
-    entry = hi * (1.0 - 1e-6)
-    waypoints, q0, qd0, dt = chunk
-    for _ in range(4):  # certifying between gridpoints may tighten the limits, and so shrink K0: follow it
-        slowed = _retime(robot, waypoints, q0, qd0, dt, settings, entry, slow_entry=False)
-        if slowed.ok:
-            break
-        top = slowed.k0[1]
-        if not (np.isfinite(top) and 0.0 < top < entry):
-            return fallback
-        entry = top * 0.98
-    else:
-        return fallback
-    ratio = float(np.sqrt(entry / x0)) if x0 > 0 else 0.0
-    return replace(slowed, status=STATUS_FALLBACK,
-                   reason=f"{fallback.reason}; the nominal timing exceeds the limits "
-                          f"({fallback.ratios.max:.2f}x): entered at {ratio:.2f} of the start velocity instead")

@@ -14,7 +14,7 @@ from their own RNEA), so they certify the same plans.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -87,9 +87,12 @@ class Solver(Protocol):
         the path or the start state is not controllable."""
         ...
 
-    def certify(self, path: ChunkPath, grid: np.ndarray, x0: float, terminal=(0.0, 1.0)) -> Certification:
+    def certify(self, path: ChunkPath, grid: np.ndarray, x0: float, terminal=(0.0, 1.0),
+                slow_entry: bool = False) -> Certification:
         """The time-optimal plan on ``grid`` from ``sdot_0^2 = x0``, certified between gridpoints
-        (``core.certification``), or why not."""
+        (``core.certification``), or why not. ``slow_entry``: where x0 is not controllable and
+        the nominal timing exceeds the limits, go on from a lower start (``enter_slower``;
+        ``Certification.refusal`` says what happened)."""
         ...
 
     def dense_ratios(self, path: ChunkPath, timing: Timing, samples_per_segment: int) -> LimitRatios:
@@ -280,7 +283,7 @@ class ToppraSolver:
     def dense_ratios(self, path, timing, samples_per_segment):
         return _check(self.robot, path, timing, samples_per_segment, self.coefficients(path, fine_points(timing.s, samples_per_segment)))
 
-    def certify(self, path, grid, x0, terminal=(0.0, 1.0)):
+    def certify(self, path, grid, x0, terminal=(0.0, 1.0), slow_entry=False):
         """The reference loop (fast.certify.certify is the same loop compiled; here every torque
         coefficient is computed up front, and the same screening decides which are checked)."""
         from racecli.core.fast.certify import CUT_FIELDS, ROW_FIELDS, _refined, rows_of
@@ -294,7 +297,8 @@ class ToppraSolver:
         cuts = np.empty((0, CUT_FIELDS))
         status, k0, timing, ratios, solves = C.NOT_CERTIFIED, (np.nan, np.nan), None, _INF_RATIOS, 0
         empty, detail = -1, ""
-        while solves < method.max_solves:
+        nominal, refusal, entries, limit = None, None, 0, method.max_solves
+        while solves < limit:
             solves += 1
             rows = np.empty((len(cuts), ROW_FIELDS))
             rows_of(cuts, len(cuts), grid, rows)
@@ -310,7 +314,18 @@ class ToppraSolver:
                 break
             if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
                 status = C.START_NOT_CONTROLLABLE
-                break
+                if not slow_entry:
+                    break
+                if entries == 0:
+                    nominal = self._nominal(path, grid, D, T, have)
+                    refusal = C.Refusal(k0, len(cuts), None)
+                x_in = C.enter_slower(x0, k0, nominal.max, entries)
+                if x_in is None:
+                    break
+                if entries == 0:
+                    limit = solves - 1 + method.max_solves
+                entries, x0, status = entries + 1, x_in, C.NOT_CERTIFIED
+                refusal = replace(refusal, entry=x0)
             xs = forward_pass(inst, K, x0)
             if np.isnan(xs).any():
                 status = C.FORWARD_FAILED
@@ -332,9 +347,15 @@ class ToppraSolver:
                 grid = _refined(grid, worst, above)
                 T = self.coefficients(path, fine_points(grid, D))
                 have = np.zeros(len(grid) - 1, dtype=bool)
+        if nominal is None:
+            nominal = self._nominal(path, grid, D, T, have)
+        return Certification(status, k0, timing, ratios, nominal, solves, len(cuts), len(grid), empty, detail, refusal)
+
+    def _nominal(self, path, grid, D, T, have) -> LimitRatios:
+        """The check of the chunk at its own rate (sdot = 1) on the grid's points."""
         nominal_timing = Timing(grid, np.ones_like(grid))
-        nominal = _check_cuts(robot, path, nominal_timing, D, T, _screened(robot, nominal_timing, D, T, have), np.inf)[0]
-        return Certification(status, k0, timing, ratios, nominal, solves, len(cuts), len(grid), empty, detail)
+        return _check_cuts(self.robot, path, nominal_timing, D, T, _screened(self.robot, nominal_timing, D, T, have),
+                           np.inf)[0]
 
     def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
         from racecli.core.path import chunk_path
@@ -381,18 +402,22 @@ class FastSolver:
         T = fast_torque_coefficients(self.chain, path, fine_points(timing.s, samples_per_segment))
         return _check(self.robot, path, timing, samples_per_segment, T)
 
-    def certify(self, path, grid, x0, terminal=(0.0, 1.0)):
+    def certify(self, path, grid, x0, terminal=(0.0, 1.0), slow_entry=False):
         from racecli.core.fast.backend import fast_certify
 
-        status, solves, cuts, grid, K, law, ratios, nominal = fast_certify(self.robot, self.chain, path, len(grid), x0,
-                                                                           terminal, C.METHOD)
+        status, solves, cuts, grid, K, law, ratios, nominal, entry = fast_certify(
+            self.robot, self.chain, path, len(grid), x0, terminal, C.METHOD, slow_entry)
         status = int(status)
         solved = status in (C.CERTIFIED, C.NOT_CERTIFIED, C.STALLS)
         timing = Timing._solved(grid, *law) if solved else None
+        refusal = None
+        if not np.isnan(entry[2]):
+            refusal = C.Refusal((float(entry[1]), float(entry[2])), int(entry[3]),
+                                None if np.isnan(entry[0]) else float(entry[0]))
         return Certification(status, (float(K[0, 0]), float(K[0, 1])), timing,
                              LimitRatios(*(float(r) for r in ratios)) if solved else _INF_RATIOS,
                              LimitRatios(*(float(r) for r in nominal)), int(solves), int(cuts), len(grid),
-                             C.empty_stage(K) if status == C.NOT_CONTROLLABLE else -1)
+                             C.empty_stage(K) if status == C.NOT_CONTROLLABLE else -1, refusal=refusal)
 
     def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
         from racecli.core.fast.backend import fast_batch, fast_certify_batch

@@ -60,10 +60,10 @@ def fast_torque_coefficients(chain, path, s) -> np.ndarray:
     return np.ascontiguousarray(np.stack([A.T, B.T, C.T]))
 
 
-def fast_certify(robot, chain, path, G: int, x0: float, terminal, method):
+def fast_certify(robot, chain, path, G: int, x0: float, terminal, method, slow_entry: bool = False):
     """The certification loop in one compiled call (see fast.certify.certify; ``method`` a
     core.certification.CertifyMethod): (status, solves, cuts, grid, K, (sd, t, u), ratios,
-    nominal ratios)."""
+    nominal ratios, entry (4,): the x0 entered at, K0 and rows at the refusal, NaN where none)."""
     from racecli.core.fast.certify import certify, path_coefficients
 
     maps = spline_maps(path.n_waypoints, path.dt, G)
@@ -71,11 +71,12 @@ def fast_certify(robot, chain, path, G: int, x0: float, terminal, method):
     path_coefficients(maps.coef, y_matrix(path), coef)
     vlim, alim, tlim = _limits(robot, (1.0, 1.0, 1.0))
     m = method
+    entry = np.empty(4)
     status, solves, cuts, grid, K, _, sd, t, u, ratios, nominal = certify(
         coef, float(path.dt), maps.grid, m.torque_points, chain.args, vlim, alim, tlim, float(terminal[0]),
         float(terminal[1]), float(x0), m.max_solves, m.tolerance, m.cut_above, m.slack, m.screen, m.refine_above,
-        m.max_points(G), m.room, True)
-    return status, solves, cuts, grid, K, (sd, t, u), ratios, nominal
+        m.max_points(G), m.room, True, bool(slow_entry), entry)
+    return status, solves, cuts, grid, K, (sd, t, u), ratios, nominal, entry
 
 
 def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, method):

@@ -36,6 +36,7 @@ from numba import njit
 from racecli.core.certification import (
     CERTIFIED,
     FORWARD_FAILED,
+    MAX_ENTRIES,
     NOT_CERTIFIED,
     NOT_CONTROLLABLE,
     STALLS,
@@ -418,14 +419,19 @@ def _add_rows(rows, count, CL, CU, S, cnt, box):
 
 @njit(cache=True)
 def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, x0, max_solves, tol, cut_above, slack,
-            screen_above, refine_above, max_points, room, with_nominal):
+            screen_above, refine_above, max_points, room, with_nominal, slow_entry, entry):
     """One chunk, whole, on the spline with coefficients ``coef`` (4, L, n): solve on ``grid0``,
     check exactly, then either split the stages over ``refine_above`` (a discretisation effect;
     while the grid has fewer than ``max_points`` points; and, halfway through the solves, every
     stage still over the limits) or add the violated points as rows; solve again.
 
+    ``slow_entry``: when the start ``x0`` is not controllable and the chunk's nominal timing
+    exceeds the limits, the loop goes on from the top of K0 instead (a lower start velocity; see
+    ``enter_slower``), keeping its grid and rows; ``max_solves`` more solves are allowed from there.
+    ``entry`` (4,) receives (the last x0 entered at, K0 and rows at the refusal; NaN where none).
+
     Returns (status, solves, cuts, grid, K, xs, sd, t, u, ratios (3,), nominal ratios (3,); NaN
-    unless ``with_nominal``)."""
+    unless ``with_nominal``; for an entered chunk those of the refusal)."""
     grid = grid0.copy()
     ncap = MAX_CUTS
     cuts = np.empty((ncap, CUT_FIELDS))
@@ -436,9 +442,13 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
     K = np.empty((G, 2))
     xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
     ratios = np.full(3, np.inf)
+    nominal = np.full(3, np.nan)
+    entry[:] = np.nan
+    entries = 0
     status = NOT_CERTIFIED
     solves = 0
-    while solves < max_solves:
+    limit = max_solves
+    while solves < limit:
         solves += 1
         backward(CL, CU, S, cnt, box, deltas, Kend_lo, Kend_hi, K)
         bad = False
@@ -450,7 +460,20 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
             break
         if not (K[0, 0] - 1e-9 <= x0 <= K[0, 1] + 1e-9):
             status = START_NOT_CONTROLLABLE
-            break
+            if not slow_entry:
+                break
+            if entries == 0:
+                _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, screen_above, nominal)
+                entry[1], entry[2], entry[3] = K[0, 0], K[0, 1], ncuts
+            x_in = enter_slower(x0, K[0, 0], K[0, 1], max(nominal[0], max(nominal[1], nominal[2])), tol, entries)
+            if np.isnan(x_in):
+                break
+            if entries == 0:
+                limit = solves - 1 + max_solves
+            entries += 1
+            x0 = x_in
+            entry[0] = x0
+            status = NOT_CERTIFIED
         forward(CL, CU, S, cnt, box, deltas, K, x0, xs)
         bad = False
         for g in range(G):
@@ -499,10 +522,24 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
             fits = _add_rows(rows, nr, CL, CU, S, cnt, box)
         if not fits:
             break
-    nominal = np.full(3, np.nan)
-    if with_nominal:
+    if with_nominal and np.isnan(nominal[0]):
         _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, screen_above, nominal)
     return status, solves, ncuts, grid, K, xs, sd, t, u, ratios, nominal
+
+
+@njit(cache=True)
+def enter_slower(x0, k0_lo, k0_hi, nominal_max, tol, entries):
+    """certification.enter_slower compiled: the start sdot_0^2 to try instead of ``x0``, which is
+    not in K0 = [k0_lo, k0_hi]; NaN for none."""
+    if not (np.isfinite(k0_lo) and np.isfinite(k0_hi)) or k0_hi <= max(k0_lo, 0.0) or k0_hi >= x0:
+        return np.nan
+    if entries == 0:
+        if nominal_max <= 1.0 + tol:
+            return np.nan
+        return k0_hi * (1.0 - 1e-6)
+    if entries >= MAX_ENTRIES:
+        return np.nan
+    return k0_hi * 0.98
 
 
 @njit(cache=True)
@@ -527,11 +564,12 @@ def certify_batch(coef_map, Ys, dt, grid0, D, chain_args, vlim, alim, tlim, x0, 
     certified), its status and K0, into the terminal set [0, 1]."""
     n = Ys.shape[2]
     coef = np.empty((4, coef_map.shape[1], n))
+    entry = np.empty(4)
     for c in range(Ys.shape[0]):
         path_coefficients(coef_map, Ys[c], coef)
         st, _, _, grid, K, _, _, t, _, _, _ = certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, 0.0, 1.0, x0,
                                                       max_solves, tol, cut_above, slack, screen_above, refine_above,
-                                                      max_points, room, False)
+                                                      max_points, room, False, False, entry)
         status[c] = st
         k0[c, 0] = K[0, 0]
         k0[c, 1] = K[0, 1]
