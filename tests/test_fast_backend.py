@@ -111,3 +111,44 @@ def test_fast_and_toppra_backends_give_the_same_plan(robots):
         assert a.duration == pytest.approx(b.duration, rel=1e-6)
     with pytest.raises(Exception, match="toppra"):
         retime_chunk(r, w, q0, qd0, dt, RetimeSettings("cuda"))
+
+
+def test_refining_the_grid_in_place_gives_the_problem_a_full_build_gives(robots):
+    """fast.certify._refine_problem (split stages built afresh, the rest kept, rows of the new cuts
+    added) against _problem on the refined grid: the same lines per stage (as sets), line counts,
+    x boxes, stage widths and torque coefficients at the gridpoints."""
+    from racecli.core import certification as C
+    from racecli.core.fast import certify as FC
+    from racecli.core.fast.backend import _limits, y_matrix
+    from racecli.core.fast.spline_maps import spline_maps
+
+    r = robots("panda")
+    chain, m = chain_for(r), C.METHOD
+    vlim, alim, tlim = _limits(r, (1.0, 1.0, 1.0))
+    rng = np.random.default_rng(5)
+    for kind in CHUNK_KINDS:
+        for L in (8, 32):
+            path = chunk_path(*policy_chunk(np.random.default_rng(L), "panda", kind, L=L), r.nq)
+            maps = spline_maps(path.n_waypoints, path.dt, 41)
+            coef = np.empty((4, path.n_waypoints, r.nq))
+            FC.path_coefficients(maps.coef, y_matrix(path), coef)
+            cuts = np.empty((30, FC.CUT_FIELDS))
+            for k in range(30):  # cuts of every kind at random places, 20 already rows, 10 new
+                s, j = rng.uniform(0, path.s_end), int(rng.integers(0, r.nq))
+                FC._cut(cuts, k, s, False, int(rng.integers(0, 3)), j, *FC._derivatives(coef, path.dt, s, j), rng.normal(), 5.0)
+            T, _, CL, CU, S, cnt, box, _ = FC._problem(coef, path.dt, maps.grid, m.torque_points, chain.args, vlim, alim,
+                                                       tlim, m.room, cuts, 20)
+            worst = rng.uniform(0.9, 1.02, 40)
+            grid, Tn, have, deltas, CLn, CUn, Sn, cntn, boxn, fits = FC._refine_problem(
+                coef, path.dt, maps.grid, worst, 1.005, m.torque_points, chain.args, vlim, alim, tlim, cuts, 30, 20, T,
+                np.zeros(40, dtype=bool), CL, CU, S, cnt, box)
+            assert fits and len(grid) == 41 + int(np.sum(worst > 1.005)) and not have.any()
+            ref = FC._problem(coef, path.dt, grid, m.torque_points, chain.args, vlim, alim, tlim, m.room, cuts, 30)
+            np.testing.assert_array_equal(cntn, ref[5])
+            np.testing.assert_array_equal(boxn, ref[6])
+            np.testing.assert_array_equal(deltas, ref[1])
+            np.testing.assert_allclose(Tn[:, :, ::m.torque_points], ref[0][:, :, ::m.torque_points], rtol=1e-13, atol=1e-13)
+            for i in range(len(grid)):
+                got = sorted(zip(CLn[i, :cntn[i]], CUn[i, :cntn[i]], Sn[i, :cntn[i]]))
+                want = sorted(zip(ref[2][i, :ref[5][i]], ref[3][i, :ref[5][i]], ref[4][i, :ref[5][i]]))
+                assert got == want, (kind, L, i)

@@ -43,7 +43,7 @@ from racecli.core.certification import (
     START_NOT_CONTROLLABLE,
 )
 from racecli.core.fast.rnea import coeffs_soa
-from racecli.core.fast.topp import _add_row, _lines, _time_law, backward, forward
+from racecli.core.fast.topp import _add_row, _lines, _time_law, backward, forward, stage_lines
 
 ROW_FIELDS = 5  # a row: (stage, a, b, lo, hi) meaning lo <= a u + b x <= hi at that stage
 CUT_FIELDS = 8  # a cut: (s, at a stage's end, kind, joint, c1, c2, c3, limit): a point where a limit must hold
@@ -368,6 +368,109 @@ def _refined(grid, worst, above):
 
 
 @njit(cache=True)
+def _refine_problem(coef, dt, grid, worst, above, D, chain_args, vlim, alim, tlim, cuts, ncuts, first, T, have, CL, CU,
+                    S, cnt, box):
+    """``_problem`` on the grid ``_refined`` makes, from the current one, whose lines hold the rows
+    of the first ``first`` of the ``ncuts`` cuts: the stages kept whole keep their lines, box and
+    torque coefficients at their gridpoints and get the rows of the cuts from ``first`` on; only
+    the halves of the split stages are built (one RNEA sweep over the new midpoints) and given
+    the rows of all their cuts. The same problem a full build gives (``have`` starts afresh, as
+    there), at the cost of the new points.
+
+    Returns (grid, T, have, deltas, CL, CU, S, cnt, box, fits)."""
+    n = coef.shape[2]
+    G = grid.shape[0]
+    new_grid = _refined(grid, worst, above)
+    Gn = new_grid.shape[0]
+    pos = np.empty(G, dtype=np.int64)  # the new index of each old gridpoint
+    k = 0
+    nmid = 0
+    for i in range(G - 1):
+        pos[i] = k
+        if worst[i] > above:
+            k += 2
+            nmid += 1
+        else:
+            k += 1
+    pos[G - 1] = k
+    P = np.empty((3, n, Gn))
+    _path_at(coef, dt, new_grid, P)
+    Tg = np.empty((3, n, Gn))  # torque coefficients at the new gridpoints
+    for g in range(G):
+        for c in range(3):
+            for j in range(n):
+                Tg[c, j, pos[g]] = T[c, j, g * D]
+    if nmid > 0:
+        Pm = np.empty((3, n, nmid))
+        b = 0
+        for i in range(G - 1):
+            if worst[i] > above:
+                for c in range(3):
+                    for j in range(n):
+                        Pm[c, j, b] = P[c, j, pos[i] + 1]
+                b += 1
+        Am, Bm, Cm = np.empty((n, nmid)), np.empty((n, nmid)), np.empty((n, nmid))
+        Rp, pp, axes, mass, com, inertia, gravity, armature = chain_args
+        coeffs_soa(Rp, pp, axes, mass, com, inertia, gravity, armature, Pm[0], Pm[1], Pm[2], Am, Bm, Cm,
+                   np.empty((23, nmid)), np.empty((n, 27, nmid)))
+        b = 0
+        for i in range(G - 1):
+            if worst[i] > above:
+                for j in range(n):
+                    Tg[0, j, pos[i] + 1] = Am[j, b]
+                    Tg[1, j, pos[i] + 1] = Bm[j, b]
+                    Tg[2, j, pos[i] + 1] = Cm[j, b]
+                b += 1
+    deltas = np.empty(Gn - 1)
+    for i in range(Gn - 1):
+        deltas[i] = new_grid[i + 1] - new_grid[i]
+    cap = CL.shape[1]
+    Tn = np.zeros((3, n, (Gn - 1) * D + 1))
+    CLn, CUn, Sn = np.empty((Gn, cap)), np.empty((Gn, cap)), np.empty((Gn, cap))
+    cntn = np.empty(Gn, dtype=np.int64)
+    boxn = np.empty((Gn, 2))
+    split = np.zeros(Gn, dtype=np.bool_)
+    for i in range(G):
+        j = pos[i]
+        whole = i == G - 1 or worst[i] <= above
+        if whole:  # (the last gridpoint's own lines, as _lines builds them, are kept too)
+            for c in range(3):
+                for jj in range(n):
+                    Tn[c, jj, j * D] = T[c, jj, i * D]
+            for r in range(cnt[i]):
+                CLn[j, r] = CL[i, r]
+                CUn[j, r] = CU[i, r]
+                Sn[j, r] = S[i, r]
+            cntn[j] = cnt[i]
+            boxn[j, 0] = box[i, 0]
+            boxn[j, 1] = box[i, 1]
+        else:
+            for c in range(3):
+                for jj in range(n):
+                    Tn[c, jj, j * D] = Tg[c, jj, j]
+                    Tn[c, jj, (j + 1) * D] = Tg[c, jj, j + 1]
+            split[j] = True
+            split[j + 1] = True
+            stage_lines(P[1], P[2], Tg[0], Tg[1], Tg[2], vlim, alim, tlim, deltas, CLn, CUn, Sn, cntn, boxn, j, j + 2)
+    rows = np.empty((ncuts, ROW_FIELDS))
+    rows_of(cuts, ncuts, new_grid, rows)
+    ok = True
+    for r in range(ncuts):
+        i = int(rows[r, 0])
+        if not split[i] and r < first:
+            continue
+        if cntn[i] >= cap:
+            ok = False
+            break
+        c, xlo, xhi = _add_row(rows[r, 1], rows[r, 2], rows[r, 3], rows[r, 4], CLn[i], CUn[i], Sn[i], cntn[i],
+                               boxn[i, 0], boxn[i, 1])
+        cntn[i] = c
+        boxn[i, 0] = xlo
+        boxn[i, 1] = xhi
+    return new_grid, Tn, np.zeros(Gn - 1, dtype=np.bool_), deltas, CLn, CUn, Sn, cntn, boxn, ok
+
+
+@njit(cache=True)
 def _problem(coef, dt, grid, D, chain_args, vlim, alim, tlim, room, cuts, ncuts):
     """Everything the passes need on one grid: path values and torque coefficients at the
     gridpoints (one RNEA sweep), the fine torque array (gridpoint columns filled), the stage lines
@@ -509,11 +612,10 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
             if worst[i] > above:
                 split += 1
         if split > 0 and G + split <= max_points:
-            grid = _refined(grid, worst, above)
-            T, deltas, CL, CU, S, cnt, box, fits = _problem(coef, dt, grid, D, chain_args, vlim, alim, tlim, room, cuts,
-                                                            ncuts)
+            grid, T, have, deltas, CL, CU, S, cnt, box, fits = _refine_problem(coef, dt, grid, worst, above, D, chain_args,
+                                                                               vlim, alim, tlim, cuts, ncuts, first, T,
+                                                                               have, CL, CU, S, cnt, box)
             G = grid.shape[0]
-            have = np.zeros(G - 1, dtype=np.bool_)
             K = np.empty((G, 2))
             xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
         else:

@@ -54,8 +54,14 @@ def _lines(dqT, ddqT, AT, BT, CT, vlim, alim, tlim, deltas, CL, CU, S, cnt, box)
     (divisions done once here, not per Newton step). The velocity bound x <= min_j (v_j/|q'_j|)^2
     (|q'| floored at 1e-8, as toppra) and rows with a ~ 0 form the box ``box[i]`` (xlo > xhi: empty).
     Inputs are (n, G): joints outermost."""
+    stage_lines(dqT, ddqT, AT, BT, CT, vlim, alim, tlim, deltas, CL, CU, S, cnt, box, 0, dqT.shape[1])
+
+
+@njit(cache=True)
+def stage_lines(dqT, ddqT, AT, BT, CT, vlim, alim, tlim, deltas, CL, CU, S, cnt, box, first, end):
+    """``_lines`` of the stages first .. end - 1 alone."""
     n, G = dqT.shape
-    for i in range(G):
+    for i in range(first, end):
         nxt = i + 1 if i < G - 1 else i
         d2 = 2.0 * deltas[i] if i < G - 1 else 0.0
         xlo = 0.0
