@@ -70,8 +70,9 @@ def check_finite(name: str, array) -> None:
     """Raise NonFiniteError if ``array`` holds NaN/inf (numpy imported lazily by the caller)."""
     import numpy as np
 
-    bad = ~np.isfinite(array)
-    if bad.any():
+    finite = np.isfinite(array)
+    if not finite.all():
+        bad = ~finite
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         raise NonFiniteError(f"{name} must be finite; found {array[idx]} at index {idx}")
 

@@ -49,7 +49,7 @@ def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> f
     smoother; a straight, unaccelerated path is +inf. ``end_index``: the waypoint (0-based) taken
     as s_end; default the last. Best-of-N's ``smoothness`` objective ranks by exactly this."""
     from racecli.core.path import validate_chunk
-    from racecli.core.search import smoothness_scores
+    from racecli.core.search import stacked_smoothness
 
     w, q0, qd0, dt = validate_chunk(waypoints, q0, qd0, dt)
     L = w.shape[0]
@@ -57,7 +57,8 @@ def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> f
     if not (0 <= e < L):
         raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
     # (the curvature integral as the cached quadratic form of [q0; w; qd0]: no spline is built)
-    return float(smoothness_scores(w[None], q0, qd0, dt, end_index=e)[0])
+    Y = np.vstack([q0[None, :], w, qd0[None, :]])
+    return float(stacked_smoothness(Y[None], dt, e)[0])
 
 
 def controllability(k0) -> float:

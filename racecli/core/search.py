@@ -42,16 +42,25 @@ def smoothness_scores(candidates, q0, qd0, dt: float, end_index: int | None = No
     """``smoothness`` (eq. 2 x 100) of N candidates (N, L, n) at once: the curvature integral is a
     fixed quadratic form of [q0; w; qd0] for a given (L, dt, end_index), applied to all candidates
     and joints together."""
-    from racecli.core.fast.spline_maps import curvature_form
 
     Y = stacked_chunks(candidates, q0, qd0, dt, nq)
     L = Y.shape[1] - 2
     e = L - 1 if end_index is None else int(end_index)
     if not (0 <= e < L):
         raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
-    Q = curvature_form(L, float(dt), e)
+    return stacked_smoothness(Y, float(dt), e)
+
+
+def stacked_smoothness(Y: np.ndarray, dt: float, end_index: int) -> np.ndarray:
+    """``smoothness_scores`` of checked stacked chunks Y (N, L+2, n) (``stacked_chunks``)."""
+    from racecli.core.fast.spline_maps import curvature_form
+
+    Q = curvature_form(Y.shape[1] - 2, dt, end_index)
+    s_end = (end_index + 1) * dt
+    if Y.shape[0] == 1:  # (one chunk: the same quadratic form, without einsum's and errstate's overhead)
+        one = float(np.vdot(Y[0], Q @ Y[0]))
+        return np.array([SMOOTHNESS_SCALE * s_end / one if one > 0 else np.inf])
     integral = np.einsum("akj,kl,alj->a", Y, Q, Y)
-    s_end = (e + 1) * float(dt)
     with np.errstate(divide="ignore"):
         return np.where(integral > 0, SMOOTHNESS_SCALE * s_end / np.maximum(integral, 1e-300), np.inf)
 
