@@ -139,7 +139,7 @@ def test_refining_the_grid_in_place_gives_the_problem_a_full_build_gives(robots)
             T, _, CL, CU, S, cnt, box, _ = FC._problem(coef, path.dt, maps.grid, m.torque_points, chain.args, vlim, alim,
                                                        tlim, m.room, cuts, 20)
             worst = rng.uniform(0.9, 1.02, 40)
-            grid, Tn, have, deltas, CLn, CUn, Sn, cntn, boxn, fits = FC._refine_problem(
+            grid, Tn, have, deltas, CLn, CUn, Sn, cntn, boxn, fits, pos, top = FC._refine_problem(
                 coef, path.dt, maps.grid, worst, 1.005, m.torque_points, chain.args, vlim, alim, tlim, cuts, 30, 20, T,
                 np.zeros(40, dtype=bool), CL, CU, S, cnt, box)
             assert fits and len(grid) == 41 + int(np.sum(worst > 1.005)) and not have.any()

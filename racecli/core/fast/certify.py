@@ -43,7 +43,7 @@ from racecli.core.certification import (
     START_NOT_CONTROLLABLE,
 )
 from racecli.core.fast.rnea import coeffs_soa
-from racecli.core.fast.topp import _add_row, _lines, _time_law, backward, forward, stage_lines
+from racecli.core.fast.topp import _add_row, _lines, _time_law, backward_below, forward, stage_lines
 
 ROW_FIELDS = 5  # a row: (stage, a, b, lo, hi) meaning lo <= a u + b x <= hi at that stage
 CUT_FIELDS = 8  # a cut: (s, at a stage's end, kind, joint, c1, c2, c3, limit): a point where a limit must hold
@@ -377,7 +377,8 @@ def _refine_problem(coef, dt, grid, worst, above, D, chain_args, vlim, alim, tli
     the rows of all their cuts. The same problem a full build gives (``have`` starts afresh, as
     there), at the cost of the new points.
 
-    Returns (grid, T, have, deltas, CL, CU, S, cnt, box, fits)."""
+    Returns (grid, T, have, deltas, CL, CU, S, cnt, box, fits, the new index of each old
+    gridpoint, one above the highest stage changed)."""
     n = coef.shape[2]
     G = grid.shape[0]
     new_grid = _refined(grid, worst, above)
@@ -455,10 +456,15 @@ def _refine_problem(coef, dt, grid, worst, above, D, chain_args, vlim, alim, tli
     rows = np.empty((ncuts, ROW_FIELDS))
     rows_of(cuts, ncuts, new_grid, rows)
     ok = True
+    top = 0  # one above the highest stage changed: the controllable sets above it stay
+    for i in range(Gn - 1):
+        if split[i]:
+            top = i + 1
     for r in range(ncuts):
         i = int(rows[r, 0])
         if not split[i] and r < first:
             continue
+        top = max(top, i + 1)
         if cntn[i] >= cap:
             ok = False
             break
@@ -467,7 +473,7 @@ def _refine_problem(coef, dt, grid, worst, above, D, chain_args, vlim, alim, tli
         cntn[i] = c
         boxn[i, 0] = xlo
         boxn[i, 1] = xhi
-    return new_grid, Tn, np.zeros(Gn - 1, dtype=np.bool_), deltas, CLn, CUn, Sn, cntn, boxn, ok
+    return new_grid, Tn, np.zeros(Gn - 1, dtype=np.bool_), deltas, CLn, CUn, Sn, cntn, boxn, ok, pos, top
 
 
 @njit(cache=True)
@@ -543,6 +549,9 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
     G = grid.shape[0]
     have = np.zeros(G - 1, dtype=np.bool_)
     K = np.empty((G, 2))
+    K[G - 1, 0] = Kend_lo
+    K[G - 1, 1] = Kend_hi
+    top = G - 1  # the sets K[top:] are those of the problem as it stands (only the stages below changed)
     xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
     ratios = np.full(3, np.inf)
     nominal = np.full(3, np.nan)
@@ -553,7 +562,7 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
     limit = max_solves
     while solves < limit:
         solves += 1
-        backward(CL, CU, S, cnt, box, deltas, Kend_lo, Kend_hi, K)
+        backward_below(CL, CU, S, cnt, box, deltas, K, top)
         bad = False
         for g in range(G):
             if np.isnan(K[g, 0]) or np.isnan(K[g, 1]):
@@ -612,16 +621,24 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
             if worst[i] > above:
                 split += 1
         if split > 0 and G + split <= max_points:
-            grid, T, have, deltas, CL, CU, S, cnt, box, fits = _refine_problem(coef, dt, grid, worst, above, D, chain_args,
-                                                                               vlim, alim, tlim, cuts, ncuts, first, T,
-                                                                               have, CL, CU, S, cnt, box)
+            grid, T, have, deltas, CL, CU, S, cnt, box, fits, pos, top = _refine_problem(
+                coef, dt, grid, worst, above, D, chain_args, vlim, alim, tlim, cuts, ncuts, first, T, have, CL, CU, S, cnt,
+                box)
+            K_old = K
             G = grid.shape[0]
             K = np.empty((G, 2))
+            for g in range(K_old.shape[0]):
+                if pos[g] >= top:
+                    K[pos[g], 0] = K_old[g, 0]
+                    K[pos[g], 1] = K_old[g, 1]
             xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
         else:
             rows = np.empty((nr, ROW_FIELDS))
             rows_of(cuts[first:], nr, grid, rows)
             fits = _add_rows(rows, nr, CL, CU, S, cnt, box)
+            top = 0
+            for r in range(nr):
+                top = max(top, int(rows[r, 0]) + 1)
         if not fits:
             break
     if with_nominal and np.isnan(nominal[0]):

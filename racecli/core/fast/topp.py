@@ -153,10 +153,17 @@ def _extreme(CL, CU, S, c, inv2d, Klo, Khi, xlo, xhi, want_max):
 def backward(CL, CU, S, cnt, box, deltas, Kend_lo, Kend_hi, K):
     """K (N+1, 2) controllable sets; rows of NaN from the first empty stage down."""
     N = deltas.shape[0]
-    K[:, :] = np.nan
     K[N, 0] = Kend_lo
     K[N, 1] = Kend_hi
-    for i in range(N - 1, -1, -1):
+    backward_below(CL, CU, S, cnt, box, deltas, K, N)
+
+
+@njit(cache=True)
+def backward_below(CL, CU, S, cnt, box, deltas, K, top):
+    """``backward`` for the sets K[0 .. top-1] alone, from K[top] (valid, as are those above it:
+    the stages at and above ``top`` are unchanged since they were computed)."""
+    K[:top, :] = np.nan
+    for i in range(top - 1, -1, -1):
         xlo, xhi = box[i, 0], box[i, 1]
         if xlo > xhi:
             return
