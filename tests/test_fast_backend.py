@@ -152,3 +152,42 @@ def test_refining_the_grid_in_place_gives_the_problem_a_full_build_gives(robots)
                 got = sorted(zip(CLn[i, :cntn[i]], CUn[i, :cntn[i]], Sn[i, :cntn[i]]))
                 want = sorted(zip(ref[2][i, :ref[5][i]], ref[3][i, :ref[5][i]], ref[4][i, :ref[5][i]]))
                 assert got == want, (kind, L, i)
+
+
+def test_a_check_that_skips_unchanged_stages_gives_the_full_checks_answer(robots):
+    """fast.certify.check_plan with ``skip``: a stage marked is not checked again and its ratios
+    come from ``stage_r`` of an earlier check of the same law; ratios, worst per stage and cuts
+    equal those of a full check."""
+    from racecli.core import certification as C
+    from racecli.core.fast import certify as FC
+
+    r = robots("panda")
+    for kind in CHUNK_KINDS:
+        w, q0, qd0, dt = policy_chunk(np.random.default_rng(11), "panda", kind, L=16)
+        path = chunk_path(w, q0, qd0, dt, r.nq)
+        grid = np.linspace(0.0, path.s_end, 50)
+        tim = R.Timing(grid, np.ones(50))  # the nominal timing
+        T = np.ascontiguousarray(_fine_torque(r, path, tim))
+        have = np.ones(49, dtype=bool)
+        base = (np.ascontiguousarray(path.spline.c), float(dt), np.asarray(tim.s, float), np.asarray(tim.sd, float),
+                np.asarray(tim.u, float), C.METHOD.torque_points, T[0], T[1], T[2], have, r.velocity_limit,
+                r.acceleration_limit, r.effort_limit)
+        worst0 = np.empty(49)
+        FC.check_plan(*base, np.inf, 0.0, np.empty((1, FC.CUT_FIELDS)), 0, worst0, np.zeros(49, dtype=bool),
+                      np.empty((49, 3)))
+        above = float(np.median(worst0))  # cuts wherever a stage is above the median
+        full_cuts, full_worst, stage_r = np.empty((4096, FC.CUT_FIELDS)), np.empty(49), np.empty((49, 3))
+        full = FC.check_plan(*base, above, 0.0, full_cuts, 4096, full_worst, np.zeros(49, dtype=bool), stage_r)
+        skip = full_worst <= above  # the stages that gave no cuts
+        cuts, worst = np.empty((4096, FC.CUT_FIELDS)), np.empty(49)
+        part = FC.check_plan(*base, above, 0.0, cuts, 4096, worst, skip, stage_r.copy())
+        assert skip.any() and not skip.all() and full[3] > 0 and part[:3] == full[:3]
+        np.testing.assert_array_equal(worst, full_worst)
+        np.testing.assert_array_equal(cuts[:part[3]], full_cuts[:full[3]])
+
+
+def _fine_torque(robot, path, timing):
+    from racecli.core import certification as C
+    from racecli.core.fast.backend import fast_torque_coefficients
+
+    return fast_torque_coefficients(chain_for(robot), path, C.fine_points(timing.s, C.METHOD.torque_points))

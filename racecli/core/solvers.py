@@ -459,7 +459,8 @@ def _check_cuts(robot, path: ChunkPath, timing: Timing, per_stage: int, T: np.nd
                                 np.asarray(timing.sd, float), np.asarray(timing.u, float), int(per_stage),
                                 np.ascontiguousarray(T[0]), np.ascontiguousarray(T[1]), np.ascontiguousarray(T[2]),
                                 have, robot.velocity_limit, robot.acceleration_limit, robot.effort_limit,
-                                float(cut_above), C.METHOD.slack, cuts, cuts.shape[0], worst)
+                                float(cut_above), C.METHOD.slack, cuts, cuts.shape[0], worst,
+                                np.zeros(len(worst), dtype=bool), np.empty((len(worst), 3)))
     return LimitRatios(float(rv), float(ra), float(rt)), cuts[:nr], worst
 
 

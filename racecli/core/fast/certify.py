@@ -142,7 +142,7 @@ def _eval_piece(c0, c1, c2, xl, X0, u):
 
 @njit(cache=True)
 def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cut_above, slack, cuts, ncuts_max,
-               worst):
+               worst, skip, stage_r):
     """Exact velocity and acceleration maxima and torques at D + 1 points per stage of the time law
     (gridpoints ``grid``, path velocities ``sd``, per-stage ``uu``) on the path with spline
     coefficients ``coef`` (4, L, n) (knots ``dt`` apart). TA, TB, TC (n, (G-1) D + 1): the torque
@@ -152,7 +152,12 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
     Returns (velocity ratio, acceleration ratio, torque ratio, cuts written); ``worst`` (G-1) the
     largest ratio on each stage. For every stage, joint and kind whose worst ratio exceeds
     ``cut_above``, one cut at that worst point, with the limit times (1 - slack), goes into
-    ``cuts`` (up to ``ncuts_max``; fields as CUT_FIELDS)."""
+    ``cuts`` (up to ``ncuts_max``; fields as CUT_FIELDS).
+
+    ``stage_r`` (G-1, 3): each stage's velocity, acceleration and torque ratio, written for the
+    stages checked; a stage whose ``skip`` is True is not checked and its ``stage_r`` row is taken
+    as it is (the caller's: a stage whose time law, screening and path are those of an earlier
+    check that found it within the limits)."""
     L = coef.shape[1]
     n = coef.shape[2]
     G = grid.shape[0]
@@ -162,6 +167,12 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
     nr = 0
     cand = np.empty(5)
     for i in range(G - 1):
+        if skip[i]:
+            rv = max(rv, stage_r[i, 0])
+            ra = max(ra, stage_r[i, 1])
+            rt = max(rt, stage_r[i, 2])
+            worst[i] = max(stage_r[i, 0], max(stage_r[i, 1], stage_r[i, 2]))
+            continue
         s0 = grid[i]
         s1 = grid[i + 1]
         xi = sd[i] * sd[i]
@@ -173,6 +184,9 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
         if k_hi > L - 1:
             k_hi = L - 1
         ws = 0.0
+        sv = 0.0
+        sa = 0.0
+        st = 0.0
         for j in range(n):
             wv = -1.0
             wv_s = s0
@@ -229,8 +243,8 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
                     if r > wa:
                         wa = r
                         wa_s = base + xl
-            rv = max(rv, wv)
-            ra = max(ra, wa)
+            sv = max(sv, wv)
+            sa = max(sa, wa)
             ws = max(ws, max(wv, wa))
             # a cut at the worst point, and a quarter of the stage to either side (the maximum of
             # the next solve moves: these bound it there too)
@@ -264,7 +278,7 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
                 if r > wt:
                     wt = r
                     wt_m = m
-            rt = max(rt, wt)
+            st = max(st, wt)
             ws = max(ws, wt)
             if wt > cut_above and nr < ncuts_max:
                 k = i * D + wt_m
@@ -272,6 +286,12 @@ def check_plan(coef, dt, grid, sd, uu, D, TA, TB, TC, have, vlim, alim, tlim, cu
                      TC[j, k], tlim[j] * (1.0 - slack))
                 nr += 1
         worst[i] = ws
+        stage_r[i, 0] = sv
+        stage_r[i, 1] = sa
+        stage_r[i, 2] = st
+        rv = max(rv, sv)
+        ra = max(ra, sa)
+        rt = max(rt, st)
     return rv, ra, rt, nr
 
 
@@ -553,6 +573,11 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
     K[G - 1, 1] = Kend_hi
     top = G - 1  # the sets K[top:] are those of the problem as it stands (only the stages below changed)
     xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
+    # the last check on this grid: stages whose law and screening are unchanged since, and that
+    # were within the limits, are not checked again
+    checked = False
+    prev_sd, prev_have, prev_worst = np.empty(G), np.zeros(G - 1, dtype=np.bool_), np.empty(G - 1)
+    stage_r, skip = np.empty((G - 1, 3)), np.zeros(G - 1, dtype=np.bool_)
     ratios = np.full(3, np.inf)
     nominal = np.full(3, np.nan)
     entry[:] = np.nan
@@ -603,8 +628,15 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
         _interior_coefficients(coef, dt, grid, D, chain_args, new, k, T)
         worst = np.empty(G - 1)
         room_left = ncap - ncuts
+        for i in range(G - 1):
+            skip[i] = (checked and sd[i] == prev_sd[i] and sd[i + 1] == prev_sd[i + 1] and have[i] == prev_have[i]
+                       and prev_worst[i] <= cut_above)
         rv, ra, rt, nr = check_plan(coef, dt, grid, sd, u, D, T[0], T[1], T[2], have, vlim, alim, tlim, cut_above, slack,
-                                    cuts[ncuts:], room_left, worst)
+                                    cuts[ncuts:], room_left, worst, skip, stage_r)
+        checked = True
+        prev_sd[:] = sd
+        prev_have[:] = have
+        prev_worst[:] = worst
         ratios[0], ratios[1], ratios[2] = rv, ra, rt
         if max(rv, max(ra, rt)) <= 1.0 + tol:
             status = CERTIFIED
@@ -632,6 +664,9 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
                     K[pos[g], 0] = K_old[g, 0]
                     K[pos[g], 1] = K_old[g, 1]
             xs, sd, t, u = np.empty(G), np.empty(G), np.empty(G), np.empty(G - 1)
+            checked = False
+            prev_sd, prev_have, prev_worst = np.empty(G), np.zeros(G - 1, dtype=np.bool_), np.empty(G - 1)
+            stage_r, skip = np.empty((G - 1, 3)), np.zeros(G - 1, dtype=np.bool_)
         else:
             rows = np.empty((nr, ROW_FIELDS))
             rows_of(cuts[first:], nr, grid, rows)
@@ -672,7 +707,7 @@ def _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, sc
     _interior_coefficients(coef, dt, grid, D, chain_args, new, k, T)
     cuts = np.empty((1, CUT_FIELDS))
     rv, ra, rt, _ = check_plan(coef, dt, grid, sd, u, D, T[0], T[1], T[2], have, vlim, alim, tlim, np.inf, 0.0, cuts, 0,
-                               np.empty(G - 1))
+                               np.empty(G - 1), np.zeros(G - 1, dtype=np.bool_), np.empty((G - 1, 3)))
     out[0], out[1], out[2] = rv, ra, rt
 
 
