@@ -91,3 +91,23 @@ def test_clock_and_gripper_pace_follow_the_simulator(hz, k):
     step_s = env.sim.data.time - t0
     assert step_s == pytest.approx(int(round(1.0 / hz / 0.002, 6)) * 0.002)
     assert np.abs(g.current_action - c0).max() == pytest.approx(GRIPPER_RATE * k * step_s)
+
+
+def test_demo_replay_hands_over_the_demonstrations_targets_chunk_after_chunk():
+    """scripts/demo_replay.py's stand-in policy: chunk i executes targets i*T_a .. i*T_a+T_a-1
+    (after n_obs - 1 past steps, as a policy's chunks are laid out), the last one repeated."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("demo_replay", Path(__file__).parents[1] / "scripts" / "demo_replay.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    actions = np.arange(20.0)[:, None] * np.ones((1, 8))
+    s = mod.DemoTargets(actions, n_obs=2, horizon=16, n_action_steps=8)
+    for i in range(3):
+        raw = s.sample_chunks(None, 1)
+        assert raw.shape == (1, 16, 8)
+        executed = raw[0, 1:9, 0]
+        np.testing.assert_array_equal(executed, np.minimum(np.arange(8 * i, 8 * i + 8), 19))
+    s.reset()
+    assert s.sample_chunks(None, 1)[0, 1, 0] == 0.0
