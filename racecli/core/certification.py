@@ -53,18 +53,13 @@ class Certification:
     def certified(self) -> bool:
         return self.status == CERTIFIED
 
-    @property
-    def entered(self) -> bool:
-        """A certified plan entered below the start velocity asked for (``refusal.entry``)."""
-        return self.certified and self.refusal is not None and self.refusal.entry is not None
-
 
 @dataclass(frozen=True)
 class Refusal:
     """The start state refused (START_NOT_CONTROLLABLE) in a loop allowed to enter slower: K0 and
-    the rows at that solve, the nominal timing's check there, and the lower start sdot_0^2 the loop
-    went on with (None: none was tried, as the nominal timing is within the limits or K0 is empty
-    below the start)."""
+    the rows at that solve, and the last lower start sdot_0^2 the loop went on with (None: none was
+    tried, as the nominal timing is within the limits or K0 is empty below the start; the rule is
+    fast.certify.enter_slower)."""
 
     k0: tuple[float, float]
     rows: int
@@ -90,22 +85,6 @@ class CertifyMethod:
 
 
 METHOD = CertifyMethod()
-
-MAX_ENTRIES = 4  # lower entries tried (rows found after an entry can shrink K0 below it)
-
-
-def enter_slower(x0: float, k0: tuple[float, float], nominal_max: float, entries: int) -> float | None:
-    """The start sdot_0^2 to try instead of ``x0``, which is not in K0 (fast.certify.enter_slower
-    is the same rule compiled): the first time (``entries`` 0) only when the chunk's nominal timing
-    exceeds the limits (else it is the safe fallback) and K0 is a proper interval below x0, just
-    under its top; later (rows found since shrank K0 below the entry) 2 % under the new top, up to
-    MAX_ENTRIES times. None for none."""
-    lo, hi = k0
-    if not (np.isfinite(lo) and np.isfinite(hi)) or hi <= max(lo, 0.0) or hi >= x0:
-        return None
-    if entries == 0:
-        return hi * (1.0 - 1e-6) if nominal_max > 1.0 + METHOD.tolerance else None
-    return hi * 0.98 if entries < MAX_ENTRIES else None
 
 
 def fine_points(s: np.ndarray, per_stage: int = METHOD.torque_points) -> np.ndarray:

@@ -286,7 +286,7 @@ class ToppraSolver:
     def certify(self, path, grid, x0, terminal=(0.0, 1.0), slow_entry=False):
         """The reference loop (fast.certify.certify is the same loop compiled; here every torque
         coefficient is computed up front, and the same screening decides which are checked)."""
-        from racecli.core.fast.certify import CUT_FIELDS, ROW_FIELDS, _refined, rows_of
+        from racecli.core.fast.certify import CUT_FIELDS, ROW_FIELDS, _refined, enter_slower, rows_of
 
         robot, method = self.robot, C.METHOD
         D = method.torque_points
@@ -319,8 +319,8 @@ class ToppraSolver:
                 if entries == 0:
                     nominal = self._nominal(path, grid, D, T, have)
                     refusal = C.Refusal(k0, len(cuts), None)
-                x_in = C.enter_slower(x0, k0, nominal.max, entries)
-                if x_in is None:
+                x_in = float(enter_slower(x0, k0[0], k0[1], nominal.max, method.tolerance, entries))
+                if np.isnan(x_in):
                     break
                 if entries == 0:
                     limit = solves - 1 + method.max_solves

@@ -36,7 +36,6 @@ from numba import njit
 from racecli.core.certification import (
     CERTIFIED,
     FORWARD_FAILED,
-    MAX_ENTRIES,
     NOT_CERTIFIED,
     NOT_CONTROLLABLE,
     STALLS,
@@ -681,10 +680,16 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
     return status, solves, ncuts, grid, K, xs, sd, t, u, ratios, nominal
 
 
+MAX_ENTRIES = 4  # lower entries tried (rows found after an entry can shrink K0 below it)
+
+
 @njit(cache=True)
 def enter_slower(x0, k0_lo, k0_hi, nominal_max, tol, entries):
-    """certification.enter_slower compiled: the start sdot_0^2 to try instead of ``x0``, which is
-    not in K0 = [k0_lo, k0_hi]; NaN for none."""
+    """The start sdot_0^2 to try instead of ``x0``, which is not in K0 = [k0_lo, k0_hi] (both
+    solvers' loops use this rule); NaN for none. The first time (``entries`` 0) only when the
+    chunk's nominal timing exceeds the limits (``nominal_max`` > 1 + tol; else it is the safe
+    fallback) and K0 is a proper interval below x0: just under its top. Later (rows found since
+    shrank K0 below the entry) 2 % under the new top, up to MAX_ENTRIES times."""
     if not (np.isfinite(k0_lo) and np.isfinite(k0_hi)) or k0_hi <= max(k0_lo, 0.0) or k0_hi >= x0:
         return np.nan
     if entries == 0:
