@@ -95,6 +95,15 @@ def test_eval_sim_resume_and_settings_check(tiny_policy, tmp_path):
     assert r.exit_code == 2 and "delay=0.1" in r.stderr and "delay=0.2" in r.stderr, r.output
     r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--resume", str(tmp_path)])
     assert r.exit_code == 2 and "run.json" in r.stderr
+    # ... and the same weights: run.json records what the policy folder held
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["policy_sha256"] == full["inputs"]["policy_sha256"] and len(run["config"]["dataset_sha256"]) == 64
+    run["config"]["policy_sha256"] = "0" * 64  # as if the policy had been retrained in place
+    (out / "run.json").write_text(json.dumps(run))
+    r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--task", "Lift",
+                            "--methods", "state-ff@2,race-async", "--episodes", "2", "--horizon", "1.0",
+                            "--delay", "0.1", "--n-candidates", "3", "--resume", str(out)])
+    assert r.exit_code == 2 and "the policy" in r.stderr and "000000000000 then" in r.stderr, r.output
     # an existing run is replaced only with --overwrite
     r = runner.invoke(app, ["eval", "sim", "--policy", str(pol), "--dataset", str(raw), "--methods", "state-ff@2",
                             "--episodes", "1", "--horizon", "1.0", "--out", str(out)])

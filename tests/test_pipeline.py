@@ -1,6 +1,7 @@
 """race run: a tiny pipeline end to end, skipping, --force, and validation before anything runs."""
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -104,3 +105,73 @@ def test_shipped_pipelines_are_valid(name, monkeypatch):
     monkeypatch.chdir(root)
     r = runner.invoke(app, ["run", f"pipelines/{name}", "--dry-run", "--json"])
     assert r.exit_code == 0, r.output
+
+
+def _interrupt(out: Path, stage: str) -> None:
+    """Make a finished stage look as a run interrupted with the same inputs and options leaves it."""
+    stamps = out / ".race-stages"
+    key = json.loads((stamps / f"{stage}.json").read_text())["key"]
+    (stamps / f"{stage}.json").unlink()
+    (stamps / f"{stage}.started.json").write_text(json.dumps({"key": key}))
+
+
+def test_interrupted_training_and_evaluation_stages_resume(tiny_policy, tmp_path, monkeypatch):
+    """finetune goes on from its latest checkpoint and eval_sim keeps its finished episodes, only
+    while the stage's inputs and options are those it was interrupted with."""
+    raw, _ = tiny_policy
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.toml").write_text(f"""
+[pipeline]
+name = "resume"
+out_dir = "out"
+
+[[stage]]
+name = "policy"
+type = "finetune"
+in = {{ dataset = "{raw.parent / 'lift_states.hdf5'}" }}
+out = "policy"
+steps = 4
+save_every = 2
+batch_size = 8
+
+[[stage]]
+name = "eval"
+type = "eval_sim"
+in = {{ policy = "@policy" }}
+out = "eval"
+task = "Lift"
+methods = ["state-ff@2"]
+episodes = 2
+horizon = 1.0
+demo_duration = 2.0
+""")
+    assert set(_statuses(runner.invoke(app, ["run", "p.toml", "--json"])).values()) == {"ran"}
+    out = tmp_path / "out"
+    first = json.loads((out / "eval" / "results.json").read_text())
+    assert first["demo_duration"] == 2.0 and first["demo_duration_source"] == "--demo-duration" and first["inputs"]["dataset"] is None
+    # evaluation interrupted after its first episode
+    kept, lost = sorted((out / "eval" / "episodes").glob("*.json"))
+    lost.unlink()
+    (out / "eval" / "results.json").unlink()
+    _interrupt(out, "eval")
+    r = runner.invoke(app, ["run", "p.toml", "--dry-run", "--json"])
+    assert [x["action"] for x in json.loads(r.stdout)["plan"]] == ["skip", "run (resumes where it was interrupted)"]
+    inode = kept.stat().st_ino
+    assert _statuses(runner.invoke(app, ["run", "p.toml", "--json"])) == {"policy": "skipped", "eval": "ran"}
+    assert kept.stat().st_ino == inode and lost.is_file()  # the finished episode was kept, the missing one run
+    again = json.loads((out / "eval" / "results.json").read_text())
+    assert again["points"] == first["points"]
+    # training interrupted after its first checkpoint: it goes on from there
+    ckpts = out / "policy" / "checkpoints"
+    shutil.rmtree(ckpts / "step_0000004")
+    _interrupt(out, "policy")
+    inode = (ckpts / "step_0000002" / "model.safetensors").stat().st_ino
+    st = _statuses(runner.invoke(app, ["run", "p.toml", "--json"]))
+    assert st == {"policy": "ran", "eval": "ran"}
+    assert (ckpts / "step_0000002" / "model.safetensors").stat().st_ino == inode and (ckpts / "step_0000004").is_dir()
+    # an interrupted stage whose options changed since starts again
+    _interrupt(out, "eval")
+    p = tmp_path / "p.toml"
+    p.write_text(p.read_text().replace("episodes = 2", "episodes = 1"))
+    r = runner.invoke(app, ["run", "p.toml", "--dry-run", "--json"])
+    assert [x["action"] for x in json.loads(r.stdout)["plan"]] == ["skip", "run"]

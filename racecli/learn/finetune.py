@@ -13,6 +13,7 @@ import csv
 import json
 import os
 import shutil
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -290,7 +291,10 @@ def _train(dataset, out, settings: FinetuneConfig, from_ckpt, resume_dir, progre
         cfg.pretrained_backbone_weights = None  # never fetched: a checkpoint's weights replace them
     delta = resolve_delta_timestamps(cfg, meta)
     ds = LeRobotDataset(repo_id, root=root, delta_timestamps=delta, video_backend=VIDEO_BACKEND)
-    policy = make_policy(cfg, ds_meta=meta)
+    import contextlib
+
+    with contextlib.redirect_stdout(sys.stderr):  # from a checkpoint lerobot prints "Loading weights ..." (would corrupt --json)
+        policy = make_policy(cfg, ds_meta=meta)
     if start is not None:
         pre, post = make_pre_post_processors(cfg, pretrained_path=str(start))
     else:

@@ -202,8 +202,14 @@ def output_key(p: Path) -> str | None:
     return h.hexdigest()
 
 
-def _stamp(pipe: Pipeline, stage: Stage) -> dict:
-    f = _stamp_path(pipe, stage)
+def _started_path(pipe: Pipeline, stage: Stage) -> Path:
+    """Written when a stage starts and removed when it finishes: its key says what an interrupted run
+    was doing, so that a resumable stage goes on only with the same inputs and options."""
+    return pipe.out_dir / STAMP_DIR / f"{stage.name}.started.json"
+
+
+def _stamp(pipe: Pipeline, stage: Stage, started: bool = False) -> dict:
+    f = _started_path(pipe, stage) if started else _stamp_path(pipe, stage)
     try:
         doc = json.loads(f.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
@@ -211,21 +217,30 @@ def _stamp(pipe: Pipeline, stage: Stage) -> dict:
     return doc if isinstance(doc, dict) else {}
 
 
+RESUMES = "run (resumes where it was interrupted)"
+
+
 def plan(pipe: Pipeline, force: set[str]) -> list[tuple[Stage, str]]:
     """(stage, 'run' | 'skip' | 'run (forced)' | 'run (...)'): a stage is skipped only when its
     inputs, options and race version are those it last ran with and its output is still the one it
-    wrote (a damaged, replaced or deleted output runs the stage again)."""
+    wrote (a damaged, replaced or deleted output runs the stage again). A resumable stage that was
+    interrupted with the inputs and options it has now goes on from its kept work (RESUMES)."""
     out, rerun = [], set()
     for st in pipe.stages:
         depends = any(p in {s.out for s in pipe.stages if s.name in rerun} for v in st.inputs.values() for p in _paths(v))
         stamp = _stamp(pipe, st)
+        have_inputs = all(p.exists() for v in st.inputs.values() for p in _paths(v))
+        started = _stamp(pipe, st, started=True) if STAGE_TYPES[st.type].resumable else {}
+        key = stage_key(st) if have_inputs and not depends and (stamp or started) else None
         if st.name in force:
             why = "run (forced)"
         elif depends:
             why = "run (an input is rebuilt first)"
+        elif key is not None and started.get("key") == key:
+            why = RESUMES
         elif not stamp:
             why = "run"
-        elif not all(p.exists() for v in st.inputs.values() for p in _paths(v)) or stamp.get("key") != stage_key(st):
+        elif not have_inputs or stamp.get("key") != key:
             why = "run (inputs or options changed)"
         elif stamp.get("output") is None or stamp.get("output") != output_key(st.out):
             why = "run (output missing or changed)"
@@ -258,9 +273,13 @@ def run_pipeline(pipe: Pipeline, force: set[str] | None = None, on_stage=None) -
             results.append({"stage": st.name, "status": "skipped", "out": str(st.out)})
             continue
         t0 = time.perf_counter()
-        summary = STAGE_TYPES[st.type].run(st.inputs, st.out, st.config)
+        key = stage_key(st)
+        _stamp_path(pipe, st).unlink(missing_ok=True)  # (no record of a finished run while this one is under way)
+        write_text_atomic(_started_path(pipe, st), json.dumps({"key": key}), overwrite=True)
+        summary = STAGE_TYPES[st.type].run(st.inputs, st.out, st.config, resume=why == RESUMES)
         el = time.perf_counter() - t0
-        write_text_atomic(_stamp_path(pipe, st), json.dumps({"key": stage_key(st), "output": output_key(st.out), "seconds": el,
+        write_text_atomic(_stamp_path(pipe, st), json.dumps({"key": key, "output": output_key(st.out), "seconds": el,
                                                             "summary": summary}, default=str, indent=1), overwrite=True)
+        _started_path(pipe, st).unlink(missing_ok=True)
         results.append({"stage": st.name, "status": "ran", "seconds": round(el, 2), "out": str(st.out)})
     return results

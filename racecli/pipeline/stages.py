@@ -22,9 +22,10 @@ class StageType:
     name: str
     inputs: tuple[str, ...]  # required input keys
     config: type  # the command's config class: the stage table is exactly its options (same names, defaults)
-    run: Callable  # run(inputs, out, config) -> summary dict
+    run: Callable  # run(inputs, out, config, resume) -> summary dict
     optional: tuple[str, ...] = ()  # optional input keys
     many: tuple[str, ...] = ()  # input keys that take a list of paths
+    resumable: bool = False  # an interrupted run keeps its work (episodes, checkpoints) and resume=True goes on from it
 
     @property
     def options(self) -> dict:
@@ -32,19 +33,19 @@ class StageType:
         return stage_defaults(self.config)
 
 
-def _demos(inp, out, cfg):
+def _demos(inp, out, cfg, resume=False):
     from racecli.sim.demos import generate_demos
 
     return generate_demos(out, cfg, overwrite=True).as_dict()
 
 
-def _relabel(inp, out, cfg):
+def _relabel(inp, out, cfg, resume=False):
     from racecli.datasets.relabel import relabel
 
     return relabel(inp["dataset"], out, cfg, overwrite=True)
 
 
-def _convert(inp, out, cfg):
+def _convert(inp, out, cfg, resume=False):
     from racecli.datasets.lerobot_io import convert
 
     return convert(inp["dataset"], out, cfg, overwrite=True)
@@ -61,14 +62,14 @@ def _write_log_doc(out, log, cfg, body: dict) -> dict:
     return doc
 
 
-def _retime_log(inp, out, cfg):
+def _retime_log(inp, out, cfg, resume=False):
     from racecli.logs.retime_log import retime_log
 
     doc = _write_log_doc(out, inp["log"], cfg, retime_log(inp["log"], cfg).as_dict(detail=True))
     return {s["setting"]: s["total_speedup"] for s in doc["settings"]}
 
 
-def _eval_log(inp, out, cfg):
+def _eval_log(inp, out, cfg, resume=False):
     from racecli.logs.eval_log import eval_log
 
     m = eval_log(inp["log"], cfg)
@@ -76,7 +77,7 @@ def _eval_log(inp, out, cfg):
     return {"joint_error": m.joint_error, "success_rate": m.success_rate}
 
 
-def _report(inp, out, cfg):
+def _report(inp, out, cfg, resume=False):
     from racecli.io.atomic import write_text_atomic
     from racecli.report.build import build_html, key_rows
     from racecli.report.inputs import collect
@@ -86,10 +87,12 @@ def _report(inp, out, cfg):
     return {"rows": len(key_rows(inputs))}
 
 
-def _finetune(inp, out, cfg):
-    from racecli.learn.finetune import finetune
+def _finetune(inp, out, cfg, resume=False):
+    from racecli.learn.finetune import CKPT_DIR, finetune
 
-    rep = finetune(inp["dataset"], out, cfg, from_ckpt=inp.get("from"), overwrite=True)
+    # an interrupted stage goes on from its latest checkpoint (resume: the same inputs and options)
+    resume = resume and any((out / CKPT_DIR).glob("step_*"))
+    rep = finetune(inp["dataset"], out, cfg, from_ckpt=inp.get("from"), resume=resume, overwrite=True)
     return rep.as_dict()
 
 
@@ -101,10 +104,11 @@ def config_of(stage_type: StageType, inputs: dict, options: dict):
     return stage_type.config(**options, **{k: v for k, v in inputs.items() if k in fields})
 
 
-def _eval_sim(inp, out, cfg):
+def _eval_sim(inp, out, cfg, resume=False):
     from racecli.sim.evaluate import evaluate
 
-    doc = evaluate(cfg, out, overwrite=True)
+    # an interrupted stage keeps its finished episodes (evaluate checks run.json: settings and input digests)
+    doc = evaluate(cfg, out, resume=resume and (out / "run.json").is_file(), overwrite=True)
     return {p["method"] + "@" + str(p["rate"]): p["sr"] for p in doc["points"]}
 
 
@@ -115,6 +119,6 @@ STAGE_TYPES: dict[str, StageType] = {
     "retime_log": StageType("retime_log", ("log",), RetimeLogConfig, _retime_log),
     "eval_log": StageType("eval_log", ("log",), EvalLogConfig, _eval_log),
     "report": StageType("report", ("results",), ReportConfig, _report, many=("results",)),
-    "finetune": StageType("finetune", ("dataset",), FinetuneConfig, _finetune, optional=("from",)),
-    "eval_sim": StageType("eval_sim", ("dataset",), EvalConfig, _eval_sim, optional=("policy", "command_policy")),
+    "finetune": StageType("finetune", ("dataset",), FinetuneConfig, _finetune, optional=("from",), resumable=True),
+    "eval_sim": StageType("eval_sim", (), EvalConfig, _eval_sim, optional=("dataset", "policy", "command_policy"), resumable=True),
 }

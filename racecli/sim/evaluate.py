@@ -177,7 +177,27 @@ def costs(rows: list[dict]) -> dict:
 
 
 RESULT_AFFECTING = ("task", "methods", "episodes", "delay", "seed", "n_candidates", "horizon_s", "use_tts", "use_topp",
-                    "tts_objective", "lookahead", "smoothing", "robot", "margin", "limits", "policy", "command_policy", "dataset", "logs")
+                    "tts_objective", "lookahead", "smoothing", "robot", "margin", "limits", "policy", "command_policy", "dataset", "logs",
+                    "policy_sha256", "command_policy_sha256", "dataset_sha256")
+
+
+def input_digest(path) -> str | None:
+    """sha256 of an input as a run depends on it: a file's bytes; for a policy folder, its own
+    files (weights, config, processors; not checkpoints/ or other sub-folders), by name. A
+    retrained or converted policy at the same path therefore has another digest."""
+    import hashlib
+
+    from racecli.io.atomic import sha256_file
+
+    if path is None:
+        return None
+    p = Path(path)
+    if p.is_file():
+        return sha256_file(p)
+    h = hashlib.sha256()
+    for f in sorted(x for x in p.iterdir() if x.is_file()):
+        h.update(f.name.encode() + b"\0" + sha256_file(f).encode())
+    return h.hexdigest()
 
 
 _ADDED_LATER = {"smoothing": 0.0}  # settings newer than some run directories: their value before they existed
@@ -211,6 +231,11 @@ def _prepare_run_dir(out_dir: Path, run_config: dict, resume: bool, overwrite: b
         diff = [k for k in RESULT_AFFECTING if prev.get(k, _ADDED_LATER.get(k)) != run_config.get(k)]
         if diff:
             k = diff[0]
+            if k.endswith("_sha256") and not [d for d in diff if not d.endswith("_sha256")]:
+                what = k.removesuffix("_sha256")
+                then = (prev.get(k) or "not recorded")[:12]
+                raise InputError(f"--resume: the {what} {run_config.get(what)} is not what {out_dir}'s episodes were run with "
+                                 f"(sha256 {then} then, {str(run_config.get(k))[:12]} now); run it in a new folder")
             raise InputError(f"--resume: {out_dir} was run with {k}={prev.get(k)!r}, this run has {k}={run_config.get(k)!r} "
                              f"(differing: {', '.join(diff)})")
         return
@@ -322,6 +347,8 @@ def evaluate(cfg: EvalConfig, out_dir, *, resume: bool = False, overwrite: bool 
     inputs = {"policy": str(cfg.policy) if cfg.policy else None,
               "command_policy": str(cfg.command_policy) if cfg.command_policy else None,
               "dataset": str(dataset) if dataset is not None else None}
+    # what the paths held: a run resumes only onto episodes of the same weights and demonstrations
+    inputs.update({f"{k}_sha256": input_digest(v) for k, v in list(inputs.items())})
     _prepare_run_dir(out_dir, {"task": task, **config, **inputs, "logs": cfg.logs}, resume, overwrite)
     rows: dict = {}
     jobs = []
