@@ -39,7 +39,17 @@ def test_eval_sim_outputs_and_determinism(tiny_policy, tmp_path):
     for p in a["points"]:
         assert p["episodes"] == 2 and 0 <= p["sr"] <= 1 and p["inference_calls"] >= 1
         assert p["joint_error"] is not None and p["joint_error"] >= 0
-    assert pts["race-async"]["controllability"] is not None and pts["race-async"]["fallback_rate"] is not None
+    race = pts["race-async"]
+    assert race["controllability"] is not None and race["fallback_rate"] is not None
+    # every fallback has its kind, and every asynchronous take-over its count of stale waypoints
+    from racecli.core.retime import FALLBACK_KINDS
+
+    eps = [json.loads(f.read_text()) for f in (tmp_path / "a" / "episodes").glob("race-async_*.json")]
+    plans = sum(r["plans"] for r in eps)
+    assert set(race["fallback_kinds"]) <= set(FALLBACK_KINDS)
+    assert sum(race["fallback_kinds"].values()) == round(race["fallback_rate"] * plans)
+    assert sum(len(r["stale"]) for r in eps) == plans and race["stale_waypoints"] >= 0.0
+    assert pts["state-ff"]["stale_waypoints"] is None and pts["state-ff"]["fallback_kinds"] is None
     rows = (tmp_path / "a" / "episodes.csv").read_text().splitlines()
     assert rows[0].startswith("method,episode,seed,success") and len(rows) == 5
     logs = sorted((tmp_path / "a" / "logs").glob("*.mcap"))

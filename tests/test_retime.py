@@ -207,6 +207,7 @@ def test_infeasible_nominal_timing_falls_back_to_a_certified_slowed_entry(robots
     quick = retime_chunk(robot, w, q0, qd0, 0.05, fallback=False)
     assert quick.status == "fallback" and "not controllable" in quick.reason and "entered at" not in quick.reason
     assert quick.duration == pytest.approx(nominal.duration)
+    assert R.fallback_kind(res.reason) == "slowed entry" and R.fallback_kind(quick.reason) == "start not controllable"
     quick = retime_chunk(robot, w, q0, qd0, 0.05, start_speed=1.5, fallback=False)
     assert quick.status == "fallback" and "from path speed" in quick.reason and "entered at" not in quick.reason
 

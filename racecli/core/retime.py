@@ -196,6 +196,23 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
                   cert.nominal, cert.rows if refused is None else refused.rows)
 
 
+FALLBACK_KINDS = ("slowed entry", "start not controllable", "path not controllable", "not certified", "other")
+
+
+def fallback_kind(reason: str) -> str:
+    """Which of FALLBACK_KINDS a fallback's reason (as ``_retime`` words it) names: a slowed entry
+    (the start was not controllable, the chunk is entered at the top of K0), a start that is not
+    controllable (nominal timing), an empty controllable set along the path, limits still exceeded
+    between gridpoints after the last solve, or another failure."""
+    if "entered at" in reason:
+        return "slowed entry"
+    for kind, words in (("start not controllable", "start state not controllable"), ("path not controllable", "path not controllable"),
+                        ("not certified", "could not certify")):
+        if words in reason:
+            return kind
+    return "other"
+
+
 def _why(cert: Certification, x0: float) -> str:
     """The reason a chunk has no certified plan from ``x0``, in words (a refused start, when the
     loop went on from a lower one: the refusal)."""

@@ -160,8 +160,20 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
         "consistency": mean("consistency"), "fallback_rate": sum(r["fallbacks"] for r in rows) / plans if plans else None,
         "deferred_rate": deferred / (plans + deferred) if plans else None,
         "smoothing_shift": mean("smoothing_shift"),
+        # why plans fell back (core.retime.FALLBACK_KINDS), and how many of a take-over's waypoints
+        # the reference had passed during inference (asynchronous race)
+        "fallback_kinds": _totals(r.get("fallback_kinds", {}) for r in rows) if plans else None,
+        "stale_waypoints": mean("stale"),
         "inference_calls": float(np.mean([r["inference_calls"] for r in rows])),
     }
+
+
+def _totals(counts) -> dict:
+    out: dict = {}
+    for c in counts:
+        for k, v in c.items():
+            out[k] = out.get(k, 0) + int(v)
+    return dict(sorted(out.items()))
 
 
 def costs(rows: list[dict]) -> dict:

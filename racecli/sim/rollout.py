@@ -77,6 +77,8 @@ class EpisodeResult:
     fallbacks: int = 0
     deferred: int = 0  # look-ahead take-overs declined (the running plan went on)
     smoothing_shift: list = field(default_factory=list)  # per race chunk: max |smoothed - sampled| (rad)
+    fallback_kinds: dict = field(default_factory=dict)  # core.retime.FALLBACK_KINDS -> count
+    stale: list = field(default_factory=list)  # per asynchronous take-over: waypoints passed during inference
     inference_calls: int = 0
 
 
@@ -139,6 +141,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         tm.setdefault(k, 0.0)
     from racecli.core import consistency as consistency_metric
     from racecli.core import smoothness as smoothness_metric
+    from racecli.core.retime import fallback_kind
     from racecli.io.log_schema import ChunkEvent
     from racecli.runtime.executors import DEFERRED, PolicyChunk, make_executor
 
@@ -223,6 +226,11 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
                 if ex.retimes:
                     res.plans += 1
                     res.fallbacks += not plan.ok
+                    if not plan.ok:
+                        kind = fallback_kind(plan.reason)
+                        res.fallback_kinds[kind] = res.fallback_kinds.get(kind, 0) + 1
+                    if ex.asynchronous:
+                        res.stale.append(ex.plan_offset)
                     res.controllability.append(plan.k0_size)
                     if ex.last_smoothing_shift is not None:
                         res.smoothing_shift.append(ex.last_smoothing_shift)
