@@ -56,3 +56,19 @@ def test_ray_backend_same_results_and_retry(tmp_path, monkeypatch):
     out, stats = _crashing(tmp_path / "crash", backend="ray", workers=2)
     assert out == {k: float(k) for k in range(8)}
     assert stats.worker_failures == 1 and stats.retried_jobs == 1 and stats.attempts
+
+
+def test_an_interrupted_pool_leaves_no_worker_running():
+    """Ctrl-C while workers are busy: the run ends at once and no worker goes on with its job (a
+    SIGINT sent to the parent alone does not reach them)."""
+    import multiprocessing as mp
+    import time
+
+    def interrupt(key, value):
+        raise KeyboardInterrupt
+
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        run_jobs("time:sleep", [(0, 0.0), (1, 60.0), (2, 60.0)], on_result=interrupt, pool=WorkerPool(workers=2))
+    assert time.perf_counter() - t0 < 30
+    assert [p for p in mp.active_children() if p.is_alive()] == []

@@ -24,6 +24,20 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+def _stop(pool) -> None:
+    """End a process pool at once (an interrupted or failed run): queued jobs are cancelled and the
+    workers are terminated, so that none goes on with its episode (or writes its log) after the
+    run has ended. A Ctrl-C at a terminal reaches the workers too; a SIGINT sent to this process
+    alone does not, and ``shutdown`` would wait for their running jobs."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # (shutdown forgets them)
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5)
+
+
 def run_local(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
     """``initializer``: ("module:function" or None, its arguments); ``pool``: a ``WorkerPool``."""
     from racecli.errors import JobsFailedError, RaceError
@@ -75,7 +89,7 @@ def run_local(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
                     if on_result:
                         on_result(key, value)
         except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
+            _stop(pool)
             raise
         pool.shutdown(wait=True)
         if broken:
