@@ -193,3 +193,20 @@ def test_figures_stay_readable_with_thirty_points():
     ax.text(0.5, 0.5, "one label")
     ax.text(0.5, 0.5, "another label")
     assert figures.text_overlaps(bad)
+
+
+def test_the_average_over_tasks_takes_only_points_every_task_has(tmp_path):
+    """A point run on one task only is left out of the average (it would be compared with points
+    averaged over other tasks); a task's repeated runs of a point count once."""
+    from racecli.report.build import _average_over_tasks
+    from racecli.report.inputs import collect
+
+    lift, stack = _results("Lift"), _results("Stack", 0.1)
+    lift["points"].append({**lift["points"][-1], "method": "race-async", "delay": 0.1, "sr": 1.0, "sod": 3.0})
+    again = {**_results("Lift"), "points": [{**lift["points"][-2], "sr": 0.68}]}  # race on Lift, run again
+    for name, doc in (("lift", lift), ("stack", stack), ("lift2", again)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps(doc))
+    avg = {(p["method"], p["rate"], p["delay"]): p for p in _average_over_tasks(collect([tmp_path / n for n in ("lift", "stack", "lift2")]))}
+    assert ("race-async", 1, 0.1) not in avg and ("action-ff", 1, 0.0) in avg
+    assert avg[("race", 1, 0.0)]["sr"] == pytest.approx(((0.88 + 0.68) / 2 + 0.78) / 2)

@@ -114,18 +114,31 @@ def markdown(inputs: ReportInputs, title: str) -> str:
 
 
 def _average_over_tasks(inputs):
-    acc = defaultdict(list)
-    for _, doc in inputs.eval_sim:
+    """The mean SR and SOD of each point over the tasks (each task's runs of it averaged first),
+    for the points that every task has: a point run on some tasks only would be averaged over
+    other tasks than the rest."""
+    per_task: dict = defaultdict(lambda: defaultdict(list))  # point -> task -> its points
+    tasks = set()
+    for path, doc in inputs.eval_sim:
+        task = doc.get("task", str(path))
+        tasks.add(task)
         for p in points(doc):
-            acc[(p["method"], p.get("rate"), p.get("delay"), p.get("variant", ""))].append(p)
+            per_task[(p["method"], p.get("rate"), p.get("delay"), p.get("variant", ""))][task].append(p)
+
+    def mean(values):
+        values = [v for v in values if v is not None]
+        return sum(values) / len(values) if values else None
+
     out = []
-    for (m, rate, delay, variant), ps in sorted(acc.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0, kv[0][2] or 0, kv[0][3])):
-        srs = [p["sr"] for p in ps if p.get("sr") is not None]
-        sods = [p["sod"] for p in ps if p.get("sod") is not None]
-        ses = [p.get("sr_se") or 0 for p in ps]
-        out.append({"method": m, "rate": rate, "delay": delay, "variant": variant, "sr": sum(srs) / len(srs) if srs else None,
-                    "sod": sum(sods) / len(sods) if sods else None,
-                    "sr_se": (sum(s * s for s in ses) ** 0.5) / len(ses) if ses else None})
+    for key in sorted((k for k, by_task in per_task.items() if set(by_task) == tasks),
+                      key=lambda k: (k[0], k[1] or 0, k[2] or 0, k[3])):
+        m, rate, delay, variant = key
+        by_task = per_task[key].values()
+        ses = [mean([p.get("sr_se") or 0 for p in ps]) or 0.0 for ps in by_task]
+        out.append({"method": m, "rate": rate, "delay": delay, "variant": variant,
+                    "sr": mean([mean([p.get("sr") for p in ps]) for ps in by_task]),
+                    "sod": mean([mean([p.get("sod") for p in ps]) for ps in by_task]),
+                    "sr_se": (sum(s * s for s in ses) ** 0.5) / len(ses)})
     return out
 
 
