@@ -67,8 +67,9 @@ def test_an_interrupted_pool_leaves_no_worker_running():
     def interrupt(key, value):
         raise KeyboardInterrupt
 
+    before = {p.pid for p in mp.active_children()}  # (other tests' children are not this pool's)
     t0 = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
         run_jobs("time:sleep", [(0, 0.0), (1, 60.0), (2, 60.0)], on_result=interrupt, pool=WorkerPool(workers=2))
     assert time.perf_counter() - t0 < 30
-    assert [p for p in mp.active_children() if p.is_alive()] == []
+    assert [p for p in mp.active_children() if p.pid not in before and p.is_alive()] == []
