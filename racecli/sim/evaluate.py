@@ -169,11 +169,10 @@ def aggregate(rows: list[dict], demo_duration: float) -> dict:
 
 
 def _totals(counts) -> dict:
-    out: dict = {}
-    for c in counts:
-        for k, v in c.items():
-            out[k] = out.get(k, 0) + int(v)
-    return dict(sorted(out.items()))
+    """The sum of ``{name: count}`` records, by name."""
+    from collections import Counter
+
+    return dict(sorted(sum((Counter(c) for c in counts), Counter()).items()))
 
 
 def costs(rows: list[dict]) -> dict:
