@@ -72,4 +72,11 @@ def test_an_interrupted_pool_leaves_no_worker_running():
     with pytest.raises(KeyboardInterrupt):
         run_jobs("time:sleep", [(0, 0.0), (1, 60.0), (2, 60.0)], on_result=interrupt, pool=WorkerPool(workers=2))
     assert time.perf_counter() - t0 < 30
-    assert [p for p in mp.active_children() if p.pid not in before and p.is_alive()] == []
+
+    def ours_alive():
+        return [p for p in mp.active_children() if p.pid not in before and p.is_alive()]
+
+    deadline = time.monotonic() + 10  # (a terminated worker may take a moment to be reaped on a loaded machine)
+    while ours_alive() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert ours_alive() == []

@@ -36,6 +36,9 @@ def _stop(pool) -> None:
             proc.terminate()
     for proc in procs:
         proc.join(timeout=5)
+        if proc.is_alive():  # (a worker still starting up on a loaded machine)
+            proc.kill()
+            proc.join(timeout=5)
 
 
 def run_local(fn, jobs, initializer: tuple, pool, on_result, stats) -> None:
