@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+import orjson
 
 from racecli.errors import FileFormatError, InputError, RaceError, ShapeError
 from racecli.io.log_schema import (
@@ -273,8 +274,8 @@ def decode_race_message(raw: RawMessage, path: Path, nq: int):
     message that is not valid JSON or breaks its schema is a FileFormatError naming where it is."""
     where = _where(path, raw)
     try:
-        return _race_event(raw.topic, json.loads(raw.data), where, nq)
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        return _race_event(raw.topic, orjson.loads(raw.data), where, nq)  # (a tenth of json.loads' time)
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:  # (orjson's error is a json.JSONDecodeError)
         raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
 
 
