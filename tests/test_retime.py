@@ -10,7 +10,7 @@ from conftest import HOME, policy_chunk, smooth_chunk
 from racecli.core import retime as R
 from racecli.core import retime_chunk, verify_trajectory
 from racecli.core.path import chunk_path
-from racecli.errors import NonFiniteError, ShapeError
+from racecli.errors import NonFiniteError, ShapeError, UnknownNameError
 
 
 def test_reproduces_toppra_duration_with_point_terminal_velocity(robots):
@@ -207,9 +207,35 @@ def test_infeasible_nominal_timing_falls_back_to_a_certified_slowed_entry(robots
     quick = retime_chunk(robot, w, q0, qd0, 0.05, fallback=False)
     assert quick.status == "fallback" and "not controllable" in quick.reason and "entered at" not in quick.reason
     assert quick.duration == pytest.approx(nominal.duration)
-    assert R.fallback_kind(res.reason) == "slowed entry" and R.fallback_kind(quick.reason) == "start not controllable"
+    assert res.fallback_kind == "slowed entry" and quick.fallback_kind == "start not controllable"
+    assert nominal.fallback_kind == "other" and retime_chunk(robot, w, q0, np.zeros(7), 0.05).fallback_kind == ""
+    with pytest.raises(UnknownNameError, match="slowed entry"):
+        R.nominal_plan(robot, w, q0, qd0, 0.05, kind="tired")
     quick = retime_chunk(robot, w, q0, qd0, 0.05, start_speed=1.5, fallback=False)
     assert quick.status == "fallback" and "from path speed" in quick.reason and "entered at" not in quick.reason
+
+
+def test_every_plan_says_which_kind_of_fallback_it_is(robots):
+    """RetimeResult.fallback_kind on raw-sample-like chunks, some started too fast: "" for an ok
+    plan, else one of FALLBACK_KINDS, and the one its reason words (a slowed entry is entered at
+    the top of K0; a refused start keeps the nominal timing)."""
+    robot = robots("panda")
+    rng = np.random.default_rng(21)
+    seen = set()
+    for k in range(60):
+        w, q0, qd0, dt = policy_chunk(rng, "panda", ("raw", "noisy", "misaligned")[k % 3], L=8)
+        if k % 4 == 0:
+            qd0 = qd0 + rng.choice([-1.0, 1.0], 7) * 0.8 * robot.velocity_limit
+        res = retime_chunk(robot, w, q0, qd0, dt)
+        seen.add(res.fallback_kind)
+        if res.ok:
+            assert res.fallback_kind == ""
+            continue
+        assert res.fallback_kind in R.FALLBACK_KINDS
+        assert (res.fallback_kind == "slowed entry") == ("entered at" in res.reason), res.reason
+        if res.fallback_kind == "start not controllable":
+            assert "not controllable" in res.reason and res.duration == pytest.approx(res.nominal_duration)
+    assert {"", "slowed entry"} <= seen, seen
 
 
 def test_certified_plans_are_the_same_or_shorter_than_before_the_cutting_planes():

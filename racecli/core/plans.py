@@ -97,6 +97,7 @@ class RetimeResult:
     ratios: LimitRatios  # dense check of this plan against the margin-scaled limits
     rows_added: int  # constraint rows added between gridpoints to certify the plan (core.certification)
     gridpoints: int  # points of the time law (for the nominal timing: the chunk's knots)
+    fallback_kind: str = ""  # a fallback's kind, one of core.retime.FALLBACK_KINDS; "" for an "ok" plan
 
     @property
     def ok(self) -> bool:

@@ -65,14 +65,16 @@ def time_optimal_profile(robot, path: ChunkPath, grid: np.ndarray, x0: float, te
     return solver_for(robot, solver).profile(path, grid, x0, terminal, scale)
 
 
-def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal timing", solver: str = "fast") -> RetimeResult:
-    """The chunk at the policy's own rate (sdot = 1): what a fallback executes."""
+def nominal_plan(robot, waypoints, q0, qd0, dt: float, reason: str = "nominal timing", solver: str = "fast",
+                 kind: str = "other") -> RetimeResult:
+    """The chunk at the policy's own rate (sdot = 1): what a fallback executes (``kind``: one
+    of FALLBACK_KINDS, why)."""
     path = chunk_path(waypoints, q0, qd0, dt, nq=robot.nq)
     timing = _nominal_timing(path)
     return RetimeResult(
         status=STATUS_FALLBACK, reason=reason, duration=timing.duration, nominal_duration=path.s_end,
         k0=(np.nan, np.nan), path=path, timing=timing, ratios=dense_ratios(robot, path, timing, solver=solver),
-        rows_added=0, gridpoints=len(path.knots),
+        rows_added=0, gridpoints=len(path.knots), fallback_kind=_checked_kind(kind),
     )
 
 
@@ -149,7 +151,7 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
     G = settings.grid_size(path.n_waypoints)
     solver = settings.solver
 
-    def result(status, reason, timing, k0=(np.nan, np.nan), ratios=None, rows=0):
+    def result(status, reason, timing, k0=(np.nan, np.nan), ratios=None, rows=0, kind=""):
         if ratios is None:
             ratios = dense_ratios(robot, path, timing, solver=solver)
         return RetimeResult(
@@ -163,6 +165,7 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
             ratios=ratios,
             rows_added=int(rows),
             gridpoints=len(timing.s),
+            fallback_kind=kind,
         )
 
     speed0 = float(np.max(np.abs(path.qd0)))
@@ -183,7 +186,7 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
         ratio = float(np.sqrt(refused.entry / x0)) if x0 > 0 else 0.0
         return result(STATUS_FALLBACK, f"{_why(cert, x0)}; the nominal timing exceeds the limits "
                       f"({cert.nominal.max:.2f}x): entered at {ratio:.2f} of the start velocity instead",
-                      timing, cert.k0, cert.ratios, cert.rows)
+                      timing, cert.k0, cert.ratios, cert.rows, kind=SLOWED_ENTRY)
     if cert.certified and timing is not None:
         # (the nominal timing runs at sdot = 1: only where that keeps the start velocity, and
         # never for a plan that must end at rest)
@@ -193,24 +196,32 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
                           _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
         return result(STATUS_OK, "", timing, cert.k0, cert.ratios, cert.rows)
     return result(STATUS_FALLBACK, _why(cert, x0), _nominal_timing(path), cert.k0 if refused is None else refused.k0,
-                  cert.nominal, cert.rows if refused is None else refused.rows)
+                  cert.nominal, cert.rows if refused is None else refused.rows, kind=_kind(cert))
 
 
-FALLBACK_KINDS = ("slowed entry", "start not controllable", "path not controllable", "not certified", "other")
+SLOWED_ENTRY = "slowed entry"
+FALLBACK_KINDS = (SLOWED_ENTRY, "start not controllable", "path not controllable", "not certified", "other")
 
 
-def fallback_kind(reason: str) -> str:
-    """Which of FALLBACK_KINDS a fallback's reason (as ``_retime`` words it) names: a slowed entry
-    (the start was not controllable, the chunk is entered at the top of K0), a start that is not
-    controllable (nominal timing), an empty controllable set along the path, limits still exceeded
-    between gridpoints after the last solve, or another failure."""
-    if "entered at" in reason:
-        return "slowed entry"
-    for kind, words in (("start not controllable", "start state not controllable"), ("path not controllable", "path not controllable"),
-                        ("not certified", "could not certify")):
-        if words in reason:
-            return kind
+def _kind(cert: Certification) -> str:
+    """The kind of the fallback a certification without a plan gives (``RetimeResult.fallback_kind``):
+    a start that is not controllable (nominal timing), an empty controllable set along the path,
+    limits still exceeded between gridpoints after the last solve, or another failure."""
+    if cert.refusal is not None or cert.status == C.START_NOT_CONTROLLABLE:
+        return "start not controllable"
+    if cert.status == C.NOT_CONTROLLABLE:
+        return "path not controllable"
+    if cert.status == C.NOT_CERTIFIED:
+        return "not certified"
     return "other"
+
+
+def _checked_kind(kind: str) -> str:
+    if kind not in FALLBACK_KINDS:
+        from racecli.errors import UnknownNameError
+
+        raise UnknownNameError("fallback kind", kind, FALLBACK_KINDS)
+    return kind
 
 
 def _why(cert: Certification, x0: float) -> str:

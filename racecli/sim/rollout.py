@@ -141,7 +141,6 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
         tm.setdefault(k, 0.0)
     from racecli.core import consistency as consistency_metric
     from racecli.core import smoothness as smoothness_metric
-    from racecli.core.retime import fallback_kind
     from racecli.io.log_schema import ChunkEvent
     from racecli.runtime.executors import DEFERRED, PolicyChunk, make_executor
 
@@ -227,7 +226,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
                     res.plans += 1
                     res.fallbacks += not plan.ok
                     if not plan.ok:
-                        kind = fallback_kind(plan.reason)
+                        kind = plan.fallback_kind or "other"
                         res.fallback_kinds[kind] = res.fallback_kinds.get(kind, 0) + 1
                     if ex.asynchronous:
                         res.stale.append(ex.plan_offset)
