@@ -64,7 +64,7 @@ def _statuses(r):
     return {s["stage"]: s["status"] for s in json.loads(r.stdout)["stages"]}
 
 
-def test_tiny_pipeline_runs_skips_and_forces(tiny):
+def test_tiny_pipeline_runs_skips_and_forces(tiny, monkeypatch):
     st = _statuses(runner.invoke(app, ["run", "p.toml", "--json"]))
     assert set(st.values()) == {"ran"} and len(st) == 5
     assert (tiny / "out" / "report.html").read_text().count("<img") == 1
@@ -75,8 +75,14 @@ def test_tiny_pipeline_runs_skips_and_forces(tiny):
     # a changed option reruns that stage (and what depends on it)
     p = tiny / "p.toml"
     p.write_text(p.read_text().replace('out = "retime.json"', 'out = "retime.json"\nmargin = 0.5'))
+    from racecli.pipeline import runner as pipeline_runner
+
+    hashed = []  # each stage's inputs are hashed once per run (a policy or a dataset can be large)
+    key = pipeline_runner.stage_key
+    monkeypatch.setattr(pipeline_runner, "stage_key", lambda stage: hashed.append(stage.name) or key(stage))
     st = _statuses(runner.invoke(app, ["run", "p.toml", "--json"]))
     assert st["retime"] == "ran" and st["report"] == "ran" and st["relabel"] == "skipped"
+    assert sorted(hashed) == sorted({"demos", "relabel", "lerobot", "retime", "report"}), hashed
     r = runner.invoke(app, ["run", "p.toml", "--dry-run", "--json"])
     assert {x["action"] for x in json.loads(r.stdout)["plan"]} == {"skip"}
 

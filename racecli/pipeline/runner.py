@@ -225,6 +225,12 @@ def plan(pipe: Pipeline, force: set[str]) -> list[tuple[Stage, str]]:
     inputs, options and race version are those it last ran with and its output is still the one it
     wrote (a damaged, replaced or deleted output runs the stage again). A resumable stage that was
     interrupted with the inputs and options it has now goes on from its kept work (RESUMES)."""
+    return [(st, why) for st, why, _ in _plan(pipe, force)]
+
+
+def _plan(pipe: Pipeline, force: set[str]) -> list[tuple[Stage, str, str | None]]:
+    """``plan`` with each stage's key where it was computed (its inputs hashed; None where a stage
+    run before it rebuilds one of them, or nothing needed it)."""
     out, rerun = [], set()
     for st in pipe.stages:
         depends = any(p in {s.out for s in pipe.stages if s.name in rerun} for v in st.inputs.values() for p in _paths(v))
@@ -248,7 +254,7 @@ def plan(pipe: Pipeline, force: set[str]) -> list[tuple[Stage, str]]:
             why = "skip"
         if why != "skip":
             rerun.add(st.name)
-        out.append((st, why))
+        out.append((st, why, key))
     return out
 
 
@@ -265,7 +271,7 @@ def run_pipeline(pipe: Pipeline, force: set[str] | None = None, on_stage=None) -
     pipe.out_dir.mkdir(parents=True, exist_ok=True)
     (pipe.out_dir / STAMP_DIR).mkdir(exist_ok=True)
     results = []
-    for st, why in plan(pipe, force):
+    for st, why, planned_key in _plan(pipe, force):
         interrupts.check()
         if on_stage:
             on_stage(st, why)
@@ -273,7 +279,7 @@ def run_pipeline(pipe: Pipeline, force: set[str] | None = None, on_stage=None) -
             results.append({"stage": st.name, "status": "skipped", "out": str(st.out)})
             continue
         t0 = time.perf_counter()
-        key = stage_key(st)
+        key = planned_key if planned_key is not None else stage_key(st)  # (inputs hashed once: a policy, a dataset)
         _stamp_path(pipe, st).unlink(missing_ok=True)  # (no record of a finished run while this one is under way)
         write_text_atomic(_started_path(pipe, st), json.dumps({"key": key}), overwrite=True)
         summary = STAGE_TYPES[st.type].run(st.inputs, st.out, st.config, resume=why == RESUMES)
