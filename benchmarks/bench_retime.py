@@ -6,9 +6,9 @@
   and spline, controllable sets + forward pass, no check between gridpoints), the certified
   ``retime_chunk`` with the toppra solver, and with the fast (default) solver; medians over
   --reps per chunk, then the median and p90 over the chunks.
-- "best-of-N": ranking N candidates by certified duration (the plan retime_chunk would return):
-  looping the toppra solver's certification vs ``best_of_n`` with the fast solver (one compiled
-  call for all N).
+- "best-of-N" (``--best-of``: alone): ranking N candidates by certified duration (the plan
+  retime_chunk would return): looping the toppra solver's certification vs ``best_of_n`` with the
+  fast solver (one compiled call for all N; and two at once on 2 threads).
 - ``--log``: ``race retime-log``'s chunks/s on the sample log (sample_data/run_panda.mcap), and
   on that log written 100 times over (its chunk shapes, without the fixed costs), in process, one
   worker.
@@ -101,21 +101,25 @@ def mix(robot, reps: int, n_chunks: int) -> dict:
 
 def best_of(robot, reps: int) -> list:
     print()
-    print(f"Best-of-N by certified duration (L=16, G={G_MIX}): looping the toppra solver vs best_of_n, fast solver")
-    print(f"{'N':>3} | {'toppra loop':>11} {'fast':>8} {'x':>5} | same choice")
+    print(f"Best-of-N by certified duration (L=16, G={G_MIX}): looping the toppra solver vs best_of_n, fast solver "
+          "(1 thread, and 2 threads: RetimeSettings.threads)")
+    print(f"{'N':>3} | {'toppra loop':>11} {'fast':>8} {'x':>5} {'2 threads':>9} | same choice")
     rng = np.random.default_rng(5)
     out = []
     for N in (4, 8, 16, 32):
         w, q0, qd0, dt = policy_chunk(rng, "panda", "raw", L=16)
         cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(N)])
         s = RetimeSettings(gridpoints=G_MIX)
+        s2 = RetimeSettings(gridpoints=G_MIX, threads=2)
         t_t = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings("toppra", G_MIX)),
                         max(2, reps // 15))
         t_f = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", s), reps)
-        same = (best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings("toppra", G_MIX)).index
-                == best_of_n(robot, cands, q0, qd0, dt, "duration", s).index)
-        print(f"{N:>3} | {t_t:>11.0f} {t_f:>8.0f} {t_t / t_f:>4.0f}x | {same}")
-        out.append({"N": N, "toppra_loop_us": t_t, "fast_us": t_f, "same_choice": bool(same)})
+        t_2 = median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", s2), reps)
+        picks = {best_of_n(robot, cands, q0, qd0, dt, "duration", x).index
+                 for x in (RetimeSettings("toppra", G_MIX), s, s2)}
+        same = len(picks) == 1
+        print(f"{N:>3} | {t_t:>11.0f} {t_f:>8.0f} {t_t / t_f:>4.0f}x {t_2:>9.0f} | {same}")
+        out.append({"N": N, "toppra_loop_us": t_t, "fast_us": t_f, "fast_2_threads_us": t_2, "same_choice": bool(same)})
     return out
 
 
@@ -194,6 +198,7 @@ def main():
     ap.add_argument("--chunks", type=int, default=10, help="Chunks per (kind, L) in the mix.")
     ap.add_argument("--table", action="store_true", help="Only the L x G x N table (uncertified profiles).")
     ap.add_argument("--log", action="store_true", help="Only race retime-log's chunks/s on the sample log.")
+    ap.add_argument("--best-of", action="store_true", help="Only the Best-of-N table.")
     ap.add_argument("--json", help="Also write the figures to this JSON file.")
     a = ap.parse_args()
     if a.table:
@@ -201,6 +206,8 @@ def main():
     robot = Robot.load("panda")
     if a.log:
         figures = {"retime_log": log_throughput()}
+    elif a.best_of:
+        figures = {"best_of_n": best_of(robot, a.reps)}
     else:
         figures = {"mix": mix(robot, a.reps, a.chunks), "best_of_n": best_of(robot, a.reps),
                    "retime_log": log_throughput()}

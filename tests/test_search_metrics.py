@@ -95,6 +95,32 @@ def test_controllability_and_duration_objectives(robots):
         best_of_n(robot, cands, q0, qd0, dt, objective="fastest")
 
 
+def test_best_of_n_scores_on_threads_and_into_the_plans_terminal_set(robots):
+    """threads: the same scores, to the bit, on 1 or 3 threads (7 candidates: uneven groups).
+    end_at_rest: candidates scored by the plans retime_chunk makes into sdot^2 = 0 (both solvers),
+    not into [0, 1]."""
+    robot = robots("panda")
+    rng = np.random.default_rng(8)
+    w, q0, qd0, dt = smooth_chunk(rng, "panda", L=16)
+    cands = np.stack([w + 0.01 * rng.normal(size=w.shape).cumsum(axis=0) / 4 for _ in range(7)])
+    one = best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(gridpoints=49))
+    three = best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(gridpoints=49, threads=3))
+    assert np.array_equal(one.scores, three.scores) and one.index == three.index
+    assert np.isfinite(one.scores).sum() >= 3
+    rest = RetimeSettings(gridpoints=49, end_at_rest=True)
+    ref = []
+    for w_ in cands:
+        plan = retime_chunk(robot, w_, q0, qd0, dt, RetimeSettings("toppra", 49, end_at_rest=True))
+        ref.append(-plan.duration if plan.ok and not plan.reason else -np.inf)
+    for solver in ("fast", "toppra"):
+        r = best_of_n(robot, cands, q0, qd0, dt, "duration", RetimeSettings(solver, 49, end_at_rest=True))
+        np.testing.assert_allclose(r.scores, ref, rtol=1e-6)
+    assert np.all(best_of_n(robot, cands, q0, qd0, dt, "duration", rest).scores[np.isfinite(ref)]
+                  < one.scores[np.isfinite(ref)])  # (ending at rest takes longer)
+    with pytest.raises(InputError, match="threads"):
+        RetimeSettings(threads=0)
+
+
 @pytest.mark.parametrize("objective", ["controllability", "duration"])
 def test_best_of_n_choice_does_not_depend_on_the_solver(robots, objective):
     """200 random candidate sets (raw-sample-like: random-walk accelerations, some misaligned

@@ -81,7 +81,9 @@ def best_of_n(robot, candidates, q0, qd0, dt: float, objective: str = "smoothnes
     The two retiming objectives score every candidate on the ``settings``' grid (K0 of its TOPP-RA
     profile; the duration of its plan certified between gridpoints), the same quantities whatever
     the solver, so the solver never changes the choice: the fast solver solves and certifies all N
-    in one compiled call, the toppra solver one toppra problem (or certification) each.
+    in one compiled call (``settings.threads`` calls at once, on as many threads), the toppra
+    solver one toppra problem (or certification) each. Durations are those of plans into the
+    settings' terminal set (``end_at_rest``), as ``retime_chunk`` plans them.
     When no candidate is feasible, the smoothest one is chosen.
 
     ``start_speed``: the path speed at the start (``retime_chunk``'s); the candidates' paths then
@@ -101,7 +103,8 @@ def best_of_n(robot, candidates, q0, qd0, dt: float, objective: str = "smoothnes
 
     stacked_chunks(c, q0, tangent, dt, robot.nq)  # the candidates' shapes and values
     G = settings.grid_size(c.shape[1])
-    scores = solver_for(robot, settings.solver).scores(c, q0, tangent, dt, objective, G, x0)
+    scores = solver_for(robot, settings.solver).scores(c, q0, tangent, dt, objective, G, x0, settings.terminal,
+                                                       settings.threads)
     if np.all(scores == -np.inf):
         index = int(np.argmax(smoothness_scores(c, q0, tangent, dt, nq=robot.nq)))
     else:

@@ -45,11 +45,15 @@ class RetimeSettings:
     ``end_at_rest``: the plan ends at rest at its last waypoint (terminal set sdot^2 = 0, instead
     of anything up to the nominal speed, [0, 1]): a plan that nothing takes over stops there within
     the limits, instead of holding its end point from full speed. With a look-ahead, the stop
-    falls in the predicted part, after the hand-over."""
+    falls in the predicted part, after the hand-over.
+    ``threads``: Best-of-N's retiming objectives score the candidates on this many threads at once
+    (the compiled solver releases the GIL; 1: all in the calling thread). The scores are the same
+    whatever the count."""
 
     solver: str = "fast"
     gridpoints: int | None = None
     end_at_rest: bool = False
+    threads: int = 1
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
@@ -65,6 +69,11 @@ class RetimeSettings:
             from racecli.errors import InputError
 
             raise InputError(f"end_at_rest must be true or false; found {self.end_at_rest!r}")
+        t = self.threads
+        if isinstance(t, bool) or not isinstance(t, (int, np.integer)) or t < 1:
+            from racecli.errors import InputError
+
+            raise InputError(f"threads must be an integer >= 1; found {t!r}")
 
     @property
     def terminal(self) -> tuple[float, float]:
@@ -101,9 +110,10 @@ class Solver(Protocol):
         ...
 
     def scores(self, candidates: np.ndarray, q0, tangent, dt: float, objective: str, gridpoints: int,
-               x0: float) -> np.ndarray:
+               x0: float, terminal=(0.0, 1.0), threads: int = 1) -> np.ndarray:
         """Best-of-N scores (higher is better; -inf: infeasible) of N candidates (N, L, n):
-        ``controllability`` = the size of K0, ``duration`` = minus the certified plan's duration."""
+        ``controllability`` = the size of K0, ``duration`` = minus the duration of the plan
+        certified into the terminal set ``terminal``; on up to ``threads`` threads."""
         ...
 
 
@@ -357,7 +367,7 @@ class ToppraSolver:
         return _check_cuts(self.robot, path, nominal_timing, D, T, _screened(self.robot, nominal_timing, D, T, have),
                            np.inf)[0]
 
-    def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
+    def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0, terminal=(0.0, 1.0), threads=1):
         from racecli.core.path import chunk_path
 
         L = candidates.shape[1]
@@ -367,12 +377,12 @@ class ToppraSolver:
             path = chunk_path(w, q0, tangent, dt, nq=self.robot.nq)
             if objective == "controllability":
                 try:
-                    K, _ = self.profile(path, grid, x0)
+                    K, _ = self.profile(path, grid, x0, terminal)
                 except ProfileError:
                     continue
                 out[k] = K[0, 1] - K[0, 0]
             else:
-                cert = self.certify(path, grid, x0)
+                cert = self.certify(path, grid, x0, terminal)
                 if cert.certified:
                     out[k] = -cert.timing.duration  # type: ignore[union-attr]
         return out
@@ -419,15 +429,17 @@ class FastSolver:
                              LimitRatios(*(float(r) for r in nominal)), int(solves), int(cuts), len(grid),
                              C.empty_stage(K) if status == C.NOT_CONTROLLABLE else -1, refusal=refusal)
 
-    def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0):
+    def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0, terminal=(0.0, 1.0), threads=1):
         from racecli.core.fast.backend import fast_batch, fast_certify_batch
         from racecli.core.search import stacked_chunks
 
         Y = stacked_chunks(candidates, q0, tangent, dt, self.robot.nq)
         if objective == "controllability":
-            k0, status, _ = fast_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, with_forward=False)
+            k0, status, _ = fast_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, with_forward=False,
+                                       terminal=terminal)
             return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)
-        status, duration, _ = fast_certify_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, C.METHOD)
+        status, duration, _ = fast_certify_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, C.METHOD,
+                                                 terminal, threads)
         return np.where((status == C.CERTIFIED) & np.isfinite(duration), -duration, -np.inf)
 
 

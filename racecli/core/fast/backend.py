@@ -79,19 +79,46 @@ def fast_certify(robot, chain, path, G: int, x0: float, terminal, method, slow_e
     return status, solves, cuts, grid, K, (sd, t, u), ratios, nominal, entry
 
 
-def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, method):
-    """Certified duration (inf unless certified), status and K0 of N candidates Ys (N, L+2, n)."""
+def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, method, terminal=(0.0, 1.0),
+                       threads: int = 1):
+    """Certified duration (inf unless certified), status and K0 of N candidates Ys (N, L+2, n),
+    into the terminal set ``terminal``; with ``threads`` > 1 the candidates are split into that
+    many contiguous groups, certified at once on a thread pool (the compiled loop holds no GIL)."""
     from racecli.core.fast.certify import certify_batch
 
     maps = spline_maps(Ys.shape[1] - 2, dt, G)
     N = Ys.shape[0]
+    Ys = np.ascontiguousarray(Ys, dtype=float)
     status, duration, k0 = np.empty(N, dtype=np.int64), np.empty(N), np.empty((N, 2))
     vlim, alim, tlim = _limits(robot, (1.0, 1.0, 1.0))
     m = method
-    certify_batch(maps.coef, np.ascontiguousarray(Ys, dtype=float), float(dt), maps.grid, m.torque_points, chain.args,
-                  vlim, alim, tlim, float(x0), m.max_solves, m.tolerance, m.cut_above, m.slack, m.screen,
-                  m.refine_above, m.max_points(G), m.room, status, duration, k0)
+
+    def run(a: int, b: int) -> None:
+        certify_batch(maps.coef, Ys[a:b], float(dt), maps.grid, m.torque_points, chain.args, vlim, alim, tlim,
+                      float(terminal[0]), float(terminal[1]), float(x0), m.max_solves, m.tolerance, m.cut_above, m.slack,
+                      m.screen, m.refine_above, m.max_points(G), m.room, status[a:b], duration[a:b], k0[a:b])
+
+    groups = min(int(threads), N)
+    if groups <= 1:
+        run(0, N)
+    else:
+        cuts = np.linspace(0, N, groups + 1).round().astype(int)
+        for f in [_pool(groups).submit(run, int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]:
+            f.result()
     return status, duration, k0
+
+
+_POOLS: dict = {}
+
+
+def _pool(n: int):
+    """A thread pool of ``n`` threads, made at its first use (importing race starts no thread)."""
+    pool = _POOLS.get(n)
+    if pool is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="race-best-of-n")
+    return pool
 
 
 def fast_profile(robot, chain, path, G: int, scale, x0: float, terminal):
@@ -109,9 +136,9 @@ def fast_profile(robot, chain, path, G: int, scale, x0: float, terminal):
 
 
 def fast_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, scale=(1.0, 1.0, 1.0),
-               with_forward: bool = True):
+               with_forward: bool = True, terminal=(0.0, 1.0)):
     """K0 (N, 2), status (N,) and time-optimal duration (N,) of N candidates Ys (N, L+2, n) that
-    share (L, dt, G), in one compiled call, into the terminal set sdot_N^2 in [0, 1]."""
+    share (L, dt, G), in one compiled call, into the terminal set sdot_N^2 in ``terminal``."""
     from racecli.core.fast.topp import solve_batch
 
     maps = spline_maps(Ys.shape[1] - 2, dt, G)
@@ -119,7 +146,7 @@ def fast_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, scale
     k0, status, duration = np.empty((N, 2)), np.empty(N, dtype=np.int64), np.empty(N)
     vlim, alim, tlim = _limits(robot, scale)
     solve_batch(maps.ET, np.ascontiguousarray(Ys, dtype=float), chain.args, vlim, alim, tlim,
-                _deltas(maps), 0.0, 1.0, float(x0), maps.grid, k0, status, duration,
+                _deltas(maps), float(terminal[0]), float(terminal[1]), float(x0), maps.grid, k0, status, duration,
                 bool(with_forward))
     return k0, status, duration
 

@@ -716,17 +716,17 @@ def _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, sc
     out[0], out[1], out[2] = rv, ra, rt
 
 
-@njit(cache=True)
-def certify_batch(coef_map, Ys, dt, grid0, D, chain_args, vlim, alim, tlim, x0, max_solves, tol, cut_above, slack,
-                  screen_above, refine_above, max_points, room, status, duration, k0):
+@njit(cache=True, nogil=True)
+def certify_batch(coef_map, Ys, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, x0, max_solves, tol,
+                  cut_above, slack, screen_above, refine_above, max_points, room, status, duration, k0):
     """N candidates (N, m, n) sharing (L, dt, grid): the certified duration of each (inf unless
-    certified), its status and K0, into the terminal set [0, 1]."""
+    certified), its status and K0, into the terminal set [Kend_lo, Kend_hi]. Runs without the GIL."""
     n = Ys.shape[2]
     coef = np.empty((4, coef_map.shape[1], n))
     entry = np.empty(4)
     for c in range(Ys.shape[0]):
         path_coefficients(coef_map, Ys[c], coef)
-        st, _, _, grid, K, _, _, t, _, _, _ = certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, 0.0, 1.0, x0,
+        st, _, _, grid, K, _, _, t, _, _, _ = certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, x0,
                                                       max_solves, tol, cut_above, slack, screen_above, refine_above,
                                                       max_points, room, False, False, entry)
         status[c] = st
