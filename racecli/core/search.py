@@ -102,9 +102,7 @@ def best_of_n(robot, candidates, q0, qd0, dt: float, objective: str = "smoothnes
     from racecli.core.solvers import solver_for
 
     stacked_chunks(c, q0, tangent, dt, robot.nq)  # the candidates' shapes and values
-    G = settings.grid_size(c.shape[1])
-    scores = solver_for(robot, settings.solver).scores(c, q0, tangent, dt, objective, G, x0, settings.terminal,
-                                                       settings.threads)
+    scores = solver_for(robot, settings.solver).scores(c, q0, tangent, dt, objective, settings, x0)
     if np.all(scores == -np.inf):
         index = int(np.argmax(smoothness_scores(c, q0, tangent, dt, nq=robot.nq)))
     else:

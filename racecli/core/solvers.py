@@ -109,11 +109,11 @@ class Solver(Protocol):
         ``samples_per_segment`` + 1 points per segment) of a time law (margin-scaled limits)."""
         ...
 
-    def scores(self, candidates: np.ndarray, q0, tangent, dt: float, objective: str, gridpoints: int,
-               x0: float, terminal=(0.0, 1.0), threads: int = 1) -> np.ndarray:
-        """Best-of-N scores (higher is better; -inf: infeasible) of N candidates (N, L, n):
-        ``controllability`` = the size of K0, ``duration`` = minus the duration of the plan
-        certified into the terminal set ``terminal``; on up to ``threads`` threads."""
+    def scores(self, candidates: np.ndarray, q0, tangent, dt: float, objective: str, settings: RetimeSettings,
+               x0: float) -> np.ndarray:
+        """Best-of-N scores (higher is better; -inf: infeasible) of N candidates (N, L, n) on the
+        grid and into the terminal set of ``settings`` (on up to ``settings.threads`` threads):
+        ``controllability`` = the size of K0, ``duration`` = minus the certified plan's duration."""
         ...
 
 
@@ -367,11 +367,12 @@ class ToppraSolver:
         return _check_cuts(self.robot, path, nominal_timing, D, T, _screened(self.robot, nominal_timing, D, T, have),
                            np.inf)[0]
 
-    def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0, terminal=(0.0, 1.0), threads=1):
+    def scores(self, candidates, q0, tangent, dt, objective, settings, x0):
         from racecli.core.path import chunk_path
 
         L = candidates.shape[1]
-        grid = np.linspace(0.0, L * float(dt), gridpoints)
+        grid = np.linspace(0.0, L * float(dt), settings.grid_size(L))
+        terminal = settings.terminal
         out = np.full(candidates.shape[0], -np.inf)
         for k, w in enumerate(candidates):
             path = chunk_path(w, q0, tangent, dt, nq=self.robot.nq)
@@ -429,17 +430,16 @@ class FastSolver:
                              LimitRatios(*(float(r) for r in nominal)), int(solves), int(cuts), len(grid),
                              C.empty_stage(K) if status == C.NOT_CONTROLLABLE else -1, refusal=refusal)
 
-    def scores(self, candidates, q0, tangent, dt, objective, gridpoints, x0, terminal=(0.0, 1.0), threads=1):
+    def scores(self, candidates, q0, tangent, dt, objective, settings, x0):
         from racecli.core.fast.backend import fast_batch, fast_certify_batch
         from racecli.core.search import stacked_chunks
 
         Y = stacked_chunks(candidates, q0, tangent, dt, self.robot.nq)
         if objective == "controllability":
-            k0, status, _ = fast_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, with_forward=False,
-                                       terminal=terminal)
+            k0, status, _ = fast_batch(self.robot, self.chain, Y, float(dt), settings.grid_size(Y.shape[1] - 2), x0,
+                                       with_forward=False, terminal=settings.terminal)
             return np.where(status == 0, k0[:, 1] - k0[:, 0], -np.inf)
-        status, duration, _ = fast_certify_batch(self.robot, self.chain, Y, float(dt), int(gridpoints), x0, C.METHOD,
-                                                 terminal, threads)
+        status, duration, _ = fast_certify_batch(self.robot, self.chain, Y, float(dt), x0, C.METHOD, settings)
         return np.where((status == C.CERTIFIED) & np.isfinite(duration), -duration, -np.inf)
 
 

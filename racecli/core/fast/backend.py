@@ -79,13 +79,14 @@ def fast_certify(robot, chain, path, G: int, x0: float, terminal, method, slow_e
     return status, solves, cuts, grid, K, (sd, t, u), ratios, nominal, entry
 
 
-def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, method, terminal=(0.0, 1.0),
-                       threads: int = 1):
-    """Certified duration (inf unless certified), status and K0 of N candidates Ys (N, L+2, n),
-    into the terminal set ``terminal``; with ``threads`` > 1 the candidates are split into that
-    many contiguous groups, certified at once on a thread pool (the compiled loop holds no GIL)."""
+def fast_certify_batch(robot, chain, Ys: np.ndarray, dt: float, x0: float, method, settings):
+    """Certified duration (inf unless certified), status and K0 of N candidates Ys (N, L+2, n)
+    on the grid and into the terminal set of ``settings`` (a RetimeSettings); with
+    ``settings.threads`` > 1 the candidates are split into that many contiguous groups, certified
+    at once on a thread pool (the compiled loop holds no GIL)."""
     from racecli.core.fast.certify import certify_batch
 
+    G, terminal, threads = settings.grid_size(Ys.shape[1] - 2), settings.terminal, settings.threads
     maps = spline_maps(Ys.shape[1] - 2, dt, G)
     N = Ys.shape[0]
     Ys = np.ascontiguousarray(Ys, dtype=float)
@@ -135,8 +136,8 @@ def fast_profile(robot, chain, path, G: int, scale, x0: float, terminal):
     return status, K, xs, (sd, t, u)
 
 
-def fast_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, scale=(1.0, 1.0, 1.0),
-               with_forward: bool = True, terminal=(0.0, 1.0)):
+def fast_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, with_forward: bool = True,
+               terminal=(0.0, 1.0)):
     """K0 (N, 2), status (N,) and time-optimal duration (N,) of N candidates Ys (N, L+2, n) that
     share (L, dt, G), in one compiled call, into the terminal set sdot_N^2 in ``terminal``."""
     from racecli.core.fast.topp import solve_batch
@@ -144,7 +145,7 @@ def fast_batch(robot, chain, Ys: np.ndarray, dt: float, G: int, x0: float, scale
     maps = spline_maps(Ys.shape[1] - 2, dt, G)
     N = Ys.shape[0]
     k0, status, duration = np.empty((N, 2)), np.empty(N, dtype=np.int64), np.empty(N)
-    vlim, alim, tlim = _limits(robot, scale)
+    vlim, alim, tlim = _limits(robot, (1.0, 1.0, 1.0))
     solve_batch(maps.ET, np.ascontiguousarray(Ys, dtype=float), chain.args, vlim, alim, tlim,
                 _deltas(maps), float(terminal[0]), float(terminal[1]), float(x0), maps.grid, k0, status, duration,
                 bool(with_forward))
