@@ -81,7 +81,7 @@ def best_of_n(robot, candidates, q0, qd0, dt: float, objective: str = "smoothnes
     The two retiming objectives score every candidate on the ``settings``' grid (K0 of its TOPP-RA
     profile; the duration of its plan certified between gridpoints), the same quantities whatever
     the solver, so the solver never changes the choice: the fast solver solves and certifies all N
-    in one compiled call (``settings.threads`` calls at once, on as many threads), the toppra
+    in one compiled call (``duration``: ``settings.threads`` calls at once, on as many threads), the toppra
     solver one toppra problem (or certification) each. Durations are those of plans into the
     settings' terminal set (``end_at_rest``), as ``retime_chunk`` plans them.
     When no candidate is feasible, the smoothest one is chosen.

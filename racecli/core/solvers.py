@@ -46,8 +46,9 @@ class RetimeSettings:
     of anything up to the nominal speed, [0, 1]): a plan that nothing takes over stops there within
     the limits, instead of holding its end point from full speed. With a look-ahead, the stop
     falls in the predicted part, after the hand-over.
-    ``threads``: Best-of-N's retiming objectives score the candidates on this many threads at once
-    (the compiled solver releases the GIL; 1: all in the calling thread). The scores are the same
+    ``threads``: Best-of-N's ``duration`` objective certifies the candidates on this many threads
+    at once (the compiled solver releases the GIL; 1: all in the calling thread; the cheap
+    ``controllability`` objective and the toppra solver use one). The scores are the same
     whatever the count."""
 
     solver: str = "fast"
@@ -112,7 +113,7 @@ class Solver(Protocol):
     def scores(self, candidates: np.ndarray, q0, tangent, dt: float, objective: str, settings: RetimeSettings,
                x0: float) -> np.ndarray:
         """Best-of-N scores (higher is better; -inf: infeasible) of N candidates (N, L, n) on the
-        grid and into the terminal set of ``settings`` (on up to ``settings.threads`` threads):
+        grid and into the terminal set of ``settings`` (``duration``: on up to ``settings.threads`` threads):
         ``controllability`` = the size of K0, ``duration`` = minus the certified plan's duration."""
         ...
 
