@@ -226,8 +226,7 @@ def run_episode(world: SimWorld, spec: str, episode: int, seed: int, cfg, log=No
                     res.plans += 1
                     res.fallbacks += not plan.ok
                     if not plan.ok:
-                        kind = plan.fallback_kind or "other"
-                        res.fallback_kinds[kind] = res.fallback_kinds.get(kind, 0) + 1
+                        res.fallback_kinds[plan.fallback_kind] = res.fallback_kinds.get(plan.fallback_kind, 0) + 1
                     if ex.asynchronous:
                         res.stale.append(ex.plan_offset)
                     res.controllability.append(plan.k0_size)
