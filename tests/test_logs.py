@@ -399,6 +399,26 @@ def test_reader_checks_each_field_against_the_model(tmp_path, robots):
         list(LogReader(path, robots("panda").joint_names).events())
 
 
+@pytest.mark.parametrize("field, value", [("q_obs", [10**400] + [0.0] * 6), ("waypoints", [[0.0] * 6 + [-(10**400)]]),
+                                          ("t_ready", 10**400)])
+def test_reader_refuses_an_integer_beyond_the_float_range(tmp_path, robots, field, value):
+    """JSON integers have no size limit: one too large for a float is a FileFormatError naming the
+    message, not an internal error."""
+    from racecli.errors import FileFormatError
+    from racecli.io.log_reader import LogReader
+
+    path = tmp_path / "huge.mcap"
+    q = np.zeros(7)
+    msg = {"id": 0, "t_obs": 0.0, "t_ready": 0.1, "dt": 0.05, "q_obs": [0.0] * 7, "qd_obs": [0.0] * 7,
+           "waypoints": [[0.0] * 7], "n_candidates": 1, field: value}
+    with RaceLogWriter(path, "panda", robots("panda").joint_names, handle_sigint=False) as log:
+        log.joint_state(0.0, q, q)
+        log.write_raw("/race/chunk", 100_000_000, json.dumps(msg).encode())
+    needle = r"/race/chunk at t=0.100000 s: (malformed message|\w+ holds a number beyond the float range)"
+    with pytest.raises(FileFormatError, match=needle):
+        list(LogReader(path, robots("panda").joint_names).events())
+
+
 def _rewrite_joint_states(src, dst, robots, edit):
     """``src`` copied message by message into ``dst``, each joint state's JSON passed through
     ``edit(index, dict) -> bytes``."""
@@ -473,3 +493,74 @@ def test_retime_log_refuses_a_malformed_logged_plan(run_log, tmp_path, robots):
     assert spoiled
     with pytest.raises(FileFormatError, match=r"/race/plan at t=.*chunk_id must be an integer; found first"):
         retime_log(bad, RetimeLogConfig(robot="panda"))
+
+
+def _rewrite_plans(src, dst, robots, edit):
+    """``src`` copied into ``dst``, the list of its plan messages (decoded) passed through
+    ``edit(plans) -> plans`` and written back at the plans' own log times, in that order."""
+    from racecli.io.log_reader import LogReader
+
+    msgs = [(raw.topic, raw.log_time, raw.data) for raw, _ in LogReader(src, robots("panda").joint_names).events()]
+    plans = edit([json.loads(d) for topic, _, d in msgs if topic == "/race/plan"])
+    times = iter([t for topic, t, _ in msgs if topic == "/race/plan"])
+    k = iter(plans)
+    with RaceLogWriter(dst, "panda", robots("panda").joint_names, handle_sigint=False) as log:
+        for topic, t, data in msgs:
+            log.add_channel(topic, SCHEMAS[topic])
+            if topic == "/race/plan":
+                log.write_raw(topic, next(times), json.dumps(next(k)).encode())
+            else:
+                log.write_raw(topic, t, data)
+
+
+def _two_pass(path, cfg):
+    """retime_log with every logged plan's start read in a pass of its own first (the reference)."""
+    from racecli.io.log_reader import LogReader
+    from racecli.logs import retime_log as RL
+
+    names = cfg.robot_at(cfg.settings()[0][1]).joint_names
+    return RL._retime_log(Path(path), cfg, None, False, True, None, RL._plan_starts(LogReader(path, names, True)))
+
+
+def test_retime_log_finds_take_over_times_in_one_pass(run_log, tmp_path, robots, monkeypatch):
+    """A chunk takes over at its logged plan's t_start (else its t_ready). race's own logs are read
+    once: each chunk's plan is found by reading ahead. The rows are those of reading every plan
+    first, also for a log whose plans are not in chunk order (it is read again with the plans
+    first), one without the plan of some chunks, and when reading ahead hits its limit."""
+    from racecli.logs import retime_log as RL
+    from racecli.logs.config import RetimeLogConfig
+
+    cfg = RetimeLogConfig(robot="panda")
+    real = RL._plan_starts
+    calls = []
+    monkeypatch.setattr(RL, "_plan_starts", lambda reader: (calls.append(reader.path), real(reader))[1])
+
+    one = RL.retime_log(run_log, cfg)
+    assert calls == [] and one.rows and one.rows == _two_pass(run_log, cfg).rows
+    logged = {r.chunk_id for r in one.rows}
+    assert len(logged) >= 4
+
+    swapped = tmp_path / "swapped.mcap"  # the plans of chunks 1 and 2 name each other: chunk 1's comes after chunk 2's
+
+    def swap(plans):
+        ids = [p["chunk_id"] for p in plans]
+        a, b = ids.index(1), ids.index(2)
+        plans[a]["chunk_id"], plans[b]["chunk_id"] = 2, 1
+        return plans
+
+    _rewrite_plans(run_log, swapped, robots, swap)
+    calls.clear()
+    rows = RL.retime_log(swapped, cfg).rows
+    assert len(calls) == 2  # (the plans read when the order broke, then again to start over)
+    assert rows == _two_pass(swapped, cfg).rows
+    assert rows != one.rows  # (the swap moved two take-over times)
+
+    missing = tmp_path / "missing.mcap"  # no plan for chunks 1 and 3: they take over at t_ready
+    _rewrite_plans(run_log, missing, robots, lambda plans: [p if p["chunk_id"] not in (1, 3) else {**p, "chunk_id": 10_000 + p["chunk_id"]} for p in plans])
+    calls.clear()
+    rows = RL.retime_log(missing, cfg).rows
+    assert calls == [] and rows == _two_pass(missing, cfg).rows
+
+    monkeypatch.setattr(RL, "READ_AHEAD_LIMIT", 0)
+    calls.clear()
+    assert RL.retime_log(run_log, cfg).rows == one.rows and len(calls) == 1

@@ -275,7 +275,7 @@ def decode_race_message(raw: RawMessage, path: Path, nq: int):
     where = _where(path, raw)
     try:
         return _race_event(raw.topic, orjson.loads(raw.data), where, nq)  # (a tenth of json.loads' time)
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:  # (orjson's error is a json.JSONDecodeError)
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError, OverflowError) as exc:  # (orjson's error is a json.JSONDecodeError)
         raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
 
 

@@ -9,6 +9,7 @@ at the end of this module.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,10 +74,12 @@ class Field:
                     a = np.asarray(value, dtype=float)
                 except (TypeError, ValueError):
                     ok = False
+                except OverflowError:  # an integer beyond the float range
+                    raise FileFormatError(f"{where}: {self.name} holds a number beyond the float range") from None
                 else:
                     if a.ndim != _DEPTH[self.type]:
                         ok = False
-                    elif not np.all(np.isfinite(a)):
+                    elif not math.isfinite(a.sum()) and not np.isfinite(a).all():  # (a finite sum: all finite)
                         raise FileFormatError(f"{where}: {self.name} holds NaN/inf")
                     else:
                         return a

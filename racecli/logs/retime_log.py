@@ -144,19 +144,95 @@ def _plan_start(raw, reader: LogReader) -> tuple[int, float]:
     return int(plan.chunk_id), float(plan.t_start)
 
 
-def _plan_starts(reader: LogReader) -> dict[int, float]:
-    """chunk_id -> t_start of the plans logged in the log ``reader`` reads (a LogReader that
-    recovers). A file whose MCAP summary lists no plan channel has none: nothing is read."""
+def _lists_no_plans(path: Path) -> bool:
+    """True when the MCAP summary of ``path`` lists its channels and none is the plan channel
+    (a damaged or missing summary: False, the log is read to find out)."""
     from mcap.reader import make_reader
 
     try:
-        with open(reader.path, "rb") as fh:
+        with open(path, "rb") as fh:
             summary = make_reader(fh).get_summary()
-        if summary is not None and summary.chunk_indexes and not any(c.topic == TOPIC_PLAN for c in summary.channels.values()):
-            return {}
+        return bool(summary is not None and summary.chunk_indexes
+                    and not any(c.topic == TOPIC_PLAN for c in summary.channels.values()))
     except Exception:  # a damaged or missing summary: scan
-        pass
+        return False
+
+
+def _plan_starts(reader: LogReader) -> dict[int, float]:
+    """chunk_id -> t_start of the plans logged in the log ``reader`` reads (a LogReader that
+    recovers). A file whose MCAP summary lists no plan channel has none: nothing is read."""
+    if _lists_no_plans(reader.path):
+        return {}
     return dict(_plan_start(raw, reader) for raw in reader._records() if raw.topic == TOPIC_PLAN)
+
+
+READ_AHEAD_LIMIT = 20_000  # messages read ahead for a chunk's plan before the plans are read in a pass of their own
+
+
+class _Restart(Exception):
+    """A take-over time found by reading ahead differs from the one the whole log gives."""
+
+
+class _TakeOvers:
+    """The messages of the main pass, and each chunk's take-over time: its logged plan's
+    ``t_start`` (the last plan logged for that chunk id), else its ``t_ready``.
+
+    race writes a chunk's plan shortly after the chunk, so instead of a first pass over the whole
+    log for the plans, the main pass reads ahead (buffering what it read) until the chunk's plan,
+    a plan of a later chunk (race plans chunks in order: this one has none) or the end. Where that
+    rule could differ from the whole log's plans (a plan of a chunk already taken over, or more
+    than READ_AHEAD_LIMIT messages to read ahead), the plans are read in a pass of their own: if
+    every time used so far agrees, the pass goes on with them, else ``_Restart``. ``starts``
+    given: the whole log's plans, read before (no reading ahead)."""
+
+    def __init__(self, events, reader: LogReader, plan_reader, starts: dict | None = None):
+        self._events, self._reader, self._plan_reader = events, reader, plan_reader
+        self._buf: deque = deque()
+        self._found: dict[int, float] = {}
+        self._used: dict[int, list] = {}  # chunk id -> [(time used, its t_ready)] (ids may repeat)
+        self._latest = -1  # the largest chunk id a plan was read for
+        self._end = False
+        self._all = starts if starts is not None else ({} if _lists_no_plans(reader.path) else None)
+
+    def __iter__(self):
+        while True:
+            if self._buf:
+                yield self._buf.popleft()
+            elif not self._pull():
+                return
+
+    def _pull(self) -> bool:
+        try:
+            item = next(self._events)
+        except StopIteration:
+            self._end = True
+            return False
+        raw = item[0]
+        if raw.topic == TOPIC_PLAN and self._all is None:
+            cid, t = _plan_start(raw, self._reader)
+            used = self._used.get(cid)
+            self._found[cid] = t
+            self._latest = max(self._latest, cid)
+            if used is not None and any(T != t for T, _ in used):
+                self._read_all()
+        self._buf.append(item)
+        if len(self._buf) > READ_AHEAD_LIMIT and self._all is None:
+            self._read_all()
+        return True
+
+    def _read_all(self) -> None:
+        starts = _plan_starts(self._plan_reader())
+        if any(starts.get(cid, t_ready) != T for cid, used in self._used.items() for T, t_ready in used):
+            raise _Restart
+        self._all = starts
+
+    def take_over(self, ch: ChunkEvent) -> float:
+        while self._all is None and ch.id not in self._found and self._latest <= ch.id and not self._end:
+            self._pull()
+        starts = self._all if self._all is not None else self._found
+        T = starts.get(ch.id, ch.t_ready)
+        self._used.setdefault(ch.id, []).append((T, ch.t_ready))
+        return T
 
 
 def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path | None = None, *, overwrite: bool = False,
@@ -169,6 +245,15 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
     > 0: each chunk's remaining waypoints are denoised (``core.smoothing``, from the logged state
     along its velocity) before they are retimed, as ``Race(smoothing=...)`` does.
     ``progress(log_time_ns)`` after each chunk."""
+    try:
+        return _retime_log(Path(in_path), cfg, out_path, overwrite, keep_rows, progress, None)
+    except _Restart:  # (a log whose plans are not in chunk order: read them first)
+        return _retime_log(Path(in_path), cfg, out_path, overwrite, keep_rows, progress, _plan_starts(
+            LogReader(in_path, cfg.robot_at(cfg.settings()[0][1]).joint_names, True, cfg.joint_state_topic, cfg.chunk_topic)))
+
+
+def _retime_log(in_path: Path, cfg: RetimeLogConfig, out_path, overwrite: bool, keep_rows: bool, progress,
+                starts: dict | None) -> RetimeLogReport:
     from racecli.core.smoothing import smooth_waypoints
 
     in_path = Path(in_path)
@@ -177,7 +262,6 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
     robots = [(name, m, cfg.robot_at(m)) for name, m in settings]
     joint_names = robots[0][2].joint_names
     reader = LogReader(in_path, joint_names, recover, joint_state_topic, chunk_topic)
-    starts = _plan_starts(LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic))
     summaries = [SettingSummary(name, m) for name, m, _ in robots]
     rows: list[ChunkRow] = []
     plan_topics = [TOPIC_PLAN if len(robots) == 1 else f"{TOPIC_PLAN}/{name}" for name, _, _ in robots]
@@ -239,7 +323,9 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
                 writer.plan(ch.id, T, res, plan_hz, topic=plan_topics[k])
 
     try:
-        for raw, ev in reader.events(lazy_joint_states=True, skip=(TOPIC_PLAN,)):
+        take_overs = _TakeOvers(reader.events(lazy_joint_states=True, skip=(TOPIC_PLAN,)), reader,
+                                lambda: LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic), starts)
+        for raw, ev in take_overs:
             if writer is not None:
                 topic = "/race/plan_logged" if raw.topic == TOPIC_PLAN else raw.topic
                 writer.copy_channel(topic, raw.schema_name, raw.schema_encoding, raw.schema_data, raw.message_encoding)
@@ -257,7 +343,7 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
                     T, ch = pending.pop(0)
                     resolve(T, ch, state_at(T))
             elif isinstance(ev, ChunkEvent):
-                T = starts.get(ev.id, ev.t_ready) if reader.info.kind == "race" else ev.t_ready
+                T = take_overs.take_over(ev) if reader.info.kind == "race" else ev.t_ready
                 if recent and recent[-1].t >= T and not pending:
                     resolve(T, ev, state_at(T))
                 else:
