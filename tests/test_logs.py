@@ -564,3 +564,27 @@ def test_retime_log_finds_take_over_times_in_one_pass(run_log, tmp_path, robots,
     monkeypatch.setattr(RL, "READ_AHEAD_LIMIT", 0)
     calls.clear()
     assert RL.retime_log(run_log, cfg).rows == one.rows and len(calls) == 1
+
+
+def test_retime_log_decodes_candidates_only_for_best_of(run_log, tmp_path, robots):
+    """Without --best-of, retime-log neither decodes nor checks a chunk's candidates: a log whose
+    candidates are malformed gives the same rows; with --best-of it is refused by name."""
+    from racecli.errors import FileFormatError
+    from racecli.io.log_reader import LogReader
+    from racecli.logs.config import RetimeLogConfig
+    from racecli.logs.retime_log import retime_log
+
+    bad = tmp_path / "bad_candidates.mcap"
+    with RaceLogWriter(bad, "panda", robots("panda").joint_names, handle_sigint=False) as log:
+        for raw, _ in LogReader(run_log, robots("panda").joint_names).events():
+            data = raw.data
+            if raw.topic == "/race/chunk":
+                m = json.loads(data)
+                assert m["candidates"] is not None
+                data = json.dumps({**m, "candidates": "broken"}).encode()
+            log.add_channel(raw.topic, SCHEMAS[raw.topic])
+            log.write_raw(raw.topic, raw.log_time, data)
+    cfg = RetimeLogConfig(robot="panda")
+    assert retime_log(bad, cfg).rows == retime_log(run_log, cfg).rows
+    with pytest.raises(FileFormatError, match=r"/race/chunk at t=.*candidates must be a list of matrices"):
+        retime_log(bad, RetimeLogConfig(robot="panda", best_of="smoothness"))

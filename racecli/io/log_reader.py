@@ -172,12 +172,15 @@ class LogReader:
                 return
 
     # ------------------------------------------------------------------ events
-    def events(self, lazy_joint_states: bool = False, skip: tuple[str, ...] = ()) -> Iterator[tuple[RawMessage, object | None]]:
+    def events(self, lazy_joint_states: bool = False, skip: tuple[str, ...] = (),
+               candidates: bool = True) -> Iterator[tuple[RawMessage, object | None]]:
         """``(raw, event)`` for every message in file order; ``event`` is None for a message that is
         not one of the expected kinds, or on a race topic in ``skip`` (not decoded). With
         ``lazy_joint_states`` race joint states come as ``JointStateRecord`` (time only;
         ``decode()`` parses and checks the rest), for readers that use few of them
-        (``retime_log`` needs one per chunk)."""
+        (``retime_log`` needs one per chunk). ``candidates=False``: race chunks come without
+        their Best-of-N candidates (``ChunkEvent.candidates`` None; the field is neither
+        decoded nor checked), for readers that do not use them."""
         decoders: dict[str, object] = {}
         last_t: dict[str, int] = {}
         ros_chunk_id = 0
@@ -202,7 +205,7 @@ class LogReader:
                         yield raw, JointStateRecord(t, raw, nq, self.path)
                         continue
                 first_state_checked = first_state_checked or raw.topic == TOPIC_JOINT_STATE
-                event = decode_race_message(raw, self.path, nq)
+                event = decode_race_message(raw, self.path, nq, candidates)
             elif raw.schema_name in (ROS_JOINT_STATE, ROS_TRAJECTORY) and raw.message_encoding == "cdr":
                 is_js = raw.schema_name == ROS_JOINT_STATE and raw.topic == self.joint_state_topic
                 is_chunk = raw.schema_name == ROS_TRAJECTORY and (self.chunk_topic is None or raw.topic == self.chunk_topic)
@@ -269,12 +272,16 @@ class LogReader:
             )
 
 
-def decode_race_message(raw: RawMessage, path: Path, nq: int):
+def decode_race_message(raw: RawMessage, path: Path, nq: int, candidates: bool = True):
     """The event of one race message (JSON on a race topic), decoded, parsed and checked; a
-    message that is not valid JSON or breaks its schema is a FileFormatError naming where it is."""
+    message that is not valid JSON or breaks its schema is a FileFormatError naming where it is.
+    ``candidates=False``: a chunk's candidates are left out (None), unchecked."""
     where = _where(path, raw)
     try:
-        return _race_event(raw.topic, orjson.loads(raw.data), where, nq)  # (a tenth of json.loads' time)
+        m = orjson.loads(raw.data)  # (a tenth of json.loads' time)
+        if not candidates and raw.topic == TOPIC_CHUNK and isinstance(m, dict):
+            m.pop("candidates", None)
+        return _race_event(raw.topic, m, where, nq)
     except (json.JSONDecodeError, KeyError, TypeError, ValueError, OverflowError) as exc:  # (orjson's error is a json.JSONDecodeError)
         raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
 

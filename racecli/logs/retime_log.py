@@ -323,7 +323,7 @@ def _retime_log(in_path: Path, cfg: RetimeLogConfig, out_path, overwrite: bool, 
                 writer.plan(ch.id, T, res, plan_hz, topic=plan_topics[k])
 
     try:
-        take_overs = _TakeOvers(reader.events(lazy_joint_states=True, skip=(TOPIC_PLAN,)), reader,
+        take_overs = _TakeOvers(reader.events(lazy_joint_states=True, skip=(TOPIC_PLAN,), candidates=bool(best_of)), reader,
                                 lambda: LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic), starts)
         for raw, ev in take_overs:
             if writer is not None:
