@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from conftest import smooth_chunk
+from conftest import CHUNK_KINDS, policy_chunk, smooth_chunk
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -178,3 +178,15 @@ def test_batched_smoothness_equals_per_candidate(robots):
         batch = smoothness_scores(cands, q0, qd0, dt, e)
         single = [smoothness(c, q0, qd0, dt, e) for c in cands]
         np.testing.assert_allclose(batch, single, rtol=1e-9)
+
+
+def test_path_smoothness_is_the_smoothness_of_the_chunk_it_was_made_from():
+    """``path_smoothness`` (retime-log scores the path retime_chunk already checked) gives the
+    number ``smoothness`` gives for the same chunk, for every kind of chunk."""
+    from racecli.core.metrics import path_smoothness
+    from racecli.core.path import chunk_path
+
+    for kind in CHUNK_KINDS:
+        for seed in range(4):
+            w, q0, qd0, dt = policy_chunk(np.random.default_rng(seed), "panda", kind, L=8 + 8 * seed)
+            assert path_smoothness(chunk_path(w, q0, qd0, dt)) == smoothness(w, q0, qd0, dt)

@@ -61,6 +61,15 @@ def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> f
     return float(stacked_smoothness(Y[None], dt, e)[0])
 
 
+def path_smoothness(path) -> float:
+    """``smoothness`` of a chunk's path (a ``ChunkPath``, checked when it was made): the same
+    number as ``smoothness(path.waypoints, path.q0, path.qd0, path.dt)``."""
+    from racecli.core.search import stacked_smoothness
+
+    Y = np.vstack([path.q0[None, :], path.waypoints, path.qd0[None, :]])
+    return float(stacked_smoothness(Y[None], path.dt, path.waypoints.shape[0] - 1)[0])
+
+
 def controllability(k0) -> float:
     """Size of the initial controllable set K0 = [lo, hi] (0 when empty/unknown)."""
     lo, hi = (float(v) for v in k0)

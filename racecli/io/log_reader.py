@@ -76,9 +76,23 @@ class LogInfo:
 _LEADING_T = b'{"t":'
 
 
-def _where(path: Path, raw: RawMessage) -> str:
-    """Where a message is, for error lines: the file, topic and log time."""
-    return f"{path}: {raw.topic} at t={raw.log_time / 1e9:.6f} s"
+class _Where:
+    """Where a message is, for error lines: the file, topic and log time (formatted only when an
+    error line needs it)."""
+
+    __slots__ = ("path", "raw")
+
+    def __init__(self, path: Path, raw: RawMessage):
+        self.path, self.raw = path, raw
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.raw.topic} at t={self.raw.log_time / 1e9:.6f} s"
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self), spec)
+
+
+_where = _Where
 
 
 def _leading_t(data: bytes) -> float | None:

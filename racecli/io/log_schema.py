@@ -57,7 +57,7 @@ class Field:
             s["exclusiveMinimum"] = self.exclusive_minimum
         return {"anyOf": [s, {"type": "null"}]} if self.nullable else s
 
-    def parse(self, value, where: str):
+    def parse(self, value, where: object):
         """``value`` as this field holds it (numeric arrays as float ndarrays, checked for depth and
         finiteness; the rest as decoded), or FileFormatError naming the field and what was expected."""
         if value is None:
@@ -125,7 +125,7 @@ class MessageSchema:
             "required": [f.name for f in self.fields if f.required],
         }
 
-    def parse(self, msg, where: str) -> dict:
+    def parse(self, msg, where: object) -> dict:
         """Every field of a decoded message, parsed and checked (``Field.parse``); absent optional ones are None."""
         if not isinstance(msg, dict):
             raise FileFormatError(f"{where}: expected a JSON object ({self.title}); found {type(msg).__name__}")

@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from racecli import interrupts
-from racecli.core import best_of_n, retime_chunk, smoothness
+from racecli.core import best_of_n, retime_chunk
 from racecli.core.handoff import discard_count
+from racecli.core.metrics import path_smoothness
 from racecli.errors import InputError
 from racecli.io.atomic import sha256_file
 from racecli.io.log_reader import ChunkEvent, JointStateEvent, JointStateRecord, LogReader, decode_race_message
@@ -195,30 +196,35 @@ class _TakeOvers:
         self._all = starts if starts is not None else ({} if _lists_no_plans(reader.path) else None)
 
     def __iter__(self):
+        buf, read = self._buf, self._read
         while True:
-            if self._buf:
-                yield self._buf.popleft()
-            elif not self._pull():
+            while buf:
+                yield buf.popleft()
+            item = read()
+            if item is None:
                 return
+            yield item
 
-    def _pull(self) -> bool:
-        try:
-            item = next(self._events)
-        except StopIteration:
+    def _read(self):
+        """The next message (noting a plan's start), or None at the end."""
+        item = next(self._events, None)
+        if item is None:
             self._end = True
-            return False
-        raw = item[0]
-        if raw.topic == TOPIC_PLAN and self._all is None:
-            cid, t = _plan_start(raw, self._reader)
+        elif item[0].topic == TOPIC_PLAN and self._all is None:
+            cid, t = _plan_start(item[0], self._reader)
             used = self._used.get(cid)
             self._found[cid] = t
             self._latest = max(self._latest, cid)
             if used is not None and any(T != t for T, _ in used):
                 self._read_all()
-        self._buf.append(item)
-        if len(self._buf) > READ_AHEAD_LIMIT and self._all is None:
-            self._read_all()
-        return True
+        return item
+
+    def _read_ahead(self) -> None:
+        item = self._read()
+        if item is not None:
+            self._buf.append(item)
+            if len(self._buf) > READ_AHEAD_LIMIT and self._all is None:
+                self._read_all()
 
     def _read_all(self) -> None:
         starts = _plan_starts(self._plan_reader())
@@ -228,7 +234,7 @@ class _TakeOvers:
 
     def take_over(self, ch: ChunkEvent) -> float:
         while self._all is None and ch.id not in self._found and self._latest <= ch.id and not self._end:
-            self._pull()
+            self._read_ahead()
         starts = self._all if self._all is not None else self._found
         T = starts.get(ch.id, ch.t_ready)
         self._used.setdefault(ch.id, []).append((T, ch.t_ready))
@@ -315,7 +321,7 @@ def _retime_log(in_path: Path, cfg: RetimeLogConfig, out_path, overwrite: bool, 
                 waypoints = smooth_waypoints(waypoints, js.q, js.qd, ch.dt, smoothing)
             res = retime_chunk(robot, waypoints, js.q, js.qd, ch.dt)
             row = ChunkRow(name, ch.id, T, res.status, res.reason, res.nominal_duration, res.duration, res.speedup,
-                           res.k0_size, smoothness(waypoints, js.q, js.qd, ch.dt), selected)
+                           res.k0_size, path_smoothness(res.path), selected)  # (the path retime_chunk checked)
             summaries[k].add(row)
             if keep_rows:
                 rows.append(row)
