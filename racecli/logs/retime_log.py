@@ -167,7 +167,7 @@ def _plan_starts(reader: LogReader) -> dict[int, float]:
     return dict(_plan_start(raw, reader) for raw in reader._records() if raw.topic == TOPIC_PLAN)
 
 
-READ_AHEAD_LIMIT = 20_000  # messages read ahead for a chunk's plan before the plans are read in a pass of their own
+READ_AHEAD_LIMIT = 2_000  # messages read ahead for a chunk's plan (a bounded buffer) before the plans are read in a pass of their own
 
 
 class _Restart(Exception):
