@@ -1,5 +1,6 @@
 """Memory stays flat on a large log: generate a log of --gb gigabytes (1 kHz joint states with
-q_des, a chunk and a plan every 0.1 s), then run retime-log over it and report peak RSS and chunks/s.
+q_des, a chunk with 8 candidates every 0.1 s, no logged plans: each chunk takes over at its
+t_ready), then run retime-log over it and report peak RSS and chunks/s.
 Peak RSS of the generating process and of the retiming process are measured separately.
 
     .venv/bin/python benchmarks/bench_log_memory.py --gb 1.0 [--log /tmp/big.mcap]

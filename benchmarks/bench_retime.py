@@ -49,6 +49,27 @@ def median_us(fn, reps):
     return 1e6 * float(np.median(ts))
 
 
+def reference_solve_us(robot) -> float:
+    """One plain toppra solve (as in the mix), median over 12 fixed chunks (one per kind and L, each
+    the median of 3): the unit the goals are counted in, measured next to each figure that is
+    compared with it (this machine's speed drifts by up to a half within minutes)."""
+    out = []
+    for kind in CHUNK_KINDS:
+        for L in (8, 16, 32):
+            w, q0, qd0, dt = policy_chunk(np.random.default_rng(1000 * L), "panda", kind, L=L)
+            path = chunk_path(w, q0, qd0, dt, robot.nq)
+            grid = np.linspace(0, path.s_end, G_MIX)
+
+            def toppra_solve():
+                try:
+                    R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra")
+                except R.ProfileError:
+                    pass
+
+            out.append(median_us(toppra_solve, 3))
+    return float(np.median(out))
+
+
 def mix(robot, reps: int, n_chunks: int) -> dict:
     """The chunk mix: per (kind, L), n_chunks chunks, each timed three ways in the same run."""
     print(f"panda, velocity + acceleration + torque, G = {G_MIX}; microseconds (median of {reps} per chunk)")
@@ -102,8 +123,8 @@ def mix(robot, reps: int, n_chunks: int) -> dict:
 def best_of(robot, reps: int) -> list:
     print()
     print(f"Best-of-N by certified duration (L=16, G={G_MIX}): looping the toppra solver vs best_of_n, fast solver "
-          "(1 thread, and 2 threads: RetimeSettings.threads)")
-    print(f"{'N':>3} | {'toppra loop':>11} {'fast':>8} {'x':>5} {'2 threads':>9} | same choice")
+          "(1 thread, and 2 threads: RetimeSettings.threads); 'solves': the time in toppra solves, measured in turn")
+    print(f"{'N':>3} | {'toppra loop':>11} {'fast':>8} {'x':>5} {'2 threads':>9} | {'solves':>7} {'2 threads':>9} | same choice")
     rng = np.random.default_rng(5)
     out = []
     for N in (4, 8, 16, 32):
@@ -118,8 +139,15 @@ def best_of(robot, reps: int) -> list:
         picks = {best_of_n(robot, cands, q0, qd0, dt, "duration", x).index
                  for x in (RetimeSettings("toppra", G_MIX), s, s2)}
         same = len(picks) == 1
-        print(f"{N:>3} | {t_t:>11.0f} {t_f:>8.0f} {t_t / t_f:>4.0f}x {t_2:>9.0f} | {same}")
-        out.append({"N": N, "toppra_loop_us": t_t, "fast_us": t_f, "fast_2_threads_us": t_2, "same_choice": bool(same)})
+        units = []  # (1 thread, 2 threads) in toppra solves measured just before, 5 rounds
+        for _ in range(5):
+            ref = reference_solve_us(robot)
+            units.append((median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", s), 5) / ref,
+                          median_us(lambda: best_of_n(robot, cands, q0, qd0, dt, "duration", s2), 5) / ref))
+        u1, u2 = (float(np.median([u[i] for u in units])) for i in (0, 1))
+        print(f"{N:>3} | {t_t:>11.0f} {t_f:>8.0f} {t_t / t_f:>4.0f}x {t_2:>9.0f} | {u1:>7.2f} {u2:>9.2f} | {same}")
+        out.append({"N": N, "toppra_loop_us": t_t, "fast_us": t_f, "fast_2_threads_us": t_2, "same_choice": bool(same),
+                    "fast_in_toppra_solves": u1, "fast_2_threads_in_toppra_solves": u2})
     return out
 
 
@@ -180,16 +208,26 @@ def log_throughput(repeats: int = 100) -> dict:
     print()
     print(f"race retime-log, sample log ({chunks} chunks, {rep.messages} messages): {best * 1e3:.1f} ms, "
           f"{chunks / best:.0f} chunks/s (best of 5, one worker)")
+    robot = Robot.load("panda")
+    rounds = []  # (chunks/s, toppra solve us measured just before)
     with tempfile.TemporaryDirectory() as d:
         long = Path(d) / "long.mcap"
         repeated_log(log, long, repeats)
-        long_best, long_rep = best_s(long, 3)
+        for _ in range(5):
+            ref = reference_solve_us(robot)
+            long_best, long_rep = best_s(long, 1)
+            rounds.append((long_rep.settings[0].chunks / long_best, ref))
     long_chunks = long_rep.settings[0].chunks
-    print(f"race retime-log, sample log x {repeats} ({long_chunks} chunks, {long_rep.messages} messages): "
-          f"{long_best:.2f} s, {long_chunks / long_best:.0f} chunks/s (best of 3, one worker)")
+    cps = [c for c, _ in rounds]
+    per_solve = [c * ref * 1e-6 for c, ref in rounds]
+    print(f"race retime-log, sample log x {repeats} ({long_chunks} chunks, {long_rep.messages} messages), 5 rounds, "
+          f"one worker: {np.median(cps):.0f} chunks/s (rounds {min(cps):.0f}-{max(cps):.0f}); "
+          f"{np.median(per_solve):.2f} chunks per toppra solve time ({min(per_solve):.2f}-{max(per_solve):.2f}; "
+          "goal 3,000 chunks/s at 2.2-2.7 ms a solve: 6.6-8.1)")
     return {"chunks": chunks, "messages": rep.messages, "seconds": best, "chunks_per_s": chunks / best,
-            "repeated": {"repeats": repeats, "chunks": long_chunks, "messages": long_rep.messages, "seconds": long_best,
-                         "chunks_per_s": long_chunks / long_best}}
+            "repeated": {"repeats": repeats, "chunks": long_chunks, "messages": long_rep.messages,
+                         "chunks_per_s": float(np.median(cps)), "chunks_per_toppra_solve": float(np.median(per_solve)),
+                         "rounds": [{"chunks_per_s": c, "toppra_solve_us": r} for c, r in rounds]}}
 
 
 def main():

@@ -527,6 +527,7 @@ def test_retime_log_finds_take_over_times_in_one_pass(run_log, tmp_path, robots,
     once: each chunk's plan is found by reading ahead. The rows are those of reading every plan
     first, also for a log whose plans are not in chunk order (it is read again with the plans
     first), one without the plan of some chunks, and when reading ahead hits its limit."""
+    from racecli.io.log_reader import LogReader
     from racecli.logs import retime_log as RL
     from racecli.logs.config import RetimeLogConfig
 
@@ -560,6 +561,18 @@ def test_retime_log_finds_take_over_times_in_one_pass(run_log, tmp_path, robots,
     calls.clear()
     rows = RL.retime_log(missing, cfg).rows
     assert calls == [] and rows == _two_pass(missing, cfg).rows
+
+    planless = tmp_path / "planless.mcap"  # the plan channel without a message: nothing is read ahead
+    with RaceLogWriter(planless, "panda", robots("panda").joint_names, handle_sigint=False) as log:
+        log.add_channel("/race/plan", SCHEMAS["/race/plan"])
+        for raw, _ in LogReader(run_log, robots("panda").joint_names).events():
+            if raw.topic != "/race/plan":
+                log.add_channel(raw.topic, SCHEMAS[raw.topic])
+                log.write_raw(raw.topic, raw.log_time, raw.data)
+    assert RL._lists_no_plans(planless) and not RL._lists_no_plans(run_log)
+    calls.clear()
+    rows = RL.retime_log(planless, cfg).rows
+    assert calls == [] and rows == _two_pass(planless, cfg).rows and all(r.t_start > 0 for r in rows)
 
     monkeypatch.setattr(RL, "READ_AHEAD_LIMIT", 0)
     calls.clear()

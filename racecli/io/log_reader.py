@@ -151,16 +151,17 @@ class LogReader:
         schemas: dict[int, tuple] = {}
         channels: dict[int, tuple] = {}  # id -> (topic, schema name, schema encoding, schema data, message encoding)
         n = 0
+        make, MESSAGE = tuple.__new__, M.MESSAGE
         with open(self.path, "rb") as fh:
             try:
                 for op, rec in M.records(fh):
-                    if op == M.MESSAGE:
+                    if op == MESSAGE:
                         ch = channels.get(rec[0])
                         if ch is None:
                             raise FileFormatError(f"{self.path}: message on unknown channel {rec[0]}")
                         n += 1
                         self.info.n_messages = n
-                        yield RawMessage(ch[0], ch[1], ch[2], ch[3], ch[4], rec[1], rec[2], rec[3])
+                        yield make(RawMessage, ch + rec[1:])
                     elif op == M.SCHEMA:
                         schemas[rec[0]] = rec
                     elif op == M.CHANNEL:

@@ -146,15 +146,19 @@ def _plan_start(raw, reader: LogReader) -> tuple[int, float]:
 
 
 def _lists_no_plans(path: Path) -> bool:
-    """True when the MCAP summary of ``path`` lists its channels and none is the plan channel
-    (a damaged or missing summary: False, the log is read to find out)."""
+    """True when the MCAP summary of ``path`` says it holds no plan: no plan channel, or one with
+    no message in the summary's statistics (a damaged or missing summary: False, the log is read
+    to find out)."""
     from mcap.reader import make_reader
 
     try:
         with open(path, "rb") as fh:
             summary = make_reader(fh).get_summary()
-        return bool(summary is not None and summary.chunk_indexes
-                    and not any(c.topic == TOPIC_PLAN for c in summary.channels.values()))
+        if summary is None or not summary.chunk_indexes:
+            return False
+        plans = [cid for cid, c in summary.channels.items() if c.topic == TOPIC_PLAN]
+        counts = summary.statistics.channel_message_counts if summary.statistics is not None else None
+        return not plans or (counts is not None and all(counts.get(cid, 0) == 0 for cid in plans))
     except Exception:  # a damaged or missing summary: scan
         return False
 
@@ -196,13 +200,20 @@ class _TakeOvers:
         self._all = starts if starts is not None else ({} if _lists_no_plans(reader.path) else None)
 
     def __iter__(self):
-        buf, read = self._buf, self._read
+        buf, events = self._buf, self._events
         while True:
             while buf:
                 yield buf.popleft()
-            item = read()
-            if item is None:
+            if self._all is not None:  # every plan known: nothing to look out for
+                yield from events
+                self._end = True
                 return
+            item = next(events, None)
+            if item is None:
+                self._end = True
+                return
+            if item[0].topic == TOPIC_PLAN:
+                self._note(item[0])
             yield item
 
     def _read(self):
@@ -211,13 +222,16 @@ class _TakeOvers:
         if item is None:
             self._end = True
         elif item[0].topic == TOPIC_PLAN and self._all is None:
-            cid, t = _plan_start(item[0], self._reader)
-            used = self._used.get(cid)
-            self._found[cid] = t
-            self._latest = max(self._latest, cid)
-            if used is not None and any(T != t for T, _ in used):
-                self._read_all()
+            self._note(item[0])
         return item
+
+    def _note(self, raw) -> None:
+        cid, t = _plan_start(raw, self._reader)
+        used = self._used.get(cid)
+        self._found[cid] = t
+        self._latest = max(self._latest, cid)
+        if used is not None and any(T != t for T, _ in used):
+            self._read_all()
 
     def _read_ahead(self) -> None:
         item = self._read()
