@@ -57,17 +57,22 @@ def reference_solve_us(robot) -> float:
     for kind in CHUNK_KINDS:
         for L in (8, 16, 32):
             w, q0, qd0, dt = policy_chunk(np.random.default_rng(1000 * L), "panda", kind, L=L)
-            path = chunk_path(w, q0, qd0, dt, robot.nq)
-            grid = np.linspace(0, path.s_end, G_MIX)
-
-            def toppra_solve():
-                try:
-                    R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra")
-                except R.ProfileError:
-                    pass
-
-            out.append(median_us(toppra_solve, 3))
+            out.append(median_us(toppra_solver(robot, w, q0, qd0, dt), 3))
     return float(np.median(out))
+
+
+def toppra_solver(robot, w, q0, qd0, dt):
+    """A call making one plain toppra solve of the chunk on G_MIX gridpoints (no check between them)."""
+    path = chunk_path(w, q0, qd0, dt, robot.nq)
+    grid = np.linspace(0, path.s_end, G_MIX)
+
+    def toppra_solve():
+        try:
+            R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra")
+        except R.ProfileError:
+            pass
+
+    return toppra_solve
 
 
 def mix(robot, reps: int, n_chunks: int) -> dict:
@@ -81,16 +86,7 @@ def mix(robot, reps: int, n_chunks: int) -> dict:
             solve, tcert, fcert, ok = [], [], [], 0
             for k in range(n_chunks):
                 w, q0, qd0, dt = policy_chunk(np.random.default_rng(1000 * L + k), "panda", kind, L=L)
-                path = chunk_path(w, q0, qd0, dt, robot.nq)
-                grid = np.linspace(0, path.s_end, G_MIX)
-
-                def toppra_solve():
-                    try:
-                        R.time_optimal_profile(robot, path, grid, 1.0, solver="toppra")
-                    except R.ProfileError:
-                        pass
-
-                solve.append(median_us(toppra_solve, max(5, reps // 3)))
+                solve.append(median_us(toppra_solver(robot, w, q0, qd0, dt), max(5, reps // 3)))
                 tcert.append(median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("toppra", G_MIX)),
                                        max(3, reps // 10)))
                 fcert.append(median_us(lambda: retime_chunk(robot, w, q0, qd0, dt, RetimeSettings("fast", G_MIX)), reps))
