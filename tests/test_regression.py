@@ -60,19 +60,26 @@ EVAL_KEYS = ("sr", "sod", "episodes", "mean_time", "joint_error", "controllabili
 
 
 def _cpu_capability() -> str:
-    """torch's vector kernels and the CPU model: two CPUs with the same kernels (AVX512 on an
-    Intel Xeon and on an AMD EPYC) still train the tiny policy to other last digits."""
+    """torch's vector kernels, the CPU model and its AVX-512/AMX extensions: two CPUs that torch
+    calls the same (AVX512) still train the tiny policy to other last digits where their
+    extensions differ (the kernels torch's libraries pick)."""
     import platform
 
     import torch
 
-    model = platform.processor()
+    model, flags = platform.processor(), []
     try:
         with open("/proc/cpuinfo") as fh:
-            model = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), model)
+            info = fh.read()
     except OSError:
-        pass
-    return f"{torch.backends.cpu.get_cpu_capability()} {model}".strip()
+        info = ""
+    for line in info.splitlines():
+        if line.startswith("model name"):
+            model = line.split(":", 1)[1].strip()
+        elif line.startswith("flags"):
+            flags = sorted(f for f in line.split(":", 1)[1].split() if f.startswith(("avx512", "amx", "avx_vnni")))
+            break
+    return " ".join([str(torch.backends.cpu.get_cpu_capability()), model, *flags]).strip()
 
 
 def test_eval_sim_matches_the_stored_figures(tiny_policy, tmp_path):
