@@ -515,11 +515,9 @@ def _rewrite_plans(src, dst, robots, edit):
 
 def _two_pass(path, cfg):
     """retime_log with every logged plan's start read in a pass of its own first (the reference)."""
-    from racecli.io.log_reader import LogReader
     from racecli.logs import retime_log as RL
 
-    names = cfg.robot_at(cfg.settings()[0][1]).joint_names
-    return RL._retime_log(Path(path), cfg, None, False, True, None, RL._plan_starts(LogReader(path, names, True)))
+    return RL._retime_log(Path(path), cfg, None, False, True, None, True)
 
 
 def test_retime_log_finds_take_over_times_in_one_pass(run_log, tmp_path, robots, monkeypatch):

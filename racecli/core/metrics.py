@@ -49,25 +49,28 @@ def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> f
     smoother; a straight, unaccelerated path is +inf. ``end_index``: the waypoint (0-based) taken
     as s_end; default the last. Best-of-N's ``smoothness`` objective ranks by exactly this."""
     from racecli.core.path import validate_chunk
-    from racecli.core.search import stacked_smoothness
 
     w, q0, qd0, dt = validate_chunk(waypoints, q0, qd0, dt)
     L = w.shape[0]
     e = L - 1 if end_index is None else int(end_index)
     if not (0 <= e < L):
         raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
-    # (the curvature integral as the cached quadratic form of [q0; w; qd0]: no spline is built)
-    Y = np.vstack([q0[None, :], w, qd0[None, :]])
-    return float(stacked_smoothness(Y[None], dt, e)[0])
+    return _checked_smoothness(q0, w, qd0, dt, e)
 
 
 def path_smoothness(path) -> float:
     """``smoothness`` of a chunk's path (a ``ChunkPath``, checked when it was made): the same
     number as ``smoothness(path.waypoints, path.q0, path.qd0, path.dt)``."""
+    return _checked_smoothness(path.q0, path.waypoints, path.qd0, path.dt, path.waypoints.shape[0] - 1)
+
+
+def _checked_smoothness(q0, w, qd0, dt: float, end_index: int) -> float:
+    """``smoothness`` of checked arrays: the curvature integral as the cached quadratic form of
+    [q0; w; qd0] (no spline is built)."""
     from racecli.core.search import stacked_smoothness
 
-    Y = np.vstack([path.q0[None, :], path.waypoints, path.qd0[None, :]])
-    return float(stacked_smoothness(Y[None], path.dt, path.waypoints.shape[0] - 1)[0])
+    Y = np.vstack([q0[None, :], w, qd0[None, :]])
+    return float(stacked_smoothness(Y[None], dt, end_index)[0])
 
 
 def controllability(k0) -> float:

@@ -92,8 +92,6 @@ class _Where:
         return format(str(self), spec)
 
 
-_where = _Where
-
 
 def _leading_t(data: bytes) -> float | None:
     """The value of a JSON object's first field when it is ``"t"`` (as race's writer puts it),
@@ -120,7 +118,7 @@ class JointStateRecord(NamedTuple):
     def decode(self) -> JointStateEvent:
         ev = decode_race_message(self.raw, self.path, self.nq)
         if ev.t != self.t:  # a second "t" later in the object
-            raise FileFormatError(f"{_where(self.path, self.raw)}: malformed message (field t given twice: {self.t} and {ev.t})")
+            raise FileFormatError(f"{_Where(self.path, self.raw)}: malformed message (field t given twice: {self.t} and {ev.t})")
         return ev
 
 
@@ -228,7 +226,7 @@ class LogReader:
                     yield raw, None
                     continue
                 self.info.kind = "ros2"
-                where = _where(self.path, raw)
+                where = _Where(self.path, raw)
                 dec = decoders.get(raw.schema_name)
                 if dec is None:
                     from mcap.records import Schema
@@ -291,7 +289,7 @@ def decode_race_message(raw: RawMessage, path: Path, nq: int, candidates: bool =
     """The event of one race message (JSON on a race topic), decoded, parsed and checked; a
     message that is not valid JSON or breaks its schema is a FileFormatError naming where it is.
     ``candidates=False``: a chunk's candidates are left out (None), unchecked."""
-    where = _where(path, raw)
+    where = _Where(path, raw)
     try:
         m = orjson.loads(raw.data)  # (a tenth of json.loads' time)
         if not candidates and raw.topic == TOPIC_CHUNK and isinstance(m, dict):

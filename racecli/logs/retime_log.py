@@ -165,7 +165,7 @@ def _lists_no_plans(path: Path) -> bool:
 
 def _plan_starts(reader: LogReader) -> dict[int, float]:
     """chunk_id -> t_start of the plans logged in the log ``reader`` reads (a LogReader that
-    recovers). A file whose MCAP summary lists no plan channel has none: nothing is read."""
+    recovers). A file whose MCAP summary counts no plan message has none: nothing is read."""
     if _lists_no_plans(reader.path):
         return {}
     return dict(_plan_start(raw, reader) for raw in reader._records() if raw.topic == TOPIC_PLAN)
@@ -266,17 +266,15 @@ def retime_log(in_path: str | Path, cfg: RetimeLogConfig, out_path: str | Path |
     along its velocity) before they are retimed, as ``Race(smoothing=...)`` does.
     ``progress(log_time_ns)`` after each chunk."""
     try:
-        return _retime_log(Path(in_path), cfg, out_path, overwrite, keep_rows, progress, None)
+        return _retime_log(Path(in_path), cfg, out_path, overwrite, keep_rows, progress, False)
     except _Restart:  # (a log whose plans are not in chunk order: read them first)
-        return _retime_log(Path(in_path), cfg, out_path, overwrite, keep_rows, progress, _plan_starts(
-            LogReader(in_path, cfg.robot_at(cfg.settings()[0][1]).joint_names, True, cfg.joint_state_topic, cfg.chunk_topic)))
+        return _retime_log(Path(in_path), cfg, out_path, overwrite, keep_rows, progress, True)
 
 
 def _retime_log(in_path: Path, cfg: RetimeLogConfig, out_path, overwrite: bool, keep_rows: bool, progress,
-                starts: dict | None) -> RetimeLogReport:
+                plans_first: bool) -> RetimeLogReport:
     from racecli.core.smoothing import smooth_waypoints
 
-    in_path = Path(in_path)
     settings, best_of, smoothing, discard, plan_hz = cfg.settings(), cfg.best_of, cfg.smoothing, cfg.discard, cfg.plan_hz
     recover, joint_state_topic, chunk_topic = cfg.recover, cfg.joint_state_topic, cfg.chunk_topic
     robots = [(name, m, cfg.robot_at(m)) for name, m in settings]
@@ -343,8 +341,11 @@ def _retime_log(in_path: Path, cfg: RetimeLogConfig, out_path, overwrite: bool, 
                 writer.plan(ch.id, T, res, plan_hz, topic=plan_topics[k])
 
     try:
+        def plan_reader():  # (a reader that recovers: a damaged tail's plans are those before it)
+            return LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic)
+
         take_overs = _TakeOvers(reader.events(lazy_joint_states=True, skip=(TOPIC_PLAN,), candidates=bool(best_of)), reader,
-                                lambda: LogReader(in_path, joint_names, True, joint_state_topic, chunk_topic), starts)
+                                plan_reader, _plan_starts(plan_reader()) if plans_first else None)
         for raw, ev in take_overs:
             if writer is not None:
                 topic = "/race/plan_logged" if raw.topic == TOPIC_PLAN else raw.topic
