@@ -599,3 +599,43 @@ def test_retime_log_decodes_candidates_only_for_best_of(run_log, tmp_path, robot
     assert retime_log(bad, cfg).rows == retime_log(run_log, cfg).rows
     with pytest.raises(FileFormatError, match=r"/race/chunk at t=.*candidates must be a list of matrices"):
         retime_log(bad, RetimeLogConfig(robot="panda", best_of="smoothness"))
+
+
+@pytest.mark.parametrize("layout", ["logged", "first", "last", "only", "spaced", "null", "four levels", "strings",
+                                    "twice", "in a string"])
+def test_chunk_decoded_without_candidates_as_if_dropped_after_decoding(run_log, robots, layout):
+    """A chunk read without its candidates (``decode_race_message(..., candidates=False)``, which
+    cuts the field out of the text before decoding) is the event of the whole text decoded with
+    the field dropped, whatever the field's place, spacing or value."""
+    from racecli.io.log_reader import LogReader, RawMessage, decode_race_message
+
+    raw = next(r for r, _ in LogReader(run_log, robots("panda").joint_names).events() if r.topic == "/race/chunk")
+    m = json.loads(raw.data)
+    cands = m.pop("candidates")
+    text = json.dumps(m, separators=(",", ":"))
+    c = json.dumps(cands, separators=(",", ":"))
+    body = text[1:-1]
+    data = {
+        "logged": raw.data.decode(),
+        "first": '{"candidates":' + c + "," + body + "}",
+        "last": "{" + body + ',"candidates":' + c + "}",
+        "only": '{"candidates":' + c + "}",
+        "spaced": "{" + body + ', "candidates": ' + json.dumps(cands, indent=1) + "}",
+        "null": "{" + body + ',"candidates":null}',
+        "four levels": "{" + body + ',"candidates":[' + c + "," + c + "]}",
+        "strings": "{" + body + ',"candidates":[[["a"]]]}',
+        "twice": "{" + body + ',"candidates":' + c + ',"candidates":' + c + "}",
+        "in a string": '{"note":"\\"candidates\\":[[[1]]]",' + body + "}",
+    }[layout].encode()
+    msg = RawMessage(*raw[:-1], data)
+    whole = json.loads(data)
+    whole.pop("candidates", None)
+    if layout == "only":
+        with pytest.raises(Exception) as full_err:
+            decode_race_message(msg._replace(data=json.dumps(whole).encode()), run_log, 7)
+        with pytest.raises(type(full_err.value)):
+            decode_race_message(msg, run_log, 7, candidates=False)
+        return
+    expected = decode_race_message(msg._replace(data=json.dumps(whole).encode()), run_log, 7)
+    got = decode_race_message(msg, run_log, 7, candidates=False)
+    assert got.candidates is None and repr(got) == repr(expected)

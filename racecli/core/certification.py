@@ -34,14 +34,16 @@ class Certification:
     ``timing``: the last plan solved (certified when ``status == CERTIFIED``), on the grid the
     loop ended with (the one asked for, with the stages split where a limit was exceeded by more
     than ``refine_above``); None when no profile was solved. ``ratios``: its check;
-    ``nominal``: the check of the chunk at its own rate (sdot = 1) on the same points.
+    ``nominal``: the check of the chunk at its own rate (sdot = 1) on the same points; None
+    where the plan is certified and shorter than the nominal timing (nothing asks for it then:
+    ``needs_nominal``).
     ``solves``: profiles solved; ``rows``: cuts added; ``empty_stage`` a gridpoint of ``points``."""
 
     status: int
     k0: tuple[float, float]
     timing: Timing | None
     ratios: LimitRatios
-    nominal: LimitRatios
+    nominal: LimitRatios | None
     solves: int
     rows: int
     points: int  # gridpoints of the last solve (the refined grid)
@@ -85,6 +87,14 @@ class CertifyMethod:
 
 
 METHOD = CertifyMethod()
+
+
+def needs_nominal(status: int, timing, grid) -> bool:
+    """Whether a certification's outcome asks for the nominal timing's check: not for a plan
+    certified and shorter than the nominal timing (``grid[-1]``, the chunk's nominal duration),
+    where the nominal timing is neither the plan nor its fallback (both solvers' loops use this
+    rule; ``fast.certify.certify`` in compiled form)."""
+    return not (status == CERTIFIED and timing is not None and timing.duration < float(grid[-1]))
 
 
 def fine_points(s: np.ndarray, per_stage: int = METHOD.torque_points) -> np.ndarray:

@@ -185,18 +185,24 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
         # next waypoint).
         ratio = float(np.sqrt(refused.entry / x0)) if x0 > 0 else 0.0
         return result(STATUS_FALLBACK, f"{_why(cert, x0)}; the nominal timing exceeds the limits "
-                      f"({cert.nominal.max:.2f}x): entered at {ratio:.2f} of the start velocity instead",
+                      f"({_nominal_max(cert):.2f}x): entered at {ratio:.2f} of the start velocity instead",
                       timing, cert.k0, cert.ratios, cert.rows, kind=SLOWED_ENTRY)
     if cert.certified and timing is not None:
         # (the nominal timing runs at sdot = 1: only where that keeps the start velocity, and
         # never for a plan that must end at rest)
         if (not settings.end_at_rest and timing.duration > nominal and (abs(x0 - 1.0) < 1e-12 or speed0 <= AT_REST_VELOCITY)
-                and cert.nominal.max <= 1.0 + CERTIFY_TOLERANCE):
+                and _nominal_max(cert) <= 1.0 + CERTIFY_TOLERANCE):
             return result(STATUS_OK, "nominal timing is within limits and faster than the certified plan",
                           _nominal_timing(path), cert.k0, cert.nominal, cert.rows)
         return result(STATUS_OK, "", timing, cert.k0, cert.ratios, cert.rows)
     return result(STATUS_FALLBACK, _why(cert, x0), _nominal_timing(path), cert.k0 if refused is None else refused.k0,
                   cert.nominal, cert.rows if refused is None else refused.rows, kind=_kind(cert))
+
+
+def _nominal_max(cert: Certification) -> float:
+    """The nominal timing's worst ratio (NaN where the certification did not check it:
+    ``certification.needs_nominal``)."""
+    return float("nan") if cert.nominal is None else cert.nominal.max
 
 
 SLOWED_ENTRY = "slowed entry"

@@ -358,7 +358,7 @@ class ToppraSolver:
                 grid = _refined(grid, worst, above)
                 T = self.coefficients(path, fine_points(grid, D))
                 have = np.zeros(len(grid) - 1, dtype=bool)
-        if nominal is None:
+        if nominal is None and C.needs_nominal(status, timing, grid):
             nominal = self._nominal(path, grid, D, T, have)
         return Certification(status, k0, timing, ratios, nominal, solves, len(cuts), len(grid), empty, detail, refusal)
 
@@ -428,7 +428,8 @@ class FastSolver:
                                 None if np.isnan(entry[0]) else float(entry[0]))
         return Certification(status, (float(K[0, 0]), float(K[0, 1])), timing,
                              LimitRatios(*(float(r) for r in ratios)) if solved else _INF_RATIOS,
-                             LimitRatios(*(float(r) for r in nominal)), int(solves), int(cuts), len(grid),
+                             None if np.isnan(nominal[0]) else LimitRatios(*(float(r) for r in nominal)), int(solves),
+                             int(cuts), len(grid),
                              C.empty_stage(K) if status == C.NOT_CONTROLLABLE else -1, refusal=refusal)
 
     def scores(self, candidates, q0, tangent, dt, objective, settings, x0):

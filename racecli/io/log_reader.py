@@ -291,12 +291,45 @@ def decode_race_message(raw: RawMessage, path: Path, nq: int, candidates: bool =
     ``candidates=False``: a chunk's candidates are left out (None), unchecked."""
     where = _Where(path, raw)
     try:
-        m = orjson.loads(raw.data)  # (a tenth of json.loads' time)
-        if not candidates and raw.topic == TOPIC_CHUNK and isinstance(m, dict):
-            m.pop("candidates", None)
+        if not candidates and raw.topic == TOPIC_CHUNK:
+            m = _chunk_without_candidates(raw.data)
+        else:
+            m = orjson.loads(raw.data)  # (a tenth of json.loads' time)
         return _race_event(raw.topic, m, where, nq)
     except (json.JSONDecodeError, KeyError, TypeError, ValueError, OverflowError) as exc:  # (orjson's error is a json.JSONDecodeError)
         raise FileFormatError(f"{where}: malformed message ({type(exc).__name__}: {exc})") from None
+
+
+_CANDIDATES = b'"candidates":'
+
+
+def _chunk_without_candidates(data: bytes):
+    """A chunk message's JSON, decoded without its ``candidates`` field (N x L x n numbers, most
+    of a Best-of-N chunk's bytes). The field is cut out of the text first where its value is a
+    3-level array running to the text's last ``]]]`` with no string inside: a cut anywhere else
+    would take a quote with it, or leave a text that is not JSON; then the whole text is decoded
+    and the field dropped."""
+    i = data.find(_CANDIDATES)
+    if i >= 0:
+        start = i + len(_CANDIDATES)
+        end = data.rfind(b"]]]") + 3
+        if end > start and data.startswith(b"[[[", start) and data.find(b'"', start, end) < 0:
+            if data[end:end + 1] == b",":
+                cut = data[:i] + data[end + 1:]
+            elif data[i - 1:i] == b",":
+                cut = data[:i - 1] + data[end:]
+            else:
+                cut = b""
+            try:
+                m = orjson.loads(cut)
+            except json.JSONDecodeError:
+                m = None
+            if isinstance(m, dict) and "candidates" not in m:
+                return m
+    m = orjson.loads(data)
+    if isinstance(m, dict):
+        m.pop("candidates", None)
+    return m
 
 
 def _race_event(topic, m, where, nq):

@@ -559,7 +559,8 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
     ``entry`` (4,) receives (the last x0 entered at, K0 and rows at the refusal; NaN where none).
 
     Returns (status, solves, cuts, grid, K, xs, sd, t, u, ratios (3,), nominal ratios (3,); NaN
-    unless ``with_nominal``; for an entered chunk those of the refusal)."""
+    unless ``with_nominal``, and for a certified plan shorter than the nominal timing; for an
+    entered chunk those of the refusal)."""
     grid = grid0.copy()
     ncap = MAX_CUTS
     cuts = np.empty((ncap, CUT_FIELDS))
@@ -675,7 +676,9 @@ def certify(coef, dt, grid0, D, chain_args, vlim, alim, tlim, Kend_lo, Kend_hi, 
                 top = max(top, int(rows[r, 0]) + 1)
         if not fits:
             break
-    if with_nominal and np.isnan(nominal[0]):
+    # (not for a certified plan shorter than the nominal timing: nothing asks for it; see
+    # certification.needs_nominal)
+    if with_nominal and np.isnan(nominal[0]) and not (status == CERTIFIED and t[G - 1] < grid[G - 1]):
         _nominal_ratios(T, have, coef, dt, D, chain_args, vlim, alim, tlim, grid, screen_above, nominal)
     return status, solves, ncuts, grid, K, xs, sd, t, u, ratios, nominal
 
