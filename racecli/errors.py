@@ -68,8 +68,15 @@ class DependencyError(RaceError):
 
 def check_finite(name: str, array) -> None:
     """Raise NonFiniteError if ``array`` holds NaN/inf (numpy imported lazily by the caller)."""
+    import math
+
     import numpy as np
 
+    try:  # (a finite sum: every value is finite; one sum is a third of isfinite's cost)
+        if math.isfinite(np.add.reduce(array, None)):
+            return
+    except (TypeError, ValueError):
+        pass
     finite = np.isfinite(array)
     if not finite.all():
         bad = ~finite

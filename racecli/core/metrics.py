@@ -61,15 +61,18 @@ def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> f
 def path_smoothness(path) -> float:
     """``smoothness`` of a chunk's path (a ``ChunkPath``, checked when it was made): the same
     number as ``smoothness(path.waypoints, path.q0, path.qd0, path.dt)``."""
-    return _checked_smoothness(path.q0, path.waypoints, path.qd0, path.dt, path.waypoints.shape[0] - 1)
+    return _stacked_smoothness(path.stacked, path.dt, path.waypoints.shape[0] - 1)
 
 
 def _checked_smoothness(q0, w, qd0, dt: float, end_index: int) -> float:
     """``smoothness`` of checked arrays: the curvature integral as the cached quadratic form of
     [q0; w; qd0] (no spline is built)."""
+    return _stacked_smoothness(np.vstack([q0[None, :], w, qd0[None, :]]), dt, end_index)
+
+
+def _stacked_smoothness(Y, dt: float, end_index: int) -> float:
     from racecli.core.search import stacked_smoothness
 
-    Y = np.vstack([q0[None, :], w, qd0[None, :]])
     return float(stacked_smoothness(Y[None], dt, end_index)[0])
 
 

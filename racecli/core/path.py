@@ -8,7 +8,7 @@ derivative is the robot's current velocity (``q'(0) = qd0``) and the end is natu
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -29,6 +29,12 @@ class ChunkPath:
 
         pts = np.vstack([self.q0[None, :], self.waypoints])
         return CubicSpline(self.knots, pts, axis=0, bc_type=((1, self.qd0), (2, np.zeros_like(self.q0))))
+
+    @cached_property
+    def stacked(self) -> np.ndarray:
+        """[q0; w_1 .. w_L; qd0] (L+2, n): what the path's spline is a linear map of (its
+        coefficients, its curvature integral)."""
+        return np.vstack([self.q0[None, :], self.waypoints, self.qd0[None, :]])
 
     @property
     def n_waypoints(self) -> int:
@@ -74,6 +80,14 @@ def chunk_path(waypoints, q0, qd0, dt: float, nq: int | None = None) -> ChunkPat
     w, q0, qd0, dt = validate_chunk(waypoints, q0, qd0, dt, nq)
     knots = dt * np.arange(w.shape[0] + 1, dtype=float)
     return ChunkPath(q0=q0, qd0=qd0, waypoints=w, dt=dt, knots=knots)
+
+
+@lru_cache(maxsize=256)
+def uniform_grid(s_end: float, G: int) -> np.ndarray:
+    """``np.linspace(0, s_end, G)``, read-only, made once per (s_end, G)."""
+    grid = np.linspace(0.0, s_end, G)
+    grid.flags.writeable = False
+    return grid
 
 
 def curvature_integral(path: ChunkPath, s_end: float | None = None) -> float:

@@ -26,7 +26,7 @@ def chain_for(robot):
 
 
 def y_matrix(path) -> np.ndarray:
-    return np.vstack([path.q0[None, :], path.waypoints, path.qd0[None, :]])
+    return path.stacked
 
 
 def fast_problem(robot, chain, path, G: int, scale=(1.0, 1.0, 1.0)):
