@@ -93,21 +93,10 @@ class _Where:
 
 
 
-def _leading_t(data: bytes) -> float | None:
-    """The value of a JSON object's first field when it is ``"t"`` (as race's writer puts it),
-    without decoding the rest; None when the message does not start that way."""
-    if not data.startswith(_LEADING_T):
-        return None
-    end = data.find(b",", 5)
-    try:
-        return float(data[5:end])
-    except ValueError:
-        return None
-
-
 class JointStateRecord(NamedTuple):
     """A race joint state not decoded yet (``LogReader.events(lazy_joint_states=True)``): its time
-    ``t``, read from the message's leading ``"t"`` field, and ``decode()`` for the whole event,
+    ``t``, read from the message's leading ``"t"`` field (the text between ``{"t":`` and the first
+    comma, as race's writer puts it first), and ``decode()`` for the whole event,
     parsed and checked as every decoded message is."""
 
     t: float
@@ -199,25 +188,33 @@ class LogReader:
         ros_chunk_id = 0
         nq = len(self.joint_names)
         first_state_checked = False  # (lazily: the first joint state is decoded, so a log of another robot is refused there)
+        race_topics, path, info = frozenset(RACE_TOPICS), self.path, self.info
+        record, make = JointStateRecord, tuple.__new__
         for raw in self._records():
-            prev = last_t.get(raw.topic)
-            if prev is not None and raw.log_time < prev:
+            topic, log_time = raw[0], raw[5]  # (RawMessage's topic and log_time)
+            prev = last_t.get(topic)
+            if prev is not None and log_time < prev:
                 raise LogOrderError(
-                    f"{self.path}: timestamps out of order on {raw.topic}: log time {raw.log_time / 1e9:.6f} s after {prev / 1e9:.6f} s"
+                    f"{path}: timestamps out of order on {topic}: log time {log_time / 1e9:.6f} s after {prev / 1e9:.6f} s"
                 )
-            last_t[raw.topic] = raw.log_time
+            last_t[topic] = log_time
             event = None
-            if raw.topic in RACE_TOPICS and raw.message_encoding == "json":
-                self.info.kind = "race"
-                if raw.topic in skip:
+            if topic in race_topics and raw.message_encoding == "json":
+                info.kind = "race"
+                if topic in skip:
                     yield raw, None
                     continue
-                if lazy_joint_states and raw.topic == TOPIC_JOINT_STATE and first_state_checked:
-                    t = _leading_t(raw.data)
-                    if t is not None:
-                        yield raw, JointStateRecord(t, raw, nq, self.path)
-                        continue
-                first_state_checked = first_state_checked or raw.topic == TOPIC_JOINT_STATE
+                if lazy_joint_states and topic == TOPIC_JOINT_STATE and first_state_checked:
+                    data = raw[7]
+                    if data.startswith(_LEADING_T):  # (_leading_t, inline)
+                        try:
+                            t = float(data[5:data.find(b",", 5)])
+                        except ValueError:
+                            pass
+                        else:
+                            yield raw, make(record, (t, raw, nq, path))
+                            continue
+                first_state_checked = first_state_checked or topic == TOPIC_JOINT_STATE
                 event = decode_race_message(raw, self.path, nq, candidates)
             elif raw.schema_name in (ROS_JOINT_STATE, ROS_TRAJECTORY) and raw.message_encoding == "cdr":
                 is_js = raw.schema_name == ROS_JOINT_STATE and raw.topic == self.joint_state_topic
