@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from racecli.robot_client.guard_state import ReferenceAidedVelocity, SendLead
 from racecli.robot_client.server import ServerLostError
 from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
 
@@ -227,7 +228,7 @@ class ClientRun:
         worker.start()
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
         arm = _MeasuredArm(self.robot, self.cal, self.clock, q)
-        lags: deque = deque(maxlen=GUARD_WINDOW)  # the last ticks' times from reading the arm to sending its goal (s)
+        velocity, lead = ReferenceAidedVelocity(), SendLead()  # (the guard's view of the arm: guard_state)
         pending = False
         running = False  # a checked chunk is being executed
         next_tick = self._t0
@@ -267,15 +268,18 @@ class ClientRun:
                     target, grip = sp.q, sp.gripper
                     hold_q, hold_g = target, grip
                     goal = self._goal(target, sp.qd)
+                    qd_guard = velocity.update(t_obs, q, qd, sp.q, sp.qd, getattr(self.ex, "plan", None))
                 else:
                     target, grip = hold_q, hold_g
                     goal = self._goal(target)
-                # (a goal acts from when it is sent, the arm having moved on meanwhile at about qd, until
-                # the next one: the longest recent lag and tick, at least a period)
-                lag = max(lags, default=0.0)
-                goal = self._guard(goal, q + qd * lag, qd, max([period, *arm.intervals]))
+                    qd_guard = velocity.update(t_obs, q, qd)
+                # (a goal acts from when it arrives, the arm having moved on meanwhile, until the next
+                # one: the longest recent tick, at least a period)
+                guard_start = self.clock()
+                ahead = lead.lead(guard_start - t_obs)
+                goal = self._guard(goal, q + qd_guard * ahead, qd_guard, max([period, *arm.intervals]))
                 self.robot.send_action(self.cal.to_robot(goal, grip))
-                lags.append(self.clock() - t_obs)
+                lead.sent(self.clock() - guard_start)
                 if self.log is not None:
                     self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
                 self.report.ticks += 1
