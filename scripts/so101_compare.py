@@ -82,7 +82,23 @@ def metrics(sim, success_time, seams, limit_s) -> dict:
             "velocity_violation_s": float(np.sum(np.any(np.abs(qd) > lim.velocity, axis=1)) * 0.002),
             "torque_violation_s": float(np.sum(np.any(np.abs(tau) > lim.effort, axis=1)) * 0.002),
             "seam_jerk": float(np.mean(seam_jerk)) if seam_jerk else None,
-            "jerk_p95": float(np.percentile(np.abs(jerk), 95)) if len(jerk) else None}
+            "jerk_p95": float(np.percentile(np.abs(jerk), 95)) if len(jerk) else None,
+            **worst_torque(sim, t, tau, qd, lim.effort)}
+
+
+def worst_torque(sim, t, tau, qd, effort) -> dict:
+    """Where the largest torque ratio was: simulator time, joint, the joint's velocity there, how
+    long before it the last goal arrived, and the gap between that goal and the one before it
+    (a late tick shows as a gap well over 10 ms)."""
+    if not len(tau):
+        return {}
+    k, j = np.unravel_index(int(np.argmax(np.abs(tau) / effort)), tau.shape)
+    tc, _ = sim.commands()
+    i = int(np.searchsorted(tc, t[k], side="right")) - 1
+    return {"torque_peak_t": float(t[k]), "torque_peak_joint": int(j), "torque_peak_qd": float(qd[k, j]),
+            "torque_peak_sign": int(np.sign(tau[k, j])),
+            "torque_peak_after_goal_s": float(t[k] - tc[i]) if i >= 0 else None,
+            "torque_peak_goal_gap_s": float(tc[i] - tc[i - 1]) if i >= 1 else None}
 
 
 def progress(sim) -> dict:
