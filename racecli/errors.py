@@ -66,21 +66,28 @@ class DependencyError(RaceError):
         )
 
 
-def check_finite(name: str, array) -> None:
-    """Raise NonFiniteError if ``array`` holds NaN/inf (numpy imported lazily by the caller)."""
+def all_finite(array) -> bool:
+    """Whether every value of a numeric array is finite: a finite sum says so at a third of
+    isfinite's cost; only a sum that is not finite (NaN/inf, or finite values overflowing) is
+    looked at value by value."""
     import math
 
     import numpy as np
 
-    try:  # (a finite sum: every value is finite; one sum is a third of isfinite's cost)
+    try:
         if math.isfinite(np.add.reduce(array, None)):
-            return
+            return True
     except (TypeError, ValueError):
         pass
-    finite = np.isfinite(array)
-    if not finite.all():
-        bad = ~finite
-        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+    return bool(np.isfinite(array).all())
+
+
+def check_finite(name: str, array) -> None:
+    """Raise NonFiniteError if ``array`` holds NaN/inf (numpy imported lazily by the caller)."""
+    import numpy as np
+
+    if not all_finite(array):
+        idx = tuple(int(i) for i in np.argwhere(~np.isfinite(array))[0])
         raise NonFiniteError(f"{name} must be finite; found {array[idx]} at index {idx}")
 
 

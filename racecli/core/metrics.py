@@ -55,19 +55,14 @@ def smoothness(waypoints, q0, qd0, dt: float, end_index: int | None = None) -> f
     e = L - 1 if end_index is None else int(end_index)
     if not (0 <= e < L):
         raise InputError(f"end_index must be in [0, {L - 1}] for a chunk of {L} waypoints; found {end_index}")
-    return _checked_smoothness(q0, w, qd0, dt, e)
+    # (the curvature integral as the cached quadratic form of [q0; w; qd0]: no spline is built)
+    return _stacked_smoothness(np.vstack([q0[None, :], w, qd0[None, :]]), dt, e)
 
 
 def path_smoothness(path) -> float:
     """``smoothness`` of a chunk's path (a ``ChunkPath``, checked when it was made): the same
     number as ``smoothness(path.waypoints, path.q0, path.qd0, path.dt)``."""
     return _stacked_smoothness(path.stacked, path.dt, path.waypoints.shape[0] - 1)
-
-
-def _checked_smoothness(q0, w, qd0, dt: float, end_index: int) -> float:
-    """``smoothness`` of checked arrays: the curvature integral as the cached quadratic form of
-    [q0; w; qd0] (no spline is built)."""
-    return _stacked_smoothness(np.vstack([q0[None, :], w, qd0[None, :]]), dt, end_index)
 
 
 def _stacked_smoothness(Y, dt: float, end_index: int) -> float:

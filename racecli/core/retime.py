@@ -173,7 +173,7 @@ def _retime(robot, waypoints, q0, qd0, dt, settings: RetimeSettings, x0: float |
     if motion < HOLD_MOTION and speed0 < HOLD_VELOCITY:
         return result(STATUS_OK, f"hold: near-zero motion ({motion:.2e} rad), held for the nominal time", _nominal_timing(path))
 
-    x0 = (0.0 if speed0 <= AT_REST_VELOCITY else 1.0) if x0 is None else float(x0)  # (start_x0)
+    x0 = start_x0(path.qd0) if x0 is None else float(x0)
     cert = solver_for(robot, solver).certify(path, uniform_grid(nominal, G), x0, settings.terminal,
                                              slow_entry=slow_entry)
     timing, refused = cert.timing, cert.refusal

@@ -92,7 +92,6 @@ class _Where:
         return format(str(self), spec)
 
 
-
 class JointStateRecord(NamedTuple):
     """A race joint state not decoded yet (``LogReader.events(lazy_joint_states=True)``): its time
     ``t``, read from the message's leading ``"t"`` field (the text between ``{"t":`` and the first

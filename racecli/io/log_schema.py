@@ -9,12 +9,11 @@ at the end of this module.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from racecli.errors import FileFormatError
+from racecli.errors import FileFormatError, all_finite
 
 LOG_SCHEMA_VERSION = 1
 TOPIC_JOINT_STATE = "/race/joint_state"
@@ -79,7 +78,7 @@ class Field:
                 else:
                     if a.ndim != _DEPTH[self.type]:
                         ok = False
-                    elif not math.isfinite(a.sum()) and not np.isfinite(a).all():  # (a finite sum: all finite)
+                    elif not all_finite(a):
                         raise FileFormatError(f"{where}: {self.name} holds NaN/inf")
                     else:
                         return a

@@ -21,7 +21,7 @@ from collections import deque
 
 import numpy as np
 
-FILTER = 0.3  # weight of the newest difference (the measured velocity's filter in the control loop)
+FILTER = 0.3  # weight of the newest difference in the velocity filters (the measured velocity's and the tracking error's)
 LEAD_WINDOW = 50  # ticks whose guard-to-send times give the median
 
 

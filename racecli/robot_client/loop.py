@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from racecli.robot_client.guard_state import ReferenceAidedVelocity, SendLead
+from racecli.robot_client.guard_state import FILTER, ReferenceAidedVelocity, SendLead
 from racecli.robot_client.server import ServerLostError
 from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
 
@@ -66,7 +66,7 @@ class _MeasuredArm:
         t = self.clock()
         q, g = self.cal.to_profile(obs)
         if self.t is not None and t > self.t:
-            self.qd = 0.7 * self.qd + 0.3 * (q - self.q) / (t - self.t)
+            self.qd = (1.0 - FILTER) * self.qd + FILTER * (q - self.q) / (t - self.t)
             if tick:
                 self.intervals.append(t - self.t)
         self.q, self.t = q, t
