@@ -1,10 +1,11 @@
 """The torque guard's view of the arm (robot_client.guard_state): the velocity estimate that
-follows a plan's deceleration, and the lead from reading the arm to its goal's arrival."""
+follows a plan's deceleration, the lead from reading the arm to its goal's arrival, and how long
+a goal is held."""
 
 import numpy as np
 import pytest
 
-from racecli.robot_client.guard_state import FILTER, ReferenceAidedVelocity, SendLead
+from racecli.robot_client.guard_state import FILTER, HOLD_WINDOW, HoldTimes, ReferenceAidedVelocity, SendLead
 
 
 def _plain_filter(v, raw):
@@ -63,3 +64,23 @@ def test_send_lead_is_the_elapsed_time_plus_the_median_guard_to_send_time():
         lead.sent(s)
     assert lead.lead(0.004) == pytest.approx(0.004 + 0.002)  # (one slow tick does not move the median)
     assert lead.lead(-1.0) == pytest.approx(0.002)
+
+
+def test_hold_times_keep_planning_ticks_apart_and_forget_old_ones():
+    holds = HoldTimes(first_planning=0.03)
+    assert holds.hold(False, 0.01) == 0.01
+    assert holds.hold(True, 0.01) == 0.03  # (no planning tick seen yet)
+    t = 0.0
+    for planning, dt in ((False, 0.010), (False, 0.012), (True, 0.019), (False, 0.010), (False, 0.0)):
+        holds.sent(t, planning)
+        t += dt
+    # a planning tick's goal was held 19 ms (sent, then the chunk planned); the others 10-12 ms
+    assert holds.hold(True, 0.01) == pytest.approx(0.019)
+    assert holds.hold(False, 0.01) == pytest.approx(0.012)
+    assert holds.hold(False, 0.015) == 0.015  # (at least a period)
+    for _ in range(HOLD_WINDOW + 1):
+        holds.sent(t, False)
+        t += 0.010
+    assert holds.hold(False, 0.01) == pytest.approx(0.010)  # the 12 ms hold is out of the window
+    holds.sent(t - 1.0, False)  # (a clock going back is no hold)
+    assert holds.hold(False, 0.005) == pytest.approx(0.010)

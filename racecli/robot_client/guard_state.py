@@ -13,6 +13,10 @@ it). Two estimates keep that error small:
 - **Lead**: the arm is predicted as far along as the time from its reading to its goal's
   arrival takes it: the time already passed since the reading plus the median time the last
   ticks took from the guard to the goal sent (``SendLead``), not the longest recent lag.
+
+And how long the goal will be held (``HoldTimes``): the longest recent time from one goal sent
+to the next, kept apart for the ticks that plan a chunk after their goal is sent (their goal is
+held while the chunk is planned) and the ticks that do not.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import numpy as np
 
 FILTER = 0.3  # weight of the newest difference in the velocity filters (the measured velocity's and the tracking error's)
 LEAD_WINDOW = 50  # ticks whose guard-to-send times give the median
+HOLD_WINDOW = 50  # ticks (of each kind) whose longest send-to-send time is the next hold
 
 
 class ReferenceAidedVelocity:
@@ -67,3 +72,27 @@ class SendLead:
     def lead(self, elapsed: float) -> float:
         rest = float(np.median(self._times)) if self._times else 0.0
         return max(0.0, float(elapsed)) + rest
+
+
+class HoldTimes:
+    """How long a goal is held until the next one is sent: ``sent(t, planning)`` at each send
+    (``planning``: the tick plans a chunk before the next one), ``hold(planning, period)`` the
+    longest of the last ``HOLD_WINDOW`` holds of that kind, at least ``period``. A planning tick
+    with no history yet is expected to hold for ``first_planning`` s (the first chunk's plan is
+    the slowest: nothing is cached yet)."""
+
+    def __init__(self, first_planning: float = 0.05) -> None:
+        self._holds = {False: deque(maxlen=HOLD_WINDOW), True: deque(maxlen=HOLD_WINDOW)}
+        self._first = float(first_planning)
+        self._last: tuple[float, bool] | None = None
+
+    def sent(self, t: float, planning: bool) -> None:
+        if self._last is not None and t > self._last[0]:
+            self._holds[self._last[1]].append(t - self._last[0])
+        self._last = (float(t), bool(planning))
+
+    def hold(self, planning: bool, period: float) -> float:
+        past = self._holds[bool(planning)]
+        if not past:
+            return max(period, self._first) if planning else period
+        return max(period, max(past))

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from racecli.robot_client.guard_state import FILTER, ReferenceAidedVelocity, SendLead
+from racecli.robot_client.guard_state import FILTER, HoldTimes, ReferenceAidedVelocity, SendLead
 from racecli.robot_client.server import ServerLostError
 from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
 
@@ -45,30 +45,25 @@ JOINT_INSET = 0.005  # rad: where waypoints just past a joint limit are moved to
 CLAMP_MAX = 0.05  # rad: waypoints farther past a joint limit are not moved (the chunk is refused)
 FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
 GUARD_FRACTION = 0.85  # of the effort limit: the torque guard's bound (the rest absorbs the errors of the measured state, ~0.1 N m)
-GUARD_WINDOW = 50  # ticks: the longest of the last ones is how long the guard expects a goal to be held
 
 
 class _MeasuredArm:
     """The arm as the control loop reads it: its position and the time it was read, and its
     velocity estimated over the time that actually passed between reads (a late tick is no
-    faster motion); ``intervals``: the last ticks' actual lengths (s)."""
+    faster motion)."""
 
     def __init__(self, robot, cal, clock, q0):
         self.robot, self.cal, self.clock = robot, cal, clock
         self.q, self.qd = np.asarray(q0, float).copy(), np.zeros_like(np.asarray(q0, float))
         self.t: float | None = None
-        self.intervals: deque = deque(maxlen=GUARD_WINDOW)
 
-    def read(self, tick: bool = True):
-        """Read the robot (``tick``: once per control tick, which counts as a tick's length);
-        returns (observation, gripper)."""
+    def read(self):
+        """Read the robot; returns (observation, gripper)."""
         obs = self.robot.get_observation()
         t = self.clock()
         q, g = self.cal.to_profile(obs)
         if self.t is not None and t > self.t:
             self.qd = (1.0 - FILTER) * self.qd + FILTER * (q - self.q) / (t - self.t)
-            if tick:
-                self.intervals.append(t - self.t)
         self.q, self.t = q, t
         return obs, g
 
@@ -228,7 +223,7 @@ class ClientRun:
         worker.start()
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
         arm = _MeasuredArm(self.robot, self.cal, self.clock, q)
-        velocity, lead = ReferenceAidedVelocity(), SendLead()  # (the guard's view of the arm: guard_state)
+        velocity, lead, holds = ReferenceAidedVelocity(), SendLead(), HoldTimes()  # (the guard's view of the arm: guard_state)
         pending = False
         running = False  # a checked chunk is being executed
         next_tick = self._t0
@@ -256,13 +251,6 @@ class ClientRun:
                     self._wake.set()
                 with self._lock:
                     chunk, meta, self._ready = self._ready, self._ready_meta, None
-                if chunk is not None:
-                    pending = False
-                    running = self._take(chunk, meta, t, q, qd, running) or running
-                    # (planning took a while and the arm moved on: the goal is computed from where it is now)
-                    arm.read(tick=False)
-                    q, qd, t_obs = arm.q, arm.qd, arm.t
-                    t = t_obs - self._t0
                 if running:
                     sp = self.ex.setpoint(t, q, qd)
                     target, grip = sp.q, sp.gripper
@@ -274,14 +262,21 @@ class ClientRun:
                     goal = self._goal(target)
                     qd_guard = velocity.update(t_obs, q, qd)
                 # (a goal acts from when it arrives, the arm having moved on meanwhile, until the next
-                # one: the longest recent tick, at least a period)
+                # one: on a tick that plans a chunk, after the goal is sent, for as long as planning
+                # took lately; else for the longest recent tick)
+                planning = chunk is not None
                 guard_start = self.clock()
                 ahead = lead.lead(guard_start - t_obs)
-                goal = self._guard(goal, q + qd_guard * ahead, qd_guard, max([period, *arm.intervals]))
+                goal = self._guard(goal, q + qd_guard * ahead, qd_guard, holds.hold(planning, period))
                 self.robot.send_action(self.cal.to_robot(goal, grip))
-                lead.sent(self.clock() - guard_start)
+                sent = self.clock()
+                lead.sent(sent - guard_start)
+                holds.sent(sent, planning)
                 if self.log is not None:
                     self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
+                if chunk is not None:  # (planned after this tick's goal is sent: it arrives on time)
+                    pending = False
+                    running = self._take(chunk, meta, t, q, qd, running) or running
                 self.report.ticks += 1
                 next_tick += period
                 delay = next_tick - self.clock()
