@@ -149,16 +149,46 @@ def run_lerobot(method, seed, port, policy, limit_s, camera_height):
             "chunks": len(seams), "plan_ms": None}
 
 
-def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra):
+GUARD_CALLS: list | None = None  # with --trace: each torque-guard call of the running episode
+
+
+def trace_guard() -> None:
+    """Instrumentation only (--trace): record each call of race's torque guard (when, on the
+    simulator's clock, what it was given and what it returned)."""
+    from racecli.robot_client.loop import ClientRun
+
+    guard = ClientRun._guard
+
+    def traced(self, goal, q, qd, hold):
+        out = guard(self, goal, q, qd, hold)
+        if GUARD_CALLS is not None:
+            GUARD_CALLS.append(np.concatenate([[time.perf_counter() - self.robot._t0, hold], goal, q, qd, out]))
+        return out
+
+    ClientRun._guard = traced
+
+
+def save_trace(path: Path, sim) -> None:
+    tr = sim.trajectory()
+    tc, gc = sim.commands()
+    np.savez_compressed(path, t=tr.t, q=tr.q, qd=tr.qd, tau=tr.tau, cmd_t=tc, cmd_goal=gc,
+                        guard=np.asarray(GUARD_CALLS) if GUARD_CALLS else np.zeros((0, 2)))
+
+
+def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra, trace_dir=None):
     from racecli.robot_client.config import RobotClientConfig
     from racecli.robot_client.run import run_robot_client
 
+    global GUARD_CALLS
     robot.config.seed = seed
     robot.reset(seed)
     sim = robot.sim
     cfg = RobotClientConfig(robot="race_sim_so101", server=f"127.0.0.1:{port}", policy=Path(policy), method=method,
                             duration=limit_s, **extra)
+    GUARD_CALLS = [] if trace_dir is not None else None
     report, _ = run_robot_client(cfg, robot=robot, until=lambda: sim.task.success)
+    if trace_dir is not None:
+        save_trace(Path(trace_dir) / f"{method}-{seed}.npz", sim)
     st = sim.task.success_time
     return {"success": st is not None, "time": st, **metrics(sim, st, report.seams, limit_s), **progress(sim), "chunks": report.chunks,
             "refused": report.refused, "refusals": sorted(set(report.refusals))[:5], "clamped": report.clamped, "guarded": report.guarded, "fallbacks": report.fallbacks,
@@ -263,8 +293,12 @@ def main():
     ap.add_argument("--margin", type=float, default=0.9, help="race client: planner limits = profile x margin")
     ap.add_argument("--end-at-rest", action="store_true", help="race: every plan ends at rest (see race robot-client)")
     ap.add_argument("--no-torque-guard", action="store_true", help="race: goals not held within the servo's torque limit")
+    ap.add_argument("--trace", default=None, help="folder: every race episode's simulator record and torque-guard calls (npz)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
+    if a.trace:
+        Path(a.trace).mkdir(parents=True, exist_ok=True)
+        trace_guard()
     a.policy = str(Path(a.policy).resolve())  # the server runs in the output folder
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import logging
@@ -296,7 +330,7 @@ def main():
                 if m.startswith("lerobot-"):
                     r = run_lerobot(m, seed, port, a.policy, a.limit, a.camera_height)
                 else:
-                    r = run_race(m, seed, port, a.policy, a.limit, a.camera_height, robot, extra)
+                    r = run_race(m, seed, port, a.policy, a.limit, a.camera_height, robot, extra, a.trace)
                 r.update(method=m, seed=seed, wall_s=time.time() - t0)
                 rows.append(r)
                 with open(ep_file, "a") as f:

@@ -1,60 +1,72 @@
-"""The torque guard's view of the arm (robot_client.guard_state): the velocity estimate that
-follows a plan's deceleration, the lead from reading the arm to its goal's arrival, and how long
-a goal is held."""
+"""The torque guard's view of the arm (robot_client.guard_state): the servo model's state
+estimate, the lead from reading the arm to its goal's arrival, and how long a goal is held."""
 
 import numpy as np
 import pytest
 
-from racecli.robot_client.guard_state import FILTER, HOLD_WINDOW, HoldTimes, ReferenceAidedVelocity, SendLead
+from racecli.robot_client.guard_state import FILTER, HOLD_WINDOW, HoldTimes, SendLead, ServoObserver
 
 
-def _plain_filter(v, raw):
-    return (1.0 - FILTER) * v + FILTER * raw
+def test_observer_knows_the_velocity_a_new_goal_gives_where_the_filter_lags():
+    """The simulated SO-101 (MuJoCo, its STS3215 servo model) read at 100 Hz, each goal arriving
+    4 ms after its reading, the goals ramping at up to 1.5 rad/s and then stopping: the
+    observer's velocity at each goal's arrival (from the last reading and the goals sent) is
+    within 0.1 rad/s of the simulator's, where the filter of the readings' differences is off by
+    more than 0.3 rad/s after the stop."""
+    pytest.importorskip("mujoco")
+    from racecli.robot_client.torque_guard import Servo
+    from racecli.robots import Robot
+    from racecli.sim.so101 import ServoSpec, SO101Sim
 
-
-def test_velocity_follows_a_decelerating_plan_where_the_plain_filter_lags():
-    """An arm 20 ms behind a plan that brakes from 2 rad/s at 20 rad/s^2, read every 10 ms: the
-    plan's velocity plus the filtered velocity of the tracking error is within 0.02 rad/s of the
-    arm's own, where the filter of the measured velocity alone lags by about its delay times the
-    deceleration."""
-    v0, a, lag, dt = 2.0, 20.0, 0.02, 0.01
-
-    def ref(t):
-        return np.array([v0 * t - 0.5 * a * t * t]), np.array([v0 - a * t])
-
-    est = ReferenceAidedVelocity()
-    plain, q_prev, worst_aided, worst_plain = np.zeros(1), None, 0.0, 0.0
-    for k in range(1, 8):
-        t = k * dt
-        q = ref(t - lag)[0]
-        true_v = ref(t - lag)[1]
+    spec = ServoSpec()
+    robot = Robot.load("so101", margin=1.0)
+    servo = Servo(spec.kp, spec.kv)
+    n = len(robot.joint_names)
+    q0 = np.array([0.0, -0.5, 0.8, 0.3, 0.0, 0.2])
+    sim = SO101Sim(record=False)
+    sim.reset(q0)
+    g = sim.joint_positions()[:n] + robot.inverse_dynamics(sim.joint_positions()[:n], np.zeros(n), np.zeros(n)) / servo.kp
+    sim.command(np.append(g, q0[5]))
+    sim.advance_to(0.2)
+    obs = ServoObserver(robot, servo)
+    obs.goal_sent(0.0, g)
+    plain, q_prev, worst_obs, worst_plain = np.zeros(n), None, 0.0, 0.0
+    step = np.array([1.5, -1.5, 1.5, 1.0, 1.0]) * 0.01
+    for k in range(30):
+        t = 0.2 + 0.01 * k
+        q = sim.joint_positions()[:n]
+        obs.read(t, q)
         if q_prev is not None:
-            plain = _plain_filter(plain, (q - q_prev) / dt)
-        else:
-            plain = true_v.copy()
+            plain = (1.0 - FILTER) * plain + FILTER * (q - q_prev) / 0.01
         q_prev = q
-        r_q, r_v = ref(t)
-        aided = est.update(t, q, plain, r_q, r_v, plan="one")
-        if k >= 4:
-            worst_aided = max(worst_aided, float(abs(aided - true_v)[0]))
-            worst_plain = max(worst_plain, float(abs(plain - true_v)[0]))
-    assert worst_aided < 0.02
-    assert worst_plain > 0.2
+        if k < 15:
+            g = g + step
+        sim.advance_to(t + 0.004)
+        _, qd_pred = obs.predict(t + 0.004)
+        qd_true = sim.data.qvel[:n].copy()
+        obs.goal_sent(t + 0.004, g)
+        sim.command(np.append(g, q0[5]))
+        if k >= 3:
+            worst_obs = max(worst_obs, float(np.max(np.abs(qd_pred - qd_true))))
+        if 16 <= k <= 18:
+            worst_plain = max(worst_plain, float(np.max(np.abs(plain - qd_true))))
+        sim.advance_to(t + 0.01)
+    assert worst_obs < 0.1
+    assert worst_plain > 0.3
 
 
-def test_velocity_without_a_reference_is_the_filtered_one_and_a_new_plan_starts_from_it():
-    est = ReferenceAidedVelocity()
-    filtered = np.array([0.3, -0.1])
-    assert np.array_equal(est.update(0.0, np.zeros(2), filtered), filtered)
-    # a plan begins: the estimate is continuous with the filtered one
-    first = est.update(0.01, np.zeros(2), filtered, np.zeros(2), np.array([1.0, 1.0]), plan="a")
-    assert first == pytest.approx(filtered)
-    # the next plan (another object) starts from the filtered estimate again
-    est.update(0.02, np.full(2, 0.01), filtered, np.full(2, 0.01), np.array([1.0, 1.0]), plan="a")
-    again = est.update(0.03, np.full(2, 0.02), np.array([0.5, 0.5]), np.zeros(2), np.zeros(2), plan="b")
-    assert again == pytest.approx([0.5, 0.5])
-    # and holding (no reference) gives the filtered estimate back
-    assert np.array_equal(est.update(0.04, np.zeros(2), filtered), filtered)
+def test_observer_before_any_goal_holds_where_the_arm_is():
+    from racecli.robot_client.torque_guard import Servo
+    from racecli.robots import Robot
+
+    robot = Robot.load("so101", margin=1.0)
+    obs = ServoObserver(robot, Servo(20.0, 1.0))
+    with pytest.raises(ValueError):
+        obs.predict(0.0)
+    q0 = np.array([0.0, -0.5, 0.8, 0.3, 0.0])[: len(robot.joint_names)]
+    assert np.array_equal(obs.read(0.0, q0), np.zeros_like(q0))
+    q, qd = obs.predict(0.0)
+    assert np.array_equal(q, q0) and np.array_equal(qd, np.zeros_like(q0))
 
 
 def test_send_lead_is_the_elapsed_time_plus_the_median_guard_to_send_time():

@@ -1,22 +1,20 @@
 """The arm's state as the torque guard needs it: where the arm will be when its next goal arrives,
-and how fast it moves then.
+how fast it moves then, and how long that goal will be held.
 
 A position servo's torque jumps the instant its goal changes (``kp (goal - q) - kv qd``), so the
 guard's error in ``q`` and ``qd`` at that instant is an error in torque (``kp`` and ``kv`` times
-it). Two estimates keep that error small:
+it):
 
-- **Velocity**: the running plan's reference velocity plus the filtered velocity of the tracking
-  error (``ReferenceAidedVelocity``). A filter of the measured velocity alone lags an arm that
-  follows its plan's deceleration by the filter's delay times the deceleration; the tracking
-  error changes slowly while the arm follows the plan, so filtering it lags by little. Without
-  a reference (the arm holds, or an executor without a time law), it is the filtered velocity.
-- **Lead**: the arm is predicted as far along as the time from its reading to its goal's
-  arrival takes it: the time already passed since the reading plus the median time the last
-  ticks took from the guard to the goal sent (``SendLead``), not the longest recent lag.
-
-And how long the goal will be held (``HoldTimes``): the longest recent time from one goal sent
-to the next, kept apart for the ticks that plan a chunk after their goal is sent (their goal is
-held while the chunk is planned) and the ticks that do not.
+- **State**: the servo model run from the goals sent (``ServoObserver``), corrected by each
+  position reading. A servo with velocity damping moves its joint's velocity within a few
+  milliseconds of each goal; a filter of position differences at the control rate learns of it
+  a tick or more later, when the next goal's torque has already been decided on the stale
+  velocity.
+- **Lead**: the goal arrives the median time the last ticks took from the guard to the goal's
+  arrival after the guard runs (``SendLead``), not the longest recent lag.
+- **Hold** (``HoldTimes``): the longest recent time from one goal sent to the next, kept apart
+  for the ticks that plan a chunk after their goal is sent (their goal is held while the chunk
+  is planned) and the ticks that do not.
 """
 
 from __future__ import annotations
@@ -25,37 +23,9 @@ from collections import deque
 
 import numpy as np
 
-FILTER = 0.3  # weight of the newest difference in the velocity filters (the measured velocity's and the tracking error's)
+FILTER = 0.3  # weight of the newest difference in the filter of the measured velocity
 LEAD_WINDOW = 50  # ticks whose guard-to-send times give the median
 HOLD_WINDOW = 50  # ticks (of each kind) whose longest send-to-send time is the next hold
-
-
-class ReferenceAidedVelocity:
-    """``update(t, q, filtered_qd, ref_q, ref_qd, plan)`` once a tick returns the velocity
-    estimate: ``ref_qd`` + the filtered velocity of ``q - ref_q``, while the reference is that of
-    one plan (``plan``, any value that changes when the plan does); ``filtered_qd`` (the plain
-    filter's estimate) without a reference, and as the start when a plan begins."""
-
-    def __init__(self) -> None:
-        self._plan: object = None
-        self._t = 0.0
-        self._err: np.ndarray | None = None
-        self._err_v: np.ndarray | None = None
-
-    def update(self, t: float, q, filtered_qd, ref_q=None, ref_qd=None, plan: object = None) -> np.ndarray:
-        q, filtered_qd = np.asarray(q, float), np.asarray(filtered_qd, float)
-        if ref_q is None or ref_qd is None or plan is None:
-            self._plan, self._err = None, None
-            return filtered_qd
-        ref_q, ref_qd = np.asarray(ref_q, float), np.asarray(ref_qd, float)
-        err = q - ref_q
-        if plan is not self._plan or self._err is None or self._err_v is None or not t > self._t:
-            self._err_v = filtered_qd - ref_qd  # (a new plan: continuous with the plain estimate)
-        else:
-            raw = (err - self._err) / (t - self._t)
-            self._err_v = (1.0 - FILTER) * self._err_v + FILTER * raw
-        self._plan, self._t, self._err = plan, t, err
-        return ref_qd + self._err_v
 
 
 class SendLead:
@@ -96,3 +66,73 @@ class HoldTimes:
         if not past:
             return max(period, self._first) if planning else period
         return max(period, max(past))
+
+
+OBSERVER_CORRECTION = 0.3  # of a reading's position surprise, per tick, taken into the velocity estimate
+OBSERVER_STEP = 0.01  # s: the longest stretch the servo model is run with one mass matrix and gravity
+
+
+class ServoObserver:
+    """The arm's state as its position servos make it move: the goals sent (``goal_sent(t,
+    goal)``, at their arrival) drive the servo model (``torque_guard.held_state``) from the last
+    estimate to each reading (``read(t, q)``), whose position replaces the model's and whose
+    surprise (measured minus modelled position) corrects the velocity by ``OBSERVER_CORRECTION``
+    of it per tick. ``predict(t)`` runs the model on from the last reading to ``t``.
+
+    A position servo with velocity damping settles its velocity within a few milliseconds of
+    each new goal (``kv / M``), much faster than a filter of finite differences at the control
+    rate follows it: from the goals the model knows where the velocity went before the reading
+    shows it."""
+
+    def __init__(self, robot, servo) -> None:
+        self.robot, self.servo = robot, servo
+        self._t: float | None = None
+        self._q: np.ndarray | None = None
+        self._qd: np.ndarray | None = None
+        self._goals: deque = deque(maxlen=64)  # (arrival time, goal), in order
+
+    def goal_sent(self, t: float, goal) -> None:
+        self._goals.append((float(t), np.asarray(goal, float).copy()))
+
+    def _goal_at(self, t: float, fallback) -> np.ndarray:
+        g = fallback
+        for ta, goal in self._goals:
+            if ta <= t:
+                g = goal
+            else:
+                break
+        return g
+
+    def _run(self, t0: float, q, qd, t1: float) -> tuple[np.ndarray, np.ndarray]:
+        from racecli.robot_client.torque_guard import ArmState, held_state
+
+        cuts = [ta for ta, _ in self._goals if t0 < ta < t1]
+        t = t0
+        for stop in [*cuts, t1]:
+            goal = self._goal_at(t, q)  # (before any goal: the servo holds where the arm is)
+            while stop - t > 1e-9:
+                h = min(OBSERVER_STEP, stop - t)
+                q, qd = held_state(ArmState(q, qd, self.robot), self.servo, goal, h)
+                t += h
+        return q, qd
+
+    def read(self, t: float, q) -> np.ndarray:
+        """The velocity estimate at a reading ``q`` taken at ``t``."""
+        q = np.asarray(q, float)
+        if self._t is None or self._q is None or self._qd is None or not t > self._t:
+            if self._qd is None:
+                self._qd = np.zeros_like(q)
+            self._t, self._q = float(t), q.copy()
+            return self._qd.copy()
+        q_model, qd_model = self._run(self._t, self._q, self._qd, float(t))
+        self._qd = qd_model + OBSERVER_CORRECTION * (q - q_model) / (t - self._t)
+        self._t, self._q = float(t), q.copy()
+        while len(self._goals) > 1 and self._goals[1][0] <= t:  # (only the goal held now is needed)
+            self._goals.popleft()
+        return self._qd.copy()
+
+    def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(q, qd) at ``t`` (after the last reading), the goals sent so far acting on the arm."""
+        if self._t is None or self._q is None or self._qd is None:
+            raise ValueError("predict() before the first read()")
+        return self._run(self._t, self._q, self._qd, max(float(t), self._t))

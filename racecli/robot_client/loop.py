@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from racecli.robot_client.guard_state import FILTER, HoldTimes, ReferenceAidedVelocity, SendLead
+from racecli.robot_client.guard_state import FILTER, HoldTimes, SendLead, ServoObserver
 from racecli.robot_client.server import ServerLostError
 from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
 
@@ -223,7 +223,8 @@ class ClientRun:
         worker.start()
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
         arm = _MeasuredArm(self.robot, self.cal, self.clock, q)
-        velocity, lead, holds = ReferenceAidedVelocity(), SendLead(), HoldTimes()  # (the guard's view of the arm: guard_state)
+        lead, holds = SendLead(), HoldTimes()  # (the guard's view of the arm: guard_state)
+        observer = self._observer()
         pending = False
         running = False  # a checked chunk is being executed
         next_tick = self._t0
@@ -256,22 +257,26 @@ class ClientRun:
                     target, grip = sp.q, sp.gripper
                     hold_q, hold_g = target, grip
                     goal = self._goal(target, sp.qd)
-                    qd_guard = velocity.update(t_obs, q, qd, sp.q, sp.qd, getattr(self.ex, "plan", None))
                 else:
                     target, grip = hold_q, hold_g
                     goal = self._goal(target)
-                    qd_guard = velocity.update(t_obs, q, qd)
                 # (a goal acts from when it arrives, the arm having moved on meanwhile, until the next
                 # one: on a tick that plans a chunk, after the goal is sent, for as long as planning
                 # took lately; else for the longest recent tick)
                 planning = chunk is not None
                 guard_start = self.clock()
-                ahead = lead.lead(guard_start - t_obs)
-                goal = self._guard(goal, q + qd_guard * ahead, qd_guard, holds.hold(planning, period))
+                if observer is not None:
+                    observer.read(t_obs, q)
+                    q_at, qd_at = observer.predict(guard_start + lead.lead(0.0))
+                    goal = self._guard(goal, q_at, qd_at, holds.hold(planning, period))
+                before = self.clock()
                 self.robot.send_action(self.cal.to_robot(goal, grip))
                 sent = self.clock()
-                lead.sent(sent - guard_start)
+                arrival = 0.5 * (before + sent)  # (the goal reaches the servos during the call)
+                lead.sent(arrival - guard_start)
                 holds.sent(sent, planning)
+                if observer is not None:
+                    observer.goal_sent(arrival, goal)
                 if self.log is not None:
                     self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
                 if chunk is not None:  # (planned after this tick's goal is sent: it arrives on time)
@@ -384,12 +389,21 @@ class ClientRun:
         lim = self.profile.limits
         return np.clip(q + offset, lim.lower, lim.upper)
 
+    def _observer(self) -> ServoObserver | None:
+        """The torque guard's view of the arm (``guard_state.ServoObserver``): with ``servo_kp``
+        and ``torque_guard`` on, else None."""
+        if not self.cfg.servo_kp or not self.cfg.torque_guard:
+            return None
+        from racecli.robot_client.torque_guard import Servo
+
+        return ServoObserver(self.profile, Servo(self.cfg.servo_kp, self.cfg.servo_kv))
+
     def _guard(self, goal, q, qd, hold: float) -> np.ndarray:
         """The goal moved towards the one that balances gravity now, by as little as it takes and
         by the same fraction on every joint, so that servos of stiffness ``servo_kp`` and damping
         ``servo_kv`` push with at most ``GUARD_FRACTION`` of the profile's effort limits (and the
-        joints move within that fraction of their velocity limits) from the
-        measured ``q``, ``qd`` until ``hold`` seconds on (the goal is held that long: the loop
+        joints move within that fraction of their velocity limits) from ``q``, ``qd`` (the
+        arm's state predicted at the goal's arrival) until ``hold`` seconds on (the goal is held that long: the loop
         passes the longest of its recent ticks, at least one period). The arm's response to the
         held goal is predicted with all joints coupled through the mass matrix
         (``torque_guard.guarded_goal``). Without ``servo_kp`` or with ``torque_guard`` off:

@@ -56,12 +56,8 @@ class ArmState:
         return np.asarray(self.robot.inverse_dynamics(self.q, self.qd, np.zeros_like(self.q)), dtype=float)
 
 
-def torque_response(arm: ArmState, servo: Servo, times) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(P, r, Pv, rv), shapes (K, n, n) and (K, n): ``tau(t_k) = P[k] w + r[k]`` and the joint
-    velocities ``qd(t_k) = Pv[k] w + rv[k]`` for a goal offset ``w`` held from the measured state
-    (velocity ``qd0``). ``A`` is diagonalised once (its eigenvalues
-    solve ``det(M s^2 + kv s + kp) = 0``, never zero): ``exp(A t) = V exp(L t) V^-1`` and
-    ``Gamma(t) = A^-1 (exp(A t) - 1)``."""
+def _modes(arm: ArmState, servo: Servo):
+    """The held-goal system's eigen-decomposition and inputs: (lam, V, Vi, z0, c, B, n)."""
     kp, kv = servo.kp, servo.kv
     M = np.asarray(arm.mass_matrix, dtype=float)
     n = M.shape[0]
@@ -76,6 +72,17 @@ def torque_response(arm: ArmState, servo: Servo, times) -> tuple[np.ndarray, np.
     c = np.concatenate([np.zeros(n), -Mi @ np.asarray(arm.external_torque, dtype=float)])
     B = np.zeros((2 * n, n))
     B[n:] = kp * Mi
+    return lam, V, Vi, z0, c, B, n
+
+
+def torque_response(arm: ArmState, servo: Servo, times) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(P, r, Pv, rv), shapes (K, n, n) and (K, n): ``tau(t_k) = P[k] w + r[k]`` and the joint
+    velocities ``qd(t_k) = Pv[k] w + rv[k]`` for a goal offset ``w`` held from the measured state
+    (velocity ``qd0``). ``A`` is diagonalised once (its eigenvalues
+    solve ``det(M s^2 + kv s + kp) = 0``, never zero): ``exp(A t) = V exp(L t) V^-1`` and
+    ``Gamma(t) = A^-1 (exp(A t) - 1)``."""
+    kp, kv = servo.kp, servo.kv
+    lam, V, Vi, z0, c, B, n = _modes(arm, servo)
     H = np.hstack([kp * np.eye(n), kv * np.eye(n)])  # tau = kp w - H z
     HV, Viz0, Vic, ViB = H @ V, Vi @ z0, Vi @ c, Vi @ B
     P, r, Pv, rv = [], [], [], []
@@ -87,6 +94,20 @@ def torque_response(arm: ArmState, servo: Servo, times) -> tuple[np.ndarray, np.
         Pv.append(np.real(V[n:] @ (g[:, None] * ViB)))
         rv.append(np.real(V[n:] @ (e * Viz0 + g * Vic)))
     return np.asarray(P), np.asarray(r), np.asarray(Pv), np.asarray(rv)
+
+
+def held_state(arm: ArmState, servo: Servo, goal, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """(q, qd) of the arm ``t`` seconds after the state ``arm``, the servos holding ``goal`` all
+    that time (the same linear model as ``torque_response``: mass matrix and external torque
+    held at their values in ``arm``)."""
+    q0 = np.asarray(arm.q, dtype=float)
+    if t <= 0.0:
+        return q0.copy(), np.asarray(arm.qd, dtype=float).copy()
+    lam, V, Vi, z0, c, B, n = _modes(arm, servo)
+    e = np.exp(lam * float(t))
+    g = (e - 1.0) / lam
+    z = np.real(V @ (e * (Vi @ z0) + g * (Vi @ (B @ (np.asarray(goal, dtype=float) - q0) + c))))
+    return q0 + z[:n], z[n:]
 
 
 def guarded_goal(goal, arm: ArmState, servo: Servo, limit, hold: float, velocity_limit=None, samples: int = 8):
