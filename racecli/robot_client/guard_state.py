@@ -69,18 +69,18 @@ class HoldTimes:
 
 
 OBSERVER_CORRECTION = 0.3  # of a reading's position surprise, per tick, taken into the velocity estimate
-OBSERVER_STEP = 0.01  # s: the longest stretch the servo model is run with one mass matrix and gravity
 
 
 class ServoObserver:
     """The arm's state as its position servos make it move: the goals sent (``goal_sent(t,
-    goal)``, at their arrival) drive the servo model (``torque_guard.held_state``) from the last
-    estimate to each reading (``read(t, q)``), whose position replaces the model's and whose
-    surprise (measured minus modelled position) corrects the velocity by ``OBSERVER_CORRECTION``
-    of it per tick. ``predict(t)`` runs the model on from the last reading to ``t``.
+    goal)``, at their arrival) drive the servo model (``torque_guard.HeldGoalModel``, made once
+    per reading at its state) from the last estimate to each reading (``read(t, q)``), whose
+    position replaces the model's and whose surprise (measured minus modelled position) corrects
+    the velocity by ``OBSERVER_CORRECTION`` of it per tick. ``predict(t)`` runs the model on from
+    the last reading to ``t``.
 
     A position servo with velocity damping settles its velocity within a few milliseconds of
-    each new goal (``kv / M``), much faster than a filter of finite differences at the control
+    each new goal (``M / kv``), much faster than a filter of finite differences at the control
     rate follows it: from the goals the model knows where the velocity went before the reading
     shows it."""
 
@@ -89,6 +89,7 @@ class ServoObserver:
         self._t: float | None = None
         self._q: np.ndarray | None = None
         self._qd: np.ndarray | None = None
+        self._model = None  # HeldGoalModel at the last reading's state
         self._goals: deque = deque(maxlen=64)  # (arrival time, goal), in order
 
     def goal_sent(self, t: float, goal) -> None:
@@ -104,17 +105,18 @@ class ServoObserver:
         return g
 
     def _run(self, t0: float, q, qd, t1: float) -> tuple[np.ndarray, np.ndarray]:
-        from racecli.robot_client.torque_guard import ArmState, held_state
-
         cuts = [ta for ta, _ in self._goals if t0 < ta < t1]
         t = t0
         for stop in [*cuts, t1]:
-            goal = self._goal_at(t, q)  # (before any goal: the servo holds where the arm is)
-            while stop - t > 1e-9:
-                h = min(OBSERVER_STEP, stop - t)
-                q, qd = held_state(ArmState(q, qd, self.robot), self.servo, goal, h)
-                t += h
+            if stop - t > 1e-9:  # (before any goal: the servo holds where the arm is)
+                q, qd = self._model.run(q, qd, self._goal_at(t, q), stop - t)
+                t = stop
         return q, qd
+
+    def _remodel(self) -> None:
+        from racecli.robot_client.torque_guard import ArmState, HeldGoalModel
+
+        self._model = HeldGoalModel(ArmState(self._q, self._qd, self.robot), self.servo)
 
     def read(self, t: float, q) -> np.ndarray:
         """The velocity estimate at a reading ``q`` taken at ``t``."""
@@ -123,10 +125,12 @@ class ServoObserver:
             if self._qd is None:
                 self._qd = np.zeros_like(q)
             self._t, self._q = float(t), q.copy()
+            self._remodel()
             return self._qd.copy()
         q_model, qd_model = self._run(self._t, self._q, self._qd, float(t))
         self._qd = qd_model + OBSERVER_CORRECTION * (q - q_model) / (t - self._t)
         self._t, self._q = float(t), q.copy()
+        self._remodel()
         while len(self._goals) > 1 and self._goals[1][0] <= t:  # (only the goal held now is needed)
             self._goals.popleft()
         return self._qd.copy()

@@ -44,7 +44,7 @@ FIRST_LATENCY = 0.1  # s: the latency assumed before the first chunk arrived
 JOINT_INSET = 0.005  # rad: where waypoints just past a joint limit are moved to, inside it
 CLAMP_MAX = 0.05  # rad: waypoints farther past a joint limit are not moved (the chunk is refused)
 FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
-GUARD_FRACTION = 0.85  # of the effort limit: the torque guard's bound (the rest absorbs the errors of the measured state, ~0.1 N m)
+GUARD_FRACTION = 0.85  # of the unscaled limits: the torque guard's bound (the rest absorbs the servo model's errors and the torque's rise between the guard's samples)
 
 
 class _MeasuredArm:

@@ -96,18 +96,27 @@ def torque_response(arm: ArmState, servo: Servo, times) -> tuple[np.ndarray, np.
     return np.asarray(P), np.asarray(r), np.asarray(Pv), np.asarray(rv)
 
 
-def held_state(arm: ArmState, servo: Servo, goal, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """(q, qd) of the arm ``t`` seconds after the state ``arm``, the servos holding ``goal`` all
-    that time (the same linear model as ``torque_response``: mass matrix and external torque
-    held at their values in ``arm``)."""
-    q0 = np.asarray(arm.q, dtype=float)
-    if t <= 0.0:
-        return q0.copy(), np.asarray(arm.qd, dtype=float).copy()
-    lam, V, Vi, z0, c, B, n = _modes(arm, servo)
-    e = np.exp(lam * float(t))
-    g = (e - 1.0) / lam
-    z = np.real(V @ (e * (Vi @ z0) + g * (Vi @ (B @ (np.asarray(goal, dtype=float) - q0) + c))))
-    return q0 + z[:n], z[n:]
+class HeldGoalModel:
+    """The arm's closed loop about held goals (the same linear model as ``torque_response``),
+    made once at the state ``arm`` (its mass matrix and external torque) and run from any nearby
+    state: ``run(q, qd, goal, t)`` is (q, qd) ``t`` seconds later, the servos holding ``goal``
+    all that time."""
+
+    def __init__(self, arm: ArmState, servo: Servo):
+        lam, V, Vi, _, c, B, n = _modes(arm, servo)
+        self._lam, self._V, self._Vi, self._ViB, self._Vic, self._n = lam, V, Vi, Vi @ B, Vi @ c, n
+        self._q0 = np.asarray(arm.q, dtype=float)
+
+    def run(self, q, qd, goal, t: float) -> tuple[np.ndarray, np.ndarray]:
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        if t <= 0.0:
+            return q.copy(), qd.copy()
+        n, q0 = self._n, self._q0
+        e = np.exp(self._lam * float(t))
+        g = (e - 1.0) / self._lam
+        z0 = np.concatenate([q - q0, qd])
+        z = np.real(self._V @ (e * (self._Vi @ z0) + g * (self._ViB @ (np.asarray(goal, dtype=float) - q0) + self._Vic)))
+        return q0 + z[:n], z[n:]
 
 
 def guarded_goal(goal, arm: ArmState, servo: Servo, limit, hold: float, velocity_limit=None, samples: int = 8):
