@@ -24,14 +24,14 @@ from collections import deque
 import numpy as np
 
 FILTER = 0.3  # weight of the newest difference in the filter of the measured velocity
-LEAD_WINDOW = 50  # ticks whose guard-to-send times give the median
+LEAD_WINDOW = 50  # ticks whose guard-to-arrival times give the median
 HOLD_WINDOW = 50  # ticks (of each kind) whose longest send-to-send time is the next hold
 
 
 class SendLead:
-    """How long after the arm was read its goal arrives: ``lead(elapsed)`` = the time ``elapsed``
-    since the reading + the median of the last ticks' guard-to-send times (``sent(seconds)`` after
-    each send; 0 before the first)."""
+    """How long after the guard its goal reaches the robot: ``lead(elapsed)`` = ``elapsed`` + the
+    median of the last ticks' guard-to-arrival times (``sent(seconds)`` after each send; 0
+    before the first)."""
 
     def __init__(self) -> None:
         self._times: deque = deque(maxlen=LEAD_WINDOW)

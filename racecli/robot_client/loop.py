@@ -17,9 +17,11 @@ Safety, in this order:
   and the arm holds its last setpoint; the run ends with ``ServerLostError``;
 - with ``servo_kp`` (the robot's position servo stiffness), each goal carries the feed-forward
   that makes the servo track the plan instead of sagging and lagging behind it (``_goal``), and,
-  with ``torque_guard``, is held close enough to the measured position that the servo's torque
-  stays within the profile's effort limit until the next tick (``_guard``): the plan bounds the
-  torque of an arm that tracks it, the guard that of an arm that lags;
+  with ``torque_guard``, is held close enough to the arm (as the servo model predicts it at the
+  goal's arrival, ``guard_state.ServoObserver``) that the servo's torque stays within the
+  profile's effort limit until the next goal (``_guard``): the plan bounds the torque of an arm
+  that tracks it, the guard that of an arm that lags. A tick that plans a chunk sends its goal
+  first;
 - Ctrl-C (KeyboardInterrupt) and the end of ``duration`` hold the current setpoint's position;
   the log is closed in every case.
 """
