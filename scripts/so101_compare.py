@@ -14,6 +14,8 @@ acceleration as means over 100 ms of the held goal, reported only: with race's s
 feed-forward the goal leads the arm by design); jerk around chunk seams (third differences of
 the joint positions at 100 Hz, within 0.1 s of each seam); and race's planning time per chunk.
 An episode has a violation when the executed velocity, acceleration or torque passes its limit.
+``--trace DIR`` also keeps, per race episode, the simulator's record of every physics step, every
+goal it received and every torque-guard call (``DIR/<method>-<seed>.npz``), for analysis.
 """
 
 from __future__ import annotations
