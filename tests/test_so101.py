@@ -65,6 +65,27 @@ def test_servo_torque_follows_the_envelope():
     assert len(sim.commands()[0]) == 0
 
 
+def test_an_episode_starts_at_rest_whatever_the_last_one_did():
+    """An episode that ends with the arm moving fast leaves the servos' force ranges set for that
+    speed; the next reset settles within the envelope at each step, so the new episode starts
+    at rest, as from a fresh simulator."""
+    from racecli.sim.so101 import HOME, SO101Sim, start_pose
+
+    fresh = SO101Sim()
+    fresh.reset(start_pose(105))
+    used = SO101Sim()
+    used.reset(HOME)
+    used.command(HOME + np.array([1.0, -0.3, 0.3, 0.6, 1.5, 0.0]))
+    used.advance_to(0.05)  # (stopped while the joints move at speed)
+    assert np.abs(used.data.qvel[:5]).max() > 1.0
+    used.reset(start_pose(105))
+    assert np.allclose(used.joint_positions(), fresh.joint_positions(), atol=1e-9)
+    assert np.abs(used.data.qvel[:5]).max() < 1e-3
+    used.advance_to(0.01)
+    fresh.advance_to(0.01)
+    assert np.allclose(used.trajectory().tau, fresh.trajectory().tau, atol=1e-9)
+
+
 def test_plugin_is_a_lerobot_robot_with_so101_follower_features():
     from lerobot.robots import RobotConfig, make_robot_from_config
     from lerobot.robots.so_follower import SO101Follower

@@ -146,9 +146,10 @@ class SO101Sim:
             self._mj.mj_resetData(self.model, self.data)
             self.data.qpos[:] = q0
             self.data.ctrl[:] = q0
-            # settle under gravity (the servos holding q0) before the clock starts
+            # settle under gravity (the servos holding q0, within their envelope as in every step:
+            # the force ranges the last episode's final step left would differ) before the clock starts
             for _ in range(int(SETTLE / PHYSICS_DT)):
-                self._mj.mj_step(self.model, self.data)
+                self._step()
             self.data.time = 0.0
             self._mj.mj_forward(self.model, self.data)
             self._log, self._cmds = [], []
@@ -162,15 +163,20 @@ class SO101Sim:
                 self._cmds.append(np.concatenate([[self.data.time], q_goal[:5]]))
 
     def advance_to(self, t: float) -> None:
-        m, d = self.model, self.data
+        d = self.data
         with self.lock:
             while d.time < t - 1e-9:
-                lo, hi = self.servo.torque_bounds(d.qvel)
-                m.actuator_forcerange[:, 0], m.actuator_forcerange[:, 1] = lo, hi
-                self._mj.mj_step(m, d)
+                self._step()
                 if self.record:
                     self._log.append(np.concatenate([[d.time], d.qpos[:5], d.qvel[:5], d.qacc[:5], d.actuator_force[:5]]))
                 self.task.observe(d.time, self.tip(), self.gripper_percent())
+
+    def _step(self) -> None:
+        """One physics step, the servos' torque within their envelope at the current velocity."""
+        m, d = self.model, self.data
+        lo, hi = self.servo.torque_bounds(d.qvel)
+        m.actuator_forcerange[:, 0], m.actuator_forcerange[:, 1] = lo, hi
+        self._mj.mj_step(m, d)
 
     def joint_positions(self) -> np.ndarray:
         with self.lock:
