@@ -264,7 +264,7 @@ class ClientRun:
                     goal = self._goal(target)
                 # (a goal acts from when it arrives, the arm having moved on meanwhile, until the next
                 # one: on a tick that plans a chunk, after the goal is sent, for as long as planning
-                # took lately; else for the longest recent tick)
+                # ticks' goals were held lately; else for the longest recent send-to-send time)
                 planning = chunk is not None
                 guard_start = self.clock()
                 if observer is not None:
@@ -281,7 +281,7 @@ class ClientRun:
                     observer.goal_sent(arrival, goal)
                 if self.log is not None:
                     self.log.joint_state(t, q, qd, q_des=target, gripper=grip)
-                if chunk is not None:  # (planned after this tick's goal is sent: it arrives on time)
+                if planning:  # (after this tick's goal is sent: it arrives on time)
                     pending = False
                     running = self._take(chunk, meta, t, q, qd, running) or running
                 self.report.ticks += 1
@@ -406,7 +406,7 @@ class ClientRun:
         ``servo_kv`` push with at most ``GUARD_FRACTION`` of the profile's effort limits (and the
         joints move within that fraction of their velocity limits) from ``q``, ``qd`` (the
         arm's state predicted at the goal's arrival) until ``hold`` seconds on (the goal is held that long: the loop
-        passes the longest of its recent ticks, at least one period). The arm's response to the
+        passes the longest recent send-to-send time of ticks of its kind, ``guard_state.HoldTimes``). The arm's response to the
         held goal is predicted with all joints coupled through the mass matrix
         (``torque_guard.guarded_goal``). Without ``servo_kp`` or with ``torque_guard`` off:
         ``goal`` itself."""
