@@ -152,6 +152,7 @@ def run_lerobot(method, seed, port, policy, limit_s, camera_height):
 
 
 GUARD_CALLS: list | None = None  # with --trace: each torque-guard call of the running episode
+PLANS: list | None = None  # with --trace: each chunk the running episode offered its executor
 
 
 def trace_guard() -> None:
@@ -168,26 +169,47 @@ def trace_guard() -> None:
         return out
 
     ClientRun._guard = traced
+    take = ClientRun._take
+
+    def traced_take(self, chunk, meta, t, q, qd, running):
+        before = self.report.executed
+        out = take(self, chunk, meta, t, q, qd, running)
+        if PLANS is not None:
+            ran = self.report.executed > before
+            plan = self.ex.last_plan if ran else None
+            from racecli.core.retime import FALLBACK_KINDS
+            kinds = ("",) + FALLBACK_KINDS  # (0: an "ok" plan)
+            kind = plan.fallback_kind if plan is not None else ""
+            PLANS.append([t, chunk.t_obs, float(ran), float(plan.ok) if plan else np.nan,
+                          plan.duration if plan else np.nan, plan.nominal_duration if plan else np.nan,
+                          float(kinds.index(kind)) if kind in kinds else 9.0,
+                          plan.k0[0] if plan else np.nan, plan.k0[1] if plan else np.nan])
+        return out
+
+    ClientRun._take = traced_take
 
 
 def save_trace(path: Path, sim) -> None:
     tr = sim.trajectory()
     tc, gc = sim.commands()
     np.savez_compressed(path, t=tr.t, q=tr.q, qd=tr.qd, tau=tr.tau, cmd_t=tc, cmd_goal=gc,
-                        guard=np.asarray(GUARD_CALLS) if GUARD_CALLS else np.zeros((0, 2)))
+                        guard=np.asarray(GUARD_CALLS) if GUARD_CALLS else np.zeros((0, 2)),
+                        # (t offered, t_obs, executed, ok, duration, nominal duration, fallback kind, K0)
+                        plans=np.asarray(PLANS) if PLANS else np.zeros((0, 9)))
 
 
 def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra, trace_dir=None):
     from racecli.robot_client.config import RobotClientConfig
     from racecli.robot_client.run import run_robot_client
 
-    global GUARD_CALLS
+    global GUARD_CALLS, PLANS
     robot.config.seed = seed
     robot.reset(seed)
     sim = robot.sim
     cfg = RobotClientConfig(robot="race_sim_so101", server=f"127.0.0.1:{port}", policy=Path(policy), method=method,
                             duration=limit_s, **extra)
     GUARD_CALLS = [] if trace_dir is not None else None
+    PLANS = [] if trace_dir is not None else None
     report, _ = run_robot_client(cfg, robot=robot, until=lambda: sim.task.success)
     if trace_dir is not None:
         save_trace(Path(trace_dir) / f"{method}-{seed}.npz", sim)
@@ -294,6 +316,9 @@ def main():
     ap.add_argument("--spare-waypoints", type=int, default=None, help="race-async: ask late (see race robot-client)")
     ap.add_argument("--margin", type=float, default=0.9, help="race client: planner limits = profile x margin")
     ap.add_argument("--end-at-rest", action="store_true", help="race: every plan ends at rest (see race robot-client)")
+    ap.add_argument("--smoothing", type=float, default=0.0, help="race: denoising strength of each chunk (see race robot-client)")
+    ap.add_argument("--realtime-priority", type=int, default=0,
+                    help="race: the control loop's thread under SCHED_FIFO at this priority (see race robot-client)")
     ap.add_argument("--no-torque-guard", action="store_true", help="race: goals not held within the servo's torque limit")
     ap.add_argument("--trace", default=None, help="folder: every race episode's simulator record and torque-guard calls (npz)")
     ap.add_argument("--out", required=True)
@@ -322,7 +347,8 @@ def main():
     robot.connect()
     extra = {"n_samples": 1, "margin": a.margin, "servo_kp": a.servo_kp, "servo_kv": a.servo_kv, "lookahead": a.lookahead,
              "actions_per_chunk": a.actions_per_chunk, "spare_waypoints": a.spare_waypoints,
-             "end_at_rest": a.end_at_rest, "torque_guard": not a.no_torque_guard}
+             "end_at_rest": a.end_at_rest, "torque_guard": not a.no_torque_guard, "smoothing": a.smoothing,
+             "realtime_priority": a.realtime_priority}
     try:
         for seed in range(a.seed0, a.seed0 + a.episodes):
             for m in methods:

@@ -113,7 +113,8 @@ import json, logging, os, signal
 env = dict(os.environ)
 levels = {n: logging.getLogger(n).level for n in ("", "toppra", "datasets", "h5py", "numba")}
 handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-import racecli, racecli.core, racecli.robots, racecli.io.race_log, racecli.runtime, racecli.cli
+import racecli, racecli.core, racecli.core.fast, racecli.core.fast.certify, racecli.robots, racecli.io.race_log
+import racecli.runtime, racecli.cli
 from racecli.robots import Robot
 Robot.load("panda")
 print(json.dumps({"env": dict(os.environ) == env,
@@ -122,17 +123,18 @@ print(json.dumps({"env": dict(os.environ) == env,
                   "root_handlers": len(logging.getLogger().handlers)}))
 """
     env = {k: v for k, v in os.environ.items() if k not in ("HF_HUB_OFFLINE", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-                                                          "MKL_NUM_THREADS")}
+                                                          "MKL_NUM_THREADS", "NUMBA_CACHE_DIR")}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
     assert json.loads(out) == {"env": True, "levels": True, "signals": True, "root_handlers": 0}
 
 
 def test_the_race_command_sets_what_it_documents():
     code = "import os, signal; from racecli.cli import configure_process; configure_process(); " \
-           "print(os.environ['HF_HUB_OFFLINE'], os.environ['OMP_NUM_THREADS'], signal.getsignal(signal.SIGINT).__module__)"
-    env = {k: v for k, v in os.environ.items() if k not in ("HF_HUB_OFFLINE", "OMP_NUM_THREADS")}
+           "print(os.environ['HF_HUB_OFFLINE'], os.environ['OMP_NUM_THREADS'], signal.getsignal(signal.SIGINT).__module__, " \
+           "os.environ['NUMBA_CACHE_DIR'])"
+    env = {k: v for k, v in os.environ.items() if k not in ("HF_HUB_OFFLINE", "OMP_NUM_THREADS", "NUMBA_CACHE_DIR")}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout.split()
-    assert out == ["1", "1", "racecli.interrupts"]
+    assert out == ["1", "1", "racecli.interrupts", os.path.join(os.path.expanduser("~"), ".cache", "race", "numba")]
 
 
 def test_json_output_is_strict(tmp_path):

@@ -149,6 +149,7 @@ def test_lost_server_holds_and_says_so(act_policy, server, tmp_path):
     (["--method", "fly"], "--method"),
     (["--method", "action-ff-async@2"], "--method"),
     (["--duration", "0"], "--duration"),
+    (["--realtime-priority", "100"], "--realtime-priority"),
     (["--robot", "no_such_robot", "--policy", "{pol}"], "no_such_robot"),
     (["--policy", "{tmp}"], "config.json"),
 ])

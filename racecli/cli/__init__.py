@@ -19,6 +19,7 @@ from racecli.cli import run as _run
 
 QUIET_LOGGERS = ("toppra", "datasets", "huggingface_hub", "urllib3", "filelock", "fsspec", "numba", "h5py")
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+NUMBA_CACHE_DIR = os.path.join(os.path.expanduser("~"), ".cache", "race", "numba")
 
 
 def configure_process() -> None:
@@ -27,6 +28,8 @@ def configure_process() -> None:
     * ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` unless set (latency-critical numeric paths on shared cores),
     * ``HF_HUB_OFFLINE=1`` unless set (race never loads from the Hugging Face hub at run time),
     * ``HF_DATASETS_DISABLE_PROGRESS_BARS=1`` unless set (race shows its own progress),
+    * ``NUMBA_CACHE_DIR=~/.cache/race/numba`` unless set (the compiled solver's cache, one
+      folder whatever the install),
     * library loggers above (toppra, datasets, ...) at ERROR, a NullHandler on the root logger
       (records no library handler takes are dropped, not printed) and Python warnings off, so
       that a failure is one line (``RACE_DEBUG=1`` keeps them),
@@ -42,6 +45,7 @@ def configure_process() -> None:
         os.environ.setdefault(var, "1")
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")  # race draws its own progress
+    os.environ.setdefault("NUMBA_CACHE_DIR", NUMBA_CACHE_DIR)
     if not debug_enabled():
         for name in QUIET_LOGGERS:
             logging.getLogger(name).setLevel(logging.ERROR)

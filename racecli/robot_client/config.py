@@ -60,6 +60,8 @@ class RobotClientConfig:
     spare_waypoints: int | None = option(None, "race-async: ask for the next chunk once the running one has the largest recent inference latency plus this many waypoints to go (the paper's real-world scheduling); unset: as soon as the last chunk arrived.",
                                          check=optional(at_least(0, 256)))
     task: str = option("", "Task text sent with each observation (language-conditioned policies).")
+    realtime_priority: int = option(0, "Run the control loop's thread under Linux SCHED_FIFO at this priority (1-99) so that a busy machine does not make it miss ticks; needs root, CAP_SYS_NICE or an rtprio limit (0: the normal scheduler).",
+                                    check=at_least(0, 99))
     server_timeout: float = option(10.0, "Seconds to wait for the server before it counts as lost.", unit="s",
                                    check=positive)
 

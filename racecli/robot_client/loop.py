@@ -31,11 +31,13 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from racecli.robot_client.guard_state import FILTER, HoldTimes, SendLead, ServoObserver
+from racecli.robot_client.realtime import realtime
 from racecli.robot_client.server import ServerLostError
 from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
 
@@ -222,7 +224,8 @@ class ClientRun:
         self._warm_up(q)
         self._t0 = self.clock()
         worker = threading.Thread(target=self._infer_loop, name="race-inference", daemon=True)
-        worker.start()
+        worker.start()  # (before the loop's thread turns real-time: a new thread inherits its scheduling)
+        scheduling = ExitStack()
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
         arm = _MeasuredArm(self.robot, self.cal, self.clock, q)
         lead, holds = SendLead(), HoldTimes()  # (the guard's view of the arm: guard_state)
@@ -231,6 +234,7 @@ class ClientRun:
         running = False  # a checked chunk is being executed
         next_tick = self._t0
         try:
+            scheduling.enter_context(realtime(self.cfg.realtime_priority))
             while True:
                 now = self.clock()
                 t = now - self._t0
@@ -293,6 +297,7 @@ class ClientRun:
                     self.report.late_ticks += 1
                     next_tick = self.clock()
         finally:
+            scheduling.close()
             self._stop.set()
             self._wake.set()
             self._hold(hold_q, hold_g)
