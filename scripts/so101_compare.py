@@ -216,7 +216,7 @@ def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra, t
     st = sim.task.success_time
     return {"success": st is not None, "time": st, **metrics(sim, st, report.seams, limit_s), **progress(sim), "chunks": report.chunks,
             "refused": report.refused, "refusals": sorted(set(report.refusals))[:5], "clamped": report.clamped, "guarded": report.guarded, "fallbacks": report.fallbacks,
-            "late_ticks": report.late_ticks, "ticks": report.ticks,
+            "late_ticks": report.late_ticks, "ticks": report.ticks, "missed": report.missed,
             "plan_ms": float(np.mean(report.plan_ms)) if report.plan_ms else None,
             "plan_ms_p95": float(np.percentile(report.plan_ms, 95)) if report.plan_ms else None}
 

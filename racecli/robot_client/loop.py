@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from racecli.robot_client.guard_state import FILTER, HoldTimes, SendLead, ServoObserver
-from racecli.robot_client.realtime import realtime
+from racecli.robot_client.realtime import REALTIME_YIELD, realtime
 from racecli.robot_client.server import ServerLostError
 from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
 
@@ -48,6 +48,9 @@ FIRST_LATENCY = 0.1  # s: the latency assumed before the first chunk arrived
 JOINT_INSET = 0.005  # rad: where waypoints just past a joint limit are moved to, inside it
 CLAMP_MAX = 0.05  # rad: waypoints farther past a joint limit are not moved (the chunk is refused)
 FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its setpoint (a wrong stiffness stays bounded)
+FIRST_PLAN_S = 0.02  # s: a plan's time assumed before the first one was made
+PLAN_SPARE = 0.003  # s: added to the longest recent plan time for the take-over's lead
+PLAN_LEAD_MAX = 0.06  # s: the most a take-over is planned ahead
 GUARD_FRACTION = 0.85  # of the unscaled limits: the torque guard's bound (the rest absorbs the servo model's errors and the torque's rise between the guard's samples)
 
 
@@ -82,6 +85,7 @@ class ClientReport:
     guarded: int = 0  # ticks whose goal the torque guard moved
     refusals: list[str] = field(default_factory=list)
     fallbacks: int = 0
+    missed: int = 0  # chunks planned ahead whose plan was ready only after their take-over time (dropped)
     plan_ms: list[float] = field(default_factory=list)
     inference_ms: list[float] = field(default_factory=list)
     ticks: int = 0
@@ -93,7 +97,7 @@ class ClientReport:
     def as_dict(self) -> dict:
         pm, im = np.asarray(self.plan_ms or [np.nan]), np.asarray(self.inference_ms or [np.nan])
         return {"seconds": self.seconds, "chunks": self.chunks, "executed": self.executed, "refused": self.refused,
-                "clamped": self.clamped, "guarded": self.guarded, "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "ticks": self.ticks,
+                "clamped": self.clamped, "guarded": self.guarded, "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "missed": self.missed, "ticks": self.ticks,
                 "late_ticks": self.late_ticks, "max_verified_ratio": self.max_ratio, "stopped_by": self.stopped_by,
                 "plan_ms_mean": float(np.nanmean(pm)), "plan_ms_p95": float(np.nanpercentile(pm, 95)),
                 "inference_ms_mean": float(np.nanmean(im))}
@@ -118,6 +122,9 @@ class ClientRun:
         self._request = None  # (t_obs, raw observation, q, qd) the inference thread works on
         self._ready: PolicyChunk | None = None
         self._ready_meta = None
+        self._decision = None  # (Takeover, refusal reason or None) planned ahead in the inference thread (race-async)
+        self._plan_s: deque = deque(maxlen=LATENCY_WINDOW)  # how long the last plans took (s), for the next take-over's lead
+        self._state = None  # (q, qd) of the control thread's last reading
         self._lost: Exception | None = None
         self._step = 0
         self._latency: deque = deque(maxlen=LATENCY_WINDOW)  # observation-to-chunk latencies of the last chunks (s)
@@ -154,9 +161,43 @@ class ClientRun:
             t_ready = self.clock() - self._t0
             self.report.inference_ms.append((self.clock() - t0) * 1e3)
             chunk = self._chunk(acts, t_obs, t_ready)
+            decision = self._plan_ahead(chunk, q, qd) if self._plans_ahead else None
             with self._lock:
-                self._ready, self._ready_meta = chunk, (q, qd, acts)
-                self._latency.append(t_ready - t_obs)
+                self._ready, self._ready_meta, self._decision = chunk, (q, qd, acts), decision
+                # (observation to take-over: for a chunk planned ahead, to its take-over time)
+                self._latency.append((decision[0].t if decision is not None else t_ready) - t_obs)
+
+    @property
+    def _plans_ahead(self) -> bool:
+        """race-async plans each chunk in the inference thread, for a take-over a little ahead, so
+        that no control tick waits on planning (a late tick leaves a stale goal on the servos)."""
+        return self.ex.retimes and self.ex.asynchronous
+
+    def _plan_ahead(self, chunk: PolicyChunk, q_obs, qd_obs):
+        """(Takeover, refusal reason or None): the chunk planned to take over at a time just after
+        its plan will be ready (the longest of the last plans' times plus ``PLAN_SPARE``), from
+        where the running plan will be then; the control thread applies it at its first tick at or
+        after that time (``_apply_ahead``), or drops it if a tick passed that time first."""
+        from dataclasses import replace
+
+        t0 = self.clock()
+        lead = min(PLAN_LEAD_MAX, max(self._plan_s, default=FIRST_PLAN_S) + PLAN_SPARE)
+        t_switch = t0 - self._t0 + lead
+        why = None
+
+        def accept(plan) -> bool:
+            nonlocal why
+            why = self._check_plan(plan)
+            return why is None
+
+        with self._lock:
+            state = self._state
+        q, qd = state if state is not None else (q_obs, qd_obs)
+        d = self.ex.decide(replace(chunk, t_ready=t_switch), q, qd, accept=accept)
+        took = self.clock() - t0
+        self._plan_s.append(took)
+        self.report.plan_ms.append(took * 1e3)
+        return d, why
 
     def _chunk(self, acts: np.ndarray, t_obs: float, t_ready: float) -> PolicyChunk:
         """Actions (N, L, a) in the robot's units -> the executor's chunk in the profile's joints."""
@@ -232,6 +273,7 @@ class ClientRun:
         observer = self._observer()
         pending = False
         running = False  # a checked chunk is being executed
+        sampled_at = -np.inf  # the last tick a setpoint was taken from the running plan
         next_tick = self._t0
         try:
             scheduling.enter_context(realtime(self.cfg.realtime_priority))
@@ -248,6 +290,8 @@ class ClientRun:
                     break
                 obs, g = arm.read()
                 q, qd, t_obs = arm.q, arm.qd, arm.t
+                with self._lock:
+                    self._state = (q.copy(), qd.copy())
                 if self._lost is not None:
                     if not running or self.ex.remaining(t) <= 0:
                         raise ServerLostError(f"{self._lost}; the arm holds its last setpoint") from None
@@ -256,10 +300,21 @@ class ClientRun:
                         self._request = (t, obs, q.copy(), qd.copy())
                     pending = True
                     self._wake.set()
+                ahead = None
                 with self._lock:
-                    chunk, meta, self._ready = self._ready, self._ready_meta, None
+                    if not self._plans_ahead:
+                        chunk, meta, self._ready = self._ready, self._ready_meta, None
+                    else:
+                        chunk = None  # (planned in the inference thread: applied once its take-over time is due)
+                        if self._ready is not None and self._decision[0].t <= t + 1e-9:
+                            ahead = (self._ready, self._ready_meta, self._decision)
+                            self._ready, self._decision = None, None
+                if ahead is not None:
+                    pending = False
+                    running = self._apply_ahead(*ahead, sampled_at) or running
                 if running:
                     sp = self.ex.setpoint(t, q, qd)
+                    sampled_at = t
                     target, grip = sp.q, sp.gripper
                     hold_q, hold_g = target, grip
                     goal = self._goal(target, sp.qd)
@@ -295,6 +350,8 @@ class ClientRun:
                     time.sleep(delay)
                 else:
                     self.report.late_ticks += 1
+                    if self.cfg.realtime_priority:  # (a real-time loop that cannot keep its rate must not hold its core)
+                        time.sleep(REALTIME_YIELD)
                     next_tick = self.clock()
         finally:
             scheduling.close()
@@ -366,6 +423,36 @@ class ClientRun:
             return running
         if status != EXECUTED:
             return running
+        plan = self.ex.last_plan
+        if not plan.ok:
+            self.report.fallbacks += 1
+        self.report.executed += 1
+        self.report.seams.append(self.ex.t_start)
+        if self.log is not None:
+            self.log.plan(self.ex.chunk_id, self.ex.t_start, plan)
+        return True
+
+    def _apply_ahead(self, chunk: PolicyChunk, meta, decided, sampled_at: float) -> bool:
+        """Carry out a chunk planned ahead (``_plan_ahead``) at the first tick at or after its
+        take-over time; True when it runs. A plan ready only after a tick already took a setpoint
+        past that time from the running plan is dropped (``missed``): applied late, the arm's
+        reference would jump."""
+        from racecli.io.log_schema import ChunkEvent
+
+        d, why = decided
+        self.report.chunks += 1
+        q_obs, qd_obs, acts = meta
+        if self.log is not None:
+            self.log.chunk(ChunkEvent(self.report.chunks - 1, chunk.t_obs, chunk.t_ready, self.dt, q_obs, qd_obs,
+                                      chunk.waypoints, chunk.candidates, chunk.gripper, None, None, acts.shape[0]))
+        if d.running is not None and sampled_at > d.t + 1e-9:
+            self.report.missed += 1
+            return False
+        status = self.ex.apply(d)
+        if status == REFUSED:  # (the running plan, if any, goes on)
+            return self._refuse(why)
+        if status != EXECUTED:
+            return False
         plan = self.ex.last_plan
         if not plan.ok:
             self.report.fallbacks += 1

@@ -5,7 +5,9 @@ desktop share its cores, and a missed tick holds a stale goal on the servos whil
 ``realtime(priority)`` runs the calling thread under Linux's ``SCHED_FIFO`` at that priority (it
 preempts every normal thread, and sleeps between ticks, so the rest of the machine still runs) and
 lowers Python's thread switch interval so that the loop waits less for the interpreter lock when
-it wakes. Both are restored when the block ends: nothing outlasts the run.
+it wakes. Both are restored when the block ends: nothing outlasts the run. A loop that cannot keep
+its rate under ``SCHED_FIFO`` would never sleep and hold its core; the control loop sleeps
+``REALTIME_YIELD`` after a late tick.
 
 Permission: root, ``CAP_SYS_NICE``, or an ``rtprio`` limit of at least the priority (e.g. in
 ``/etc/security/limits.conf``: ``@robot - rtprio 50``; ``ulimit -r`` shows it).
@@ -22,6 +24,7 @@ from racecli.errors import InputError
 
 SWITCH_INTERVAL = 0.0005  # s: Python's thread switch interval while the loop runs real-time (default 0.005)
 MAX_PRIORITY = 99
+REALTIME_YIELD = 0.0005  # s: a late tick of a real-time loop still sleeps this long (the other threads on its core run)
 
 
 @contextmanager

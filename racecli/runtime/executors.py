@@ -71,6 +71,26 @@ class Setpoint:
 EXECUTED, DEFERRED, REFUSED = "executed", "deferred", "refused"  # what on_chunk did with a chunk
 
 
+@dataclass(frozen=True)
+class Takeover:
+    """A retiming executor's decision on a chunk (``Race.decide``), carried out by ``Race.apply``:
+    its status, the take-over time ``t``, the plan that was running when it was decided, the chunk
+    as planned (stale waypoints shifted, smoothed, the Best-of-N choice), its plan, the executed
+    part's first index ``offset``, the candidate ``selected``, the smoothing ``shift`` (rad), and
+    ``handover``: the new plan's hand-over time after ``t`` (EXECUTED) or the running plan's next
+    one (DEFERRED)."""
+
+    status: str
+    t: float
+    running: object
+    chunk: PolicyChunk
+    plan: object
+    offset: int
+    selected: int | None
+    shift: float | None
+    handover: float | None
+
+
 class Executor:
     """Base: a queue of timestamped waypoints executed at ``rate`` x the policy's nominal rate.
 
@@ -350,7 +370,14 @@ class Race(Executor):
     def on_chunk(self, chunk: PolicyChunk, q, qd, accept=None) -> str:
         """Take a chunk: EXECUTED, DEFERRED (look-ahead declined it), or REFUSED when
         ``accept(plan)`` (a caller's check of the new plan) returns False; a deferred or refused
-        chunk leaves the running plan as it was."""
+        chunk leaves the running plan as it was. ``apply(decide(...))``."""
+        return self.apply(self.decide(chunk, q, qd, accept))
+
+    def decide(self, chunk: PolicyChunk, q, qd, accept=None) -> Takeover:
+        """What ``on_chunk`` would do with the chunk, without doing it: the plan from the reference
+        state at the take-over time (``chunk.t_ready`` for an asynchronous executor: a control
+        loop that plans ahead passes the future time at which the plan is to take over, as long as
+        the running plan stays as it is until then). Changes nothing in the executor."""
         from racecli.core import best_of_n
         from racecli.core.retime import start_tangent
 
@@ -363,7 +390,7 @@ class Race(Executor):
                 t = t_end
         q_ref, qd_ref, sd_ref = self._reference(t, q, qd)
         sigma = self._start_speed(sd_ref)
-        self.selected = None
+        selected = None
         L = len(chunk.waypoints)
         # stale waypoints: those the reference passed during inference, counted by the running plans'
         # progress along their paths (nominal seconds) between t_obs and t_ready; the chunk is
@@ -384,33 +411,48 @@ class Race(Executor):
                 cands = np.asarray(chunk.candidates)
             sr = best_of_n(self.robot, cands, q_ref, qd_ref, self.dt, self.best_of, self.settings,
                            start_speed=sigma)
-            self.selected = sr.index
-            i = sr.index
+            selected = i = sr.index
             wps = chunk.candidates[i]
             grip = chunk.gripper_candidates[i] if chunk.gripper_candidates is not None else chunk.gripper
             la = chunk.lookahead_candidates[i] if chunk.lookahead_candidates is not None else chunk.lookahead
             chunk = PolicyChunk(wps, grip, chunk.t_obs, chunk.t_ready, chunk.candidates, chunk.gripper_candidates, la,
-                          chunk.lookahead_candidates)
+                                chunk.lookahead_candidates)
         wait = self._deferral(t)
         # (a chunk that would be declined needs no fallback plan: none is searched for)
         plan = self._retime(self._with_lookahead(chunk, offset)[0], q_ref, qd_ref, sigma, fallback=wait is None)
         if not plan.ok and wait is not None:
-            self.t_handover = wait
+            return Takeover(DEFERRED, t, self.plan, chunk, plan, offset, selected, None, wait)
+        if accept is not None and not accept(plan):
+            return Takeover(REFUSED, t, self.plan, chunk, plan, offset, selected, None, None)
+        shift = None
+        if self.smoothing:
+            w = sampled.candidates[selected] if selected is not None else sampled.waypoints
+            shift = float(np.max(np.abs(np.asarray(chunk.waypoints)[offset:] - np.asarray(w)[offset:])))
+        return Takeover(EXECUTED, t, self.plan, chunk, plan, offset, selected, shift,
+                        plan.timing.time_at((L - offset) * self.dt))
+
+    def apply(self, d: Takeover) -> str:
+        """Carry out a decision of ``decide``; its status. The running plan must be the one it was
+        decided on (a control loop applies it at or before its take-over time)."""
+        if d.running is not self.plan:
+            raise InputError("a take-over decided on another running plan cannot be applied")
+        self.selected = d.selected
+        if d.status == DEFERRED:
+            self.t_handover = d.handover
             self.deferred += 1
             return DEFERRED
-        if accept is not None and not accept(plan):
-            return REFUSED
+        if d.status != EXECUTED:
+            return d.status
         self.chunk_id += 1
-        if self.smoothing:
-            w = sampled.candidates[self.selected] if self.selected is not None else sampled.waypoints
-            self.smoothing_shift.append(float(np.max(np.abs(np.asarray(chunk.waypoints)[offset:] - np.asarray(w)[offset:]))))
-        self.chunk = chunk
-        self.plan_offset = offset
-        self.plan = plan
-        self.t_start = t
-        self.t_handover = self.plan.timing.time_at((L - offset) * self.dt)
-        self.plans.append((self.chunk_id, t, self.plan))
-        self.replan_at = t + self.dt if not self.plan.ok else None
+        if d.shift is not None:
+            self.smoothing_shift.append(d.shift)
+        self.chunk = d.chunk
+        self.plan_offset = d.offset
+        self.plan = d.plan
+        self.t_start = d.t
+        self.t_handover = d.handover
+        self.plans.append((self.chunk_id, d.t, self.plan))
+        self.replan_at = d.t + self.dt if not self.plan.ok else None
         return EXECUTED
 
     def _deferral(self, t: float) -> float | None:
