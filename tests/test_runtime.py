@@ -209,3 +209,38 @@ def test_race_keeps_a_bounded_plan_history(robots):
     for k in range(PLAN_HISTORY + 20):
         ex.on_chunk(PolicyChunk(w, np.zeros(4), float(k), float(k)), q0, qd0)
     assert len(ex.plans) == PLAN_HISTORY and ex.plans[-1][2] is ex.plan and ex.chunk_id == PLAN_HISTORY + 19
+
+
+def test_race_async_decided_ahead_changes_nothing_until_applied_and_then_continues_the_reference(robots):
+    """``decide`` plans a take-over at a future time without touching the executor (a control loop
+    plans in another thread while it goes on sampling the running plan); ``apply`` then carries it
+    out as ``on_chunk`` would: the new plan starts from where the running one is at the take-over
+    time, with its velocity, so the setpoints before and after it are one continuous reference.
+    A decision made on another running plan is refused."""
+    robot = robots("panda")
+    w, q0, qd0, dt = smooth_chunk(np.random.default_rng(11), "panda", L=24, speed=0.1)
+    ex = make_executor("race-async", dt=dt, robot=robot, lookahead=4)
+    ex.on_chunk(PolicyChunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, qd0)
+    plan = ex.plan
+    t_switch = 0.45 * plan.duration  # the take-over time the chunk is planned for, ahead of now
+    q_s = ex.setpoint(t_switch, None, None)
+    state = (ex.plan, ex.chunk, ex.t_start, ex.plan_offset, ex.t_handover, ex.chunk_id, list(ex.plans), ex.deferred)
+    chunk = PolicyChunk(w[:8], np.zeros(8), 0.0, t_switch, lookahead=w[8:])  # the policy predicts the same motion
+    d = ex.decide(chunk, None, None)
+    assert (ex.plan, ex.chunk, ex.t_start, ex.plan_offset, ex.t_handover, ex.chunk_id, list(ex.plans), ex.deferred) == state
+    assert d.status == EXECUTED and d.t == t_switch and d.running is plan
+    # the control loop went on sampling the running plan up to the take-over
+    before = ex.setpoint(t_switch - 0.004, None, None)
+    assert ex.apply(d) == EXECUTED and ex.plan is d.plan and ex.t_start == t_switch and ex.chunk_id == 1
+    start = ex.setpoint(t_switch, None, None)  # (now from the new plan)
+    np.testing.assert_allclose(start.q, q_s.q, atol=1e-9)
+    np.testing.assert_allclose(start.qd, q_s.qd, atol=1e-6)
+    after = ex.setpoint(t_switch + 0.004, None, None)
+    assert np.max(np.abs(after.q - before.q)) < 0.01 * np.max(np.abs(q_s.qd)) + 1e-6  # 8 ms at that speed, no jump
+    # the same chunk through on_chunk on a twin executor gives the same plan
+    twin = make_executor("race-async", dt=dt, robot=robot, lookahead=4)
+    twin.on_chunk(PolicyChunk(w[:8], np.zeros(8), 0.0, 0.0, lookahead=w[8:]), q0, qd0)
+    twin.on_chunk(chunk, None, None)
+    assert twin.plan.duration == pytest.approx(ex.plan.duration, abs=1e-12) and twin.plan_offset == ex.plan_offset
+    with pytest.raises(InputError, match="another running plan"):
+        ex.apply(d)

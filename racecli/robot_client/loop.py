@@ -5,12 +5,20 @@ Two threads. The control thread reads the robot, feeds race's executor and sends
 server and hands the chunk back with its timestamps (``t_obs`` when the observation was read,
 ``t_ready`` when the chunk arrived). All times come from one monotonic clock.
 
+``race-async`` plans in the inference thread: each chunk is planned (``Race.decide``) for a
+take-over a little after its plan will be ready (the longest of the last plans' times plus
+3 ms), from where the running plan will be then; the control thread applies it
+(``Race.apply``) at its first tick at or after that time, so no tick waits on planning. A plan
+that comes too late (a tick already took a setpoint past its take-over time from the running
+plan) is dropped and counted (``missed``). The other executors take their chunks in the control
+thread, where a tick that takes a chunk sends its goal first.
+
 Safety, in this order:
 - every chunk is checked before it runs. For ``race`` and ``race-async`` that is the plan: it
   must be certified (``ok``) or the certified fallback, and the independent verifier
   (``core.verify``) must find it within the profile's margin-scaled limits; for ``state-ff@k`` and
   ``action-ff@k``, the waypoints must lie in the joint limits and be reachable at the executed
-  rate within the velocity limits. A chunk that fails is refused (``Race.on_chunk(accept=)``
+  rate within the velocity limits. A chunk that fails is refused (``Race.decide(accept=)``
   takes nothing of it): the running plan goes on, or the arm holds where it is, and the next
   chunk is asked for. ``refused`` counts them, with their reasons;
 - a lost server (no answer within ``server_timeout``) stops inference: the running plan finishes
@@ -20,8 +28,7 @@ Safety, in this order:
   with ``torque_guard``, is held close enough to the arm (as the servo model predicts it at the
   goal's arrival, ``guard_state.ServoObserver``) that the servo's torque stays within the
   profile's effort limit until the next goal (``_guard``): the plan bounds the torque of an arm
-  that tracks it, the guard that of an arm that lags. A tick that plans a chunk sends its goal
-  first;
+  that tracks it, the guard that of an arm that lags;
 - Ctrl-C (KeyboardInterrupt) and the end of ``duration`` hold the current setpoint's position;
   the log is closed in every case.
 """
