@@ -400,13 +400,7 @@ class ClientRun:
 
     def _take(self, chunk: PolicyChunk, meta, t: float, q, qd, running: bool) -> bool:
         """Offer a chunk to the executor after its check; True when it runs."""
-        from racecli.io.log_schema import ChunkEvent
-
-        self.report.chunks += 1
-        q_obs, qd_obs, acts = meta
-        if self.log is not None:
-            self.log.chunk(ChunkEvent(self.report.chunks - 1, chunk.t_obs, chunk.t_ready, self.dt, q_obs, qd_obs,
-                                      chunk.waypoints, chunk.candidates, chunk.gripper, None, None, acts.shape[0]))
+        self._received(chunk, meta)
         if not self.ex.retimes:
             why = self._check_waypoints(chunk, q if not running else self.ex.setpoint(t, q, qd).q)
             if why is not None:
@@ -430,6 +424,20 @@ class ClientRun:
             return running
         if status != EXECUTED:
             return running
+        return self._ran_plan()
+
+    def _received(self, chunk: PolicyChunk, meta) -> None:
+        """Count (and log) a chunk the control thread takes up."""
+        from racecli.io.log_schema import ChunkEvent
+
+        self.report.chunks += 1
+        q_obs, qd_obs, acts = meta
+        if self.log is not None:
+            self.log.chunk(ChunkEvent(self.report.chunks - 1, chunk.t_obs, chunk.t_ready, self.dt, q_obs, qd_obs,
+                                      chunk.waypoints, chunk.candidates, chunk.gripper, None, None, acts.shape[0]))
+
+    def _ran_plan(self) -> bool:
+        """Count (and log) the plan the executor just started; True."""
         plan = self.ex.last_plan
         if not plan.ok:
             self.report.fallbacks += 1
@@ -444,14 +452,8 @@ class ClientRun:
         take-over time; True when it runs. A plan ready only after a tick already took a setpoint
         past that time from the running plan is dropped (``missed``): applied late, the arm's
         reference would jump."""
-        from racecli.io.log_schema import ChunkEvent
-
         d, why = decided
-        self.report.chunks += 1
-        q_obs, qd_obs, acts = meta
-        if self.log is not None:
-            self.log.chunk(ChunkEvent(self.report.chunks - 1, chunk.t_obs, chunk.t_ready, self.dt, q_obs, qd_obs,
-                                      chunk.waypoints, chunk.candidates, chunk.gripper, None, None, acts.shape[0]))
+        self._received(chunk, meta)
         if d.running is not None and sampled_at > d.t + 1e-9:
             self.report.missed += 1
             return False
@@ -460,14 +462,7 @@ class ClientRun:
             return self._refuse(why)
         if status != EXECUTED:
             return False
-        plan = self.ex.last_plan
-        if not plan.ok:
-            self.report.fallbacks += 1
-        self.report.executed += 1
-        self.report.seams.append(self.ex.t_start)
-        if self.log is not None:
-            self.log.plan(self.ex.chunk_id, self.ex.t_start, plan)
-        return True
+        return self._ran_plan()
 
     def _refuse(self, why: str) -> bool:
         self.report.refused += 1
