@@ -169,24 +169,30 @@ def trace_guard() -> None:
         return out
 
     ClientRun._guard = traced
-    take = ClientRun._take
+    from racecli.core.retime import FALLBACK_KINDS
 
-    def traced_take(self, chunk, meta, t, q, qd, running):
-        before = self.report.executed
-        out = take(self, chunk, meta, t, q, qd, running)
-        if PLANS is not None:
-            ran = self.report.executed > before
-            plan = self.ex.last_plan if ran else None
-            from racecli.core.retime import FALLBACK_KINDS
-            kinds = ("",) + FALLBACK_KINDS  # (0: an "ok" plan)
-            kind = plan.fallback_kind if plan is not None else ""
-            PLANS.append([t, chunk.t_obs, float(ran), float(plan.ok) if plan else np.nan,
-                          plan.duration if plan else np.nan, plan.nominal_duration if plan else np.nan,
-                          float(kinds.index(kind)) if kind in kinds else 9.0,
-                          plan.k0[0] if plan else np.nan, plan.k0[1] if plan else np.nan])
-        return out
+    kinds = ("",) + FALLBACK_KINDS  # (0: an "ok" plan)
 
-    ClientRun._take = traced_take
+    def traced_taking(take, when):
+        """A ClientRun method that takes up a chunk, recording each chunk and its plan."""
+
+        def traced(self, chunk, *args):
+            before = self.report.executed
+            out = take(self, chunk, *args)
+            if PLANS is not None:
+                plan = self.ex.last_plan if self.report.executed > before else None
+                kind = plan.fallback_kind if plan is not None else ""
+                PLANS.append([when(args), chunk.t_obs, float(plan is not None), float(plan.ok) if plan else np.nan,
+                              plan.duration if plan else np.nan, plan.nominal_duration if plan else np.nan,
+                              float(kinds.index(kind)) if kind in kinds else 9.0,
+                              plan.k0[0] if plan else np.nan, plan.k0[1] if plan else np.nan])
+            return out
+
+        return traced
+
+    # chunks taken in the control thread (t: the tick), and race-async's planned ahead (t: the take-over)
+    ClientRun._take = traced_taking(ClientRun._take, lambda args: args[1])
+    ClientRun._apply_ahead = traced_taking(ClientRun._apply_ahead, lambda args: args[1][0].t)
 
 
 def save_trace(path: Path, sim) -> None:
@@ -194,7 +200,7 @@ def save_trace(path: Path, sim) -> None:
     tc, gc = sim.commands()
     np.savez_compressed(path, t=tr.t, q=tr.q, qd=tr.qd, tau=tr.tau, cmd_t=tc, cmd_goal=gc,
                         guard=np.asarray(GUARD_CALLS) if GUARD_CALLS else np.zeros((0, 2)),
-                        # (t offered, t_obs, executed, ok, duration, nominal duration, fallback kind, K0)
+                        # (t taken up, t_obs, executed, ok, duration, nominal duration, fallback kind, K0)
                         plans=np.asarray(PLANS) if PLANS else np.zeros((0, 9)))
 
 
