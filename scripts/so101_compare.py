@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -223,6 +224,7 @@ def run_race(method, seed, port, policy, limit_s, camera_height, robot, extra, t
     return {"success": st is not None, "time": st, **metrics(sim, st, report.seams, limit_s), **progress(sim), "chunks": report.chunks,
             "refused": report.refused, "refusals": sorted(set(report.refusals))[:5], "clamped": report.clamped, "guarded": report.guarded, "fallbacks": report.fallbacks,
             "late_ticks": report.late_ticks, "ticks": report.ticks, "missed": report.missed,
+            "stalls": report.stalls, "paused_s": report.paused_s, "stale_guards": report.stale_guards, "stale_reads": report.stale_reads,
             "plan_ms": float(np.mean(report.plan_ms)) if report.plan_ms else None,
             "plan_ms_p95": float(np.percentile(report.plan_ms, 95)) if report.plan_ms else None}
 
@@ -307,6 +309,28 @@ def readme(doc) -> str:
         *rows, ""])
 
 
+STALLER = """
+import os, random, signal, sys, time
+pid, ms, every = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+rng = random.Random(0)
+while True:
+    time.sleep(rng.expovariate(1.0 / every))
+    try:
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(ms / 1e3)
+        os.kill(pid, signal.SIGCONT)
+    except ProcessLookupError:
+        break
+"""
+
+
+def start_stalls(spec: str) -> subprocess.Popen:
+    """A process that stops this one for MS ms at exponentially distributed times, EVERY s apart
+    on average (seeded), as a stalling machine holds up the control loop."""
+    ms, every = (float(x) for x in spec.split(","))
+    return subprocess.Popen([sys.executable, "-c", STALLER, str(os.getpid()), str(ms), str(every)])
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--policy", required=True)
@@ -327,8 +351,17 @@ def main():
                     help="race: the control loop's thread under SCHED_FIFO at this priority (see race robot-client)")
     ap.add_argument("--no-torque-guard", action="store_true", help="race: goals not held within the servo's torque limit")
     ap.add_argument("--trace", default=None, help="folder: every race episode's simulator record and torque-guard calls (npz)")
+    ap.add_argument("--stalls", default=None, metavar="MS,EVERY",
+                    help="stress: stop this process (SIGSTOP) for MS milliseconds at random times, on average every EVERY s "
+                         "(a machine that stalls the control loop; the policy server runs on)")
+    ap.add_argument("--no-stall-pause", action="store_true",
+                    help="ablation: the race client's run clock follows the wall clock through stalls (its reference jumps)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
+    if a.no_stall_pause:
+        import racecli.robot_client.loop as loop
+
+        loop.STALL_STEP = float("inf")
     if a.trace:
         Path(a.trace).mkdir(parents=True, exist_ok=True)
         trace_guard()
@@ -351,6 +384,7 @@ def main():
 
     robot = make_sim_robot(0, realtime=True, camera_height=a.camera_height)
     robot.connect()
+    stalls = start_stalls(a.stalls) if a.stalls else None
     extra = {"n_samples": 1, "margin": a.margin, "servo_kp": a.servo_kp, "servo_kv": a.servo_kv, "lookahead": a.lookahead,
              "actions_per_chunk": a.actions_per_chunk, "spare_waypoints": a.spare_waypoints,
              "end_at_rest": a.end_at_rest, "torque_guard": not a.no_torque_guard, "smoothing": a.smoothing,
@@ -372,6 +406,8 @@ def main():
                 print(f"{m:26s} seed {seed:3d} success {r['success']!s:5s} t {r['time']} viol {r['violation']} "
                       f"tau {r['torque_ratio']:.2f} wall {r['wall_s']:.1f}", flush=True)
     finally:
+        if stalls is not None:
+            stalls.kill()
         robot.disconnect()
         server.kill()
     summary, solved = summarize(rows, methods)
@@ -382,7 +418,7 @@ def main():
            "date": time.strftime("%Y-%m-%d"), "task": "so101-transfer", "robot": "race_sim_so101", "profile": "so101",
            "inputs": {"policy": os.path.relpath(a.policy, ROOT) if Path(a.policy).is_relative_to(ROOT) else str(a.policy)},
            "config": {"episodes": a.episodes, "seed0": a.seed0, "limit_s": a.limit, "camera_height": a.camera_height,
-                      "methods": methods, "race_client": {"control_hz": 100, **extra},
+                      "methods": methods, "stalls": a.stalls, "stall_pause": not a.no_stall_pause, "race_client": {"control_hz": 100, **extra},
                       "lerobot_client": {"actions_per_chunk": 8, "chunk_size_threshold": 0.5, "fps": 30}},
            "paired_seeds": solved, "methods": summary}
     (out / "comparison.json").write_text(json.dumps(doc, indent=2))

@@ -358,3 +358,151 @@ def test_waypoints_just_past_a_joint_limit_are_moved_inside_it_and_far_ones_are_
     far[-1, 3] = up[3] + CLAMP_MAX + 0.01
     np.testing.assert_array_equal(run._into_joint_limits(far[None])[0], far)
     assert run.report.clamped == 1
+
+
+class _SweepLink:
+    """A policy server stand-in: chunks that go on from the observed pose around a circle of
+    shoulder_pan and wrist_roll at 1.2 rad/s nominal (race speeds it up to its limits), in
+    lerobot's units."""
+
+    R, SPEED = 0.6, 1.2
+
+    def __init__(self, q0, dt, L=8):
+        self.c, self.dt, self.L = q0[:5] - np.array([self.R, 0.0, 0.0, 0.0, 0.0]), dt, L
+
+    def infer(self, raw, timestep, n=1, timeout=None):
+        from racecli.sim.so101 import MOTORS
+
+        q_obs = np.radians([raw[f"{m}.pos"] for m in MOTORS[:5]])
+        phi = np.arctan2(q_obs[4] - self.c[4], q_obs[0] - self.c[0]) + np.arange(1, self.L + 1) * self.SPEED / self.R * self.dt
+        q = np.repeat(self.c[None], self.L, axis=0)
+        q[:, 0], q[:, 4] = self.c[0] + self.R * np.cos(phi), self.c[4] + self.R * np.sin(phi)
+        g = np.full((self.L, 1), raw["gripper.pos"])
+        return np.concatenate([np.degrees(q), g], axis=1)[None].repeat(n, axis=0)
+
+
+class _StallingSim:
+    """The simulated SO-101 on the client's clock; the loop stalls once for ``stall`` s while
+    the arm moves fast (the clock jumps on; the servos hold their last goal meanwhile)."""
+
+    action_features = _NoRobot.action_features
+
+    def __init__(self, start, stall):
+        from racecli.sim.so101 import SO101Sim
+
+        self.sim = SO101Sim(record=True)
+        self.sim.reset(start)
+        self.stall, self.offset, self.t0 = stall, 0.0, None
+
+    def clock(self) -> float:
+        return time.perf_counter() + self.offset
+
+    def get_observation(self) -> dict:
+        from racecli.sim.so101 import MOTORS, rad_to_percent
+
+        if self.t0 is None:
+            self.t0 = self.clock()
+        self.sim.advance_to(self.clock() - self.t0)
+        if self.stall and np.abs(self.sim.data.qvel[:5]).max() > 1.2:
+            self.offset, self.stall = self.offset + self.stall, 0.0
+            self.stalled_at = self.sim.data.time
+            self.sim.advance_to(self.clock() - self.t0)
+        q = self.sim.joint_positions()
+        obs = {f"{m}.pos": float(np.degrees(q[i])) for i, m in enumerate(MOTORS[:5])}
+        obs["gripper.pos"] = float(rad_to_percent(q[5], self.sim.lower[5], self.sim.upper[5]))
+        return obs
+
+    def send_action(self, action: dict) -> dict:
+        from racecli.sim.so101 import MOTORS, percent_to_rad
+
+        self.sim.advance_to(self.clock() - self.t0)
+        goal = np.radians([action[f"{m}.pos"] for m in MOTORS[:5]])
+        self.sim.command(np.append(goal, percent_to_rad(action["gripper.pos"], self.sim.lower[5], self.sim.upper[5])))
+        return action
+
+
+class _Setpoints:
+    """A log stand-in that keeps each tick's setpoint (the plan's reference)."""
+
+    def __init__(self):
+        self.q_des = []
+
+    def joint_state(self, t, q, qd, q_des=None, gripper=None):
+        self.q_des.append(np.asarray(q_des, float))
+
+    def chunk(self, c):
+        pass
+
+    def plan(self, *a):
+        pass
+
+
+@pytest.mark.parametrize("pause", [True, False])
+def test_a_stalled_loop_does_not_make_the_arm_chase_its_reference(pause, monkeypatch):
+    """The loop stalls for 150 ms while the arm runs near its velocity limit (the servos hold
+    the last goal). With the run clock paused at the stall, the plan goes on from where it was:
+    no setpoint is more than ``STALL_STEP`` periods of motion at the limit from the last, and
+    every 2 ms physics step stays within the profile's velocity and effort limits. Timed by the
+    wall clock, the reference jumps 150 ms ahead."""
+    import racecli.robot_client.loop as loop
+    from racecli.robot_client.config import RobotClientConfig
+    from racecli.robots import Robot
+    from racecli.robots.calibration import Calibration
+    from racecli.sim.so101 import start_pose
+
+    if not pause:
+        monkeypatch.setattr(loop, "STALL_STEP", 1e9)
+    profile = Robot.load("so101")
+    start = start_pose(100)
+    robot = _StallingSim(start, stall=0.15)
+    cfg = RobotClientConfig(method="race-async", duration=3.0, servo_kp=20.0, servo_kv=1.0, spare_waypoints=2)
+    log = _Setpoints()
+    run = loop.ClientRun(cfg, robot=robot, link=_SweepLink(start, 1 / cfg.fps), profile=profile,
+                         calibration=Calibration.identity(profile.joint_names), log=log, clock=robot.clock)
+    report = run.run()
+    assert robot.stall == 0.0 and report.executed > 5  # (it stalled, at speed)
+    step = float(np.max(np.abs(np.diff(np.array(log.q_des), axis=0))))
+    most = 2.0 * cfg.margin * float(profile.limits.velocity.max()) / cfg.control_hz  # STALL_STEP periods at the limit
+    if not pause:
+        assert report.stalls == 0 and step > 2 * most, step
+        return
+    tr = robot.sim.trajectory()
+    v = float(np.max(np.abs(tr.qd) / profile.limits.velocity))
+    tau = float(np.max(np.abs(tr.tau) / profile.limits.effort))
+    assert report.stalls >= 1 and report.paused_s >= 0.1
+    assert step <= most * 1.01, (step, most)
+    assert v <= 1.0 and tau <= 1.0, (v, tau)
+
+
+def test_a_torque_guard_held_up_by_a_stall_is_run_again_for_the_arm_as_it_is_then(monkeypatch):
+    """The process stalls while the guard runs: its goal was made for where the arm was before
+    the stall, so it is made again (for the arm predicted from the later time) before it is sent;
+    a guard that was not held up is run once."""
+    from racecli.robot_client.config import RobotClientConfig
+    from racecli.robot_client.guard_state import SendLead
+    from racecli.robot_client.loop import ClientRun
+    from racecli.robots import Robot
+    from racecli.robots.calibration import Calibration
+
+    now = [10.0]
+    profile = Robot.load("so101")
+    run = ClientRun(RobotClientConfig(servo_kp=20.0, servo_kv=1.0), robot=_NoRobot(), link=None, profile=profile,
+                    calibration=Calibration.identity(profile.joint_names), clock=lambda: now[0])
+    predicted, guarded = [], []
+
+    class Observer:
+        def predict(self, t):
+            predicted.append(t)
+            return np.full(5, t), np.zeros(5)
+
+    def guard(goal, q, qd, hold):
+        guarded.append(q[0])
+        now[0] += 0.1 if len(guarded) == 1 else 0.001  # (the first guard is held up 100 ms)
+        return goal + q[0]
+
+    monkeypatch.setattr(run, "_guard", guard)
+    goal, start = run._guarded(np.zeros(5), Observer(), SendLead(), 0.01, 0.01)
+    assert predicted == pytest.approx([10.0, 10.1]) and run.report.stale_guards == 1
+    assert start == pytest.approx(10.1) and goal == pytest.approx(np.full(5, 10.1))
+    goal, start = run._guarded(np.zeros(5), Observer(), SendLead(), 0.01, 0.01)
+    assert len(predicted) == 3 and run.report.stale_guards == 1

@@ -12,6 +12,9 @@ it):
   velocity.
 - **Lead**: the goal arrives the median time the last ticks took from the guard to the goal's
   arrival after the guard runs (``SendLead``), not the longest recent lag.
+- **Calls held up** (``CallTimes``): a read or a send that took much longer than usual (the
+  process stalled in it) has no known time: its reading is left out, its goal is taken to have
+  arrived at the call's start.
 - **Hold** (``HoldTimes``): the longest recent time from one goal sent to the next, kept apart
   for the ticks that plan a chunk after their goal is sent (their goal is held while the chunk
   is planned) and the ticks that do not.
@@ -25,6 +28,7 @@ import numpy as np
 
 FILTER = 0.3  # weight of the newest difference in the filter of the measured velocity
 LEAD_WINDOW = 50  # ticks whose guard-to-arrival times give the median
+CALLS_KNOWN = 5  # calls to the robot taken as usual before any counts as held up
 HOLD_WINDOW = 50  # ticks (of each kind) whose longest send-to-send time is the next hold
 
 
@@ -66,6 +70,27 @@ class HoldTimes:
         if not past:
             return max(period, self._first) if planning else period
         return max(period, max(past))
+
+
+class CallTimes:
+    """How long a call to the robot usually takes (the median of the last ``LEAD_WINDOW``):
+    ``held_up(seconds)`` is True for a call that took more than that plus ``slack`` s (the
+    process stalled during it, so when in the call the robot was read or written is not
+    known). A call that was held up is not added to the usual times; the first
+    ``CALLS_KNOWN`` calls are taken as usual."""
+
+    def __init__(self, slack: float) -> None:
+        self.slack = float(slack)
+        self._times: deque = deque(maxlen=LEAD_WINDOW)
+
+    def held_up(self, seconds: float) -> bool:
+        if len(self._times) < CALLS_KNOWN:  # (the first calls set what is usual)
+            self._times.append(max(0.0, float(seconds)))
+            return False
+        late = seconds > float(np.median(self._times)) + self.slack
+        if not late:
+            self._times.append(max(0.0, float(seconds)))
+        return late
 
 
 OBSERVER_CORRECTION = 0.3  # of a reading's position surprise, per tick, taken into the velocity estimate
@@ -134,6 +159,10 @@ class ServoObserver:
         while len(self._goals) > 1 and self._goals[1][0] <= t:  # (only the goal held now is needed)
             self._goals.popleft()
         return self._qd.copy()
+
+    @property
+    def has_reading(self) -> bool:
+        return self._t is not None
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(q, qd) at ``t`` (after the last reading), the goals sent so far acting on the arm."""

@@ -29,6 +29,11 @@ Safety, in this order:
   goal's arrival, ``guard_state.ServoObserver``) that the servo's torque stays within the
   profile's effort limit until the next goal (``_guard``): the plan bounds the torque of an arm
   that tracks it, the guard that of an arm that lags;
+- a stalled loop (a tick more than ``STALL_STEP`` periods after the last) does not make the
+  reference jump: the run clock, on which plans and take-overs are timed, moves on by
+  ``STALL_STEP`` periods at most from one tick to the next (``_pause``; ``stalls`` and
+  ``paused_s`` count it). The servos held their last goal through the stall; the plan goes on
+  from where it was;
 - Ctrl-C (KeyboardInterrupt) and the end of ``duration`` hold the current setpoint's position;
   the log is closed in every case.
 """
@@ -43,7 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from racecli.robot_client.guard_state import FILTER, HoldTimes, SendLead, ServoObserver
+from racecli.robot_client.guard_state import FILTER, CallTimes, HoldTimes, SendLead, ServoObserver
 from racecli.robot_client.realtime import REALTIME_YIELD, realtime
 from racecli.robot_client.server import ServerLostError
 from racecli.runtime import EXECUTED, REFUSED, PolicyChunk, make_executor
@@ -58,24 +63,35 @@ FEEDFORWARD_MAX = 0.2  # rad: the most the feed-forward moves a goal from its se
 FIRST_PLAN_S = 0.02  # s: a plan's time assumed before the first one was made
 PLAN_SPARE = 0.003  # s: added to the longest recent plan time for the take-over's lead
 PLAN_LEAD_MAX = 0.06  # s: the most a take-over is planned ahead
+STALL_STEP = 2.0  # control periods: the most the run clock advances from one tick to the next (a stalled loop's reference does not jump)
+GUARD_FRESH = 0.5  # control periods: a torque guard that took longer (a stall before the send) is run again; a read or send that took this much longer than usual was held up
+GUARD_TRIES = 3
 GUARD_FRACTION = 0.85  # of the unscaled limits: the torque guard's bound (the rest absorbs the servo model's errors and the torque's rise between the guard's samples)
 
 
 class _MeasuredArm:
     """The arm as the control loop reads it: its position and the time it was read, and its
     velocity estimated over the time that actually passed between reads (a late tick is no
-    faster motion)."""
+    faster motion). A read held up by a stall (``guard_state.CallTimes``: more than ``slack`` s
+    longer than usual) is ``fresh = False``: when in the call the position was sampled is not
+    known, so it does not update the velocity."""
 
-    def __init__(self, robot, cal, clock, q0):
-        self.robot, self.cal, self.clock = robot, cal, clock
+    def __init__(self, robot, cal, clock, q0, slack: float):
+        self.robot, self.cal, self.clock, self.calls = robot, cal, clock, CallTimes(slack)
         self.q, self.qd = np.asarray(q0, float).copy(), np.zeros_like(np.asarray(q0, float))
         self.t: float | None = None
+        self.fresh = True
 
     def read(self):
         """Read the robot; returns (observation, gripper)."""
+        start = self.clock()
         obs = self.robot.get_observation()
         t = self.clock()
         q, g = self.cal.to_profile(obs)
+        self.fresh = not self.calls.held_up(t - start)
+        if not self.fresh:  # (the next fresh read starts the velocity's differences again)
+            self.q, self.t = q, None
+            return obs, g
         if self.t is not None and t > self.t:
             self.qd = (1.0 - FILTER) * self.qd + FILTER * (q - self.q) / (t - self.t)
         self.q, self.t = q, t
@@ -90,6 +106,8 @@ class ClientReport:
     refused: int = 0
     clamped: int = 0  # chunks with waypoints moved into the joint limits (at most CLAMP_MAX)
     guarded: int = 0  # ticks whose goal the torque guard moved
+    stale_reads: int = 0  # robot reads held up by a stall (not used for the arm's velocity)
+    stale_guards: int = 0  # torque guards run again because the process stalled before the goal was sent
     refusals: list[str] = field(default_factory=list)
     fallbacks: int = 0
     missed: int = 0  # chunks planned ahead whose plan was ready only after their take-over time (dropped)
@@ -97,6 +115,8 @@ class ClientReport:
     inference_ms: list[float] = field(default_factory=list)
     ticks: int = 0
     late_ticks: int = 0
+    stalls: int = 0  # ticks that came more than STALL_STEP periods after the last one (the run clock paused)
+    paused_s: float = 0.0  # s the run clock stood still at stalls
     max_ratio: float = 0.0  # the largest verified limit ratio of any executed plan
     seams: list[float] = field(default_factory=list)  # when each executed chunk took over (s since the start)
     stopped_by: str = "duration"
@@ -104,8 +124,8 @@ class ClientReport:
     def as_dict(self) -> dict:
         pm, im = np.asarray(self.plan_ms or [np.nan]), np.asarray(self.inference_ms or [np.nan])
         return {"seconds": self.seconds, "chunks": self.chunks, "executed": self.executed, "refused": self.refused,
-                "clamped": self.clamped, "guarded": self.guarded, "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "missed": self.missed, "ticks": self.ticks,
-                "late_ticks": self.late_ticks, "max_verified_ratio": self.max_ratio, "stopped_by": self.stopped_by,
+                "clamped": self.clamped, "guarded": self.guarded, "stale_guards": self.stale_guards, "stale_reads": self.stale_reads, "refusals": self.refusals[:20], "fallbacks": self.fallbacks, "missed": self.missed, "ticks": self.ticks,
+                "late_ticks": self.late_ticks, "stalls": self.stalls, "paused_s": self.paused_s, "max_verified_ratio": self.max_ratio, "stopped_by": self.stopped_by,
                 "plan_ms_mean": float(np.nanmean(pm)), "plan_ms_p95": float(np.nanpercentile(pm, 95)),
                 "inference_ms_mean": float(np.nanmean(im))}
 
@@ -135,6 +155,8 @@ class ClientRun:
         self._lost: Exception | None = None
         self._step = 0
         self._latency: deque = deque(maxlen=LATENCY_WINDOW)  # observation-to-chunk latencies of the last chunks (s)
+        self._t0 = 0.0
+        self._paused = 0.0  # s the run clock stood still (``_pause``)
 
     def _new_executor(self):
         c = self.cfg
@@ -142,6 +164,22 @@ class ClientRun:
 
         return make_executor(c.method, dt=self.dt, robot=self.profile, best_of="smoothness" if c.n_samples > 1 else None,
                              lookahead=c.lookahead, smoothing=c.smoothing, settings=RetimeSettings(end_at_rest=c.end_at_rest))
+
+    def _run_time(self) -> float:
+        """The run clock (s since the start): the monotonic clock, less the time it stood still
+        at stalls (``_pause``). Plans, take-overs, chunks' times and the log run on it."""
+        return self.clock() - self._t0 - self._paused
+
+    def _pause(self, gap: float, period: float) -> None:
+        """A tick ``gap`` s after the last one moves the run clock on by the gap, at most
+        ``STALL_STEP`` periods: after a stall (the process or the machine held the loop up, the
+        servos holding their last goal meanwhile) the reference goes on from where it was,
+        instead of jumping ahead by the stall and making the servos chase it past the limits."""
+        most = STALL_STEP * period
+        if gap > most:
+            self._paused += gap - most
+            self.report.stalls += 1
+            self.report.paused_s += gap - most
 
     def stop(self) -> None:
         self._stop.set()
@@ -165,7 +203,7 @@ class ClientRun:
                 self._lost = exc
                 return
             self._step += acts.shape[1]
-            t_ready = self.clock() - self._t0
+            t_ready = self._run_time()
             self.report.inference_ms.append((self.clock() - t0) * 1e3)
             chunk = self._chunk(acts, t_obs, t_ready)
             decision = self._plan_ahead(chunk, q, qd) if self._plans_ahead else None
@@ -189,7 +227,7 @@ class ClientRun:
 
         t0 = self.clock()
         lead = min(PLAN_LEAD_MAX, max(self._plan_s, default=FIRST_PLAN_S) + PLAN_SPARE)
-        t_switch = t0 - self._t0 + lead
+        t_switch = self._run_time() + lead
         why = None
 
         def accept(plan) -> bool:
@@ -271,22 +309,25 @@ class ClientRun:
         q, g = self.cal.to_profile(obs)
         self._warm_up(q)
         self._t0 = self.clock()
+        self._paused = 0.0
         worker = threading.Thread(target=self._infer_loop, name="race-inference", daemon=True)
         worker.start()  # (before the loop's thread turns real-time: a new thread inherits its scheduling)
         scheduling = ExitStack()
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
-        arm = _MeasuredArm(self.robot, self.cal, self.clock, q)
-        lead, holds = SendLead(), HoldTimes()  # (the guard's view of the arm: guard_state)
+        arm = _MeasuredArm(self.robot, self.cal, self.clock, q, GUARD_FRESH * period)
+        lead, holds, sends = SendLead(), HoldTimes(), CallTimes(GUARD_FRESH * period)  # (the guard's view of the arm: guard_state)
         observer = self._observer()
         pending = False
         running = False  # a checked chunk is being executed
         sampled_at = -np.inf  # the last tick a setpoint was taken from the running plan
-        next_tick = self._t0
+        next_tick = last_tick = self._t0
         try:
             scheduling.enter_context(realtime(self.cfg.realtime_priority))
             while True:
                 now = self.clock()
-                t = now - self._t0
+                self._pause(now - last_tick, period)
+                last_tick = now
+                t = now - self._t0 - self._paused
                 if self._stop.is_set():
                     self.report.stopped_by = "stop"
                     break
@@ -332,15 +373,16 @@ class ClientRun:
                 # one: on a tick that plans a chunk, after the goal is sent, for as long as planning
                 # ticks' goals were held lately; else for the longest recent send-to-send time)
                 planning = chunk is not None
-                guard_start = self.clock()
-                if observer is not None:
+                if observer is not None and (arm.fresh or not observer.has_reading):  # (a stale reading: the model runs on from the last fresh one)
                     observer.read(t_obs, q)
-                    q_at, qd_at = observer.predict(guard_start + lead.lead(0.0))
-                    goal = self._guard(goal, q_at, qd_at, holds.hold(planning, period))
+                if not arm.fresh:
+                    self.report.stale_reads += 1
+                goal, guard_start = self._guarded(goal, observer, lead, holds.hold(planning, period), period)
                 before = self.clock()
                 self.robot.send_action(self.cal.to_robot(goal, grip))
                 sent = self.clock()
-                arrival = 0.5 * (before + sent)  # (the goal reaches the servos during the call)
+                # (the goal reaches the servos during the call; in one held up by a stall, at its start)
+                arrival = before if sends.held_up(sent - before) else 0.5 * (before + sent)
                 lead.sent(arrival - guard_start)
                 holds.sent(sent, planning)
                 if observer is not None:
@@ -493,6 +535,25 @@ class ClientRun:
         from racecli.robot_client.torque_guard import Servo
 
         return ServoObserver(self.profile, Servo(self.cfg.servo_kp, self.cfg.servo_kv))
+
+    def _guarded(self, goal, observer, lead, hold: float, period: float):
+        """(goal, when the guard ran): ``goal`` held by the torque guard for the arm's state as the
+        observer predicts it at the goal's arrival (``lead``). A guard that took longer than
+        ``GUARD_FRESH`` periods (the process stalled between the guard and the send) is run
+        again for the arm as it is now, up to ``GUARD_TRIES`` times: a goal made for an arm
+        moving at speed, sent after a stall in which the arm slowed on its held goal, would push
+        the servo past its torque limit. ``stale_guards`` counts the runs made again."""
+        start = self.clock()
+        if observer is None:
+            return goal, start
+        for _ in range(GUARD_TRIES):
+            start = self.clock()
+            q_at, qd_at = observer.predict(start + lead.lead(0.0))
+            out = self._guard(goal, q_at, qd_at, hold)
+            if self.clock() - start <= GUARD_FRESH * period:
+                break
+            self.report.stale_guards += 1
+        return out, start
 
     def _guard(self, goal, q, qd, hold: float) -> np.ndarray:
         """The goal moved towards the one that balances gravity now, by as little as it takes and
