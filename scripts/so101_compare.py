@@ -306,7 +306,20 @@ def readme(doc) -> str:
         "ratio passed 1. *paired time*: mean time to "
         f"success over the {len(doc['paired_seeds'])} seeds every client solved. *seam jerk*: mean over seams of the "
         "largest joint jerk (rad/s^3, 100 Hz) within 0.1 s of a chunk taking over.", "",
-        *rows, ""])
+        *stress(c), *rows, ""])
+
+
+def stress(c) -> list[str]:
+    """The README's lines on a stress run (``--stalls``) or the run-clock ablation."""
+    out = []
+    if c.get("stalls"):
+        ms, every = c["stalls"].split(",")
+        out.append(f"**Stress:** the process running the clients was stopped (SIGSTOP) for {ms} ms at random times, "
+                   f"{every} s apart on average (`--stalls {c['stalls']}`); the policy server ran on.")
+    if c.get("stall_pause") is False:
+        out.append("**Ablation (`--no-stall-pause`):** race's run clock followed the wall clock through stalls, so its "
+                   "reference jumped ahead after each.")
+    return [line for o in out for line in (o, "")]
 
 
 STALLER = """

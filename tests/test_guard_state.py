@@ -96,3 +96,28 @@ def test_hold_times_keep_planning_ticks_apart_and_forget_old_ones():
     assert holds.hold(False, 0.01) == pytest.approx(0.010)  # the 12 ms hold is out of the window
     holds.sent(t - 1.0, False)  # (a clock going back is no hold)
     assert holds.hold(False, 0.005) == pytest.approx(0.010)
+
+
+def test_a_stall_is_no_hold_but_a_planning_tick_is_one_however_long():
+    """A tick that did not plan and whose goal stood longer than ``stall`` was held up by a stall:
+    it does not become the hold of the next goals. A planning tick's goal is held while the
+    chunk is planned, however long that takes."""
+    holds = HoldTimes(first_planning=0.03, stall=0.02)
+    t = 0.0
+    for planning, dt in ((False, 0.010), (False, 0.130), (True, 0.045), (False, 0.011), (False, 0.0)):
+        holds.sent(t, planning)
+        t += dt
+    assert holds.hold(False, 0.01) == pytest.approx(0.011)
+    assert holds.hold(True, 0.01) == pytest.approx(0.045)
+
+
+def test_call_times_tell_a_call_held_up_from_the_usual_ones():
+    """The first calls set what is usual (their median); one that took more than that plus the
+    slack was held up and does not change what is usual; slow calls that are the rule are not."""
+    from racecli.robot_client.guard_state import CALLS_KNOWN, CallTimes
+
+    calls = CallTimes(slack=0.005)
+    assert not any(calls.held_up(0.030) for _ in range(CALLS_KNOWN))  # (a camera read: 30 ms each)
+    assert not calls.held_up(0.033)
+    assert calls.held_up(0.160)  # (a stall in the read)
+    assert not calls.held_up(0.031) and calls.held_up(0.0351 + 0.005)

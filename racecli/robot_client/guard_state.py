@@ -53,16 +53,22 @@ class HoldTimes:
     (``planning``: the tick plans a chunk before the next one), ``hold(planning, period)`` the
     longest of the last ``HOLD_WINDOW`` holds of that kind, at least ``period``. A planning tick
     with no history yet is expected to hold for ``first_planning`` s (the first chunk's plan is
-    the slowest: nothing is cached yet)."""
+    the slowest: nothing is cached yet). A tick that does not plan and whose goal was held longer
+    than ``stall`` s was held up by a stall of the loop: that is no hold the next goals can be
+    made for (a stall comes at any time, for any length), and counting it would hold every goal
+    of the next ``HOLD_WINDOW`` ticks back from the plan, then release them all at once."""
 
-    def __init__(self, first_planning: float = 0.05) -> None:
+    def __init__(self, first_planning: float = 0.05, stall: float = float("inf")) -> None:
         self._holds = {False: deque(maxlen=HOLD_WINDOW), True: deque(maxlen=HOLD_WINDOW)}
         self._first = float(first_planning)
+        self._stall = float(stall)
         self._last: tuple[float, bool] | None = None
 
     def sent(self, t: float, planning: bool) -> None:
         if self._last is not None and t > self._last[0]:
-            self._holds[self._last[1]].append(t - self._last[0])
+            hold, kind = t - self._last[0], self._last[1]
+            if kind or hold <= self._stall:
+                self._holds[kind].append(hold)
         self._last = (float(t), bool(planning))
 
     def hold(self, planning: bool, period: float) -> float:
@@ -159,10 +165,6 @@ class ServoObserver:
         while len(self._goals) > 1 and self._goals[1][0] <= t:  # (only the goal held now is needed)
             self._goals.popleft()
         return self._qd.copy()
-
-    @property
-    def has_reading(self) -> bool:
-        return self._t is not None
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(q, qd) at ``t`` (after the last reading), the goals sent so far acting on the arm."""

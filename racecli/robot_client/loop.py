@@ -315,7 +315,7 @@ class ClientRun:
         scheduling = ExitStack()
         hold_q, hold_g = q.copy(), (g if g is not None else 0.0)
         arm = _MeasuredArm(self.robot, self.cal, self.clock, q, GUARD_FRESH * period)
-        lead, holds, sends = SendLead(), HoldTimes(), CallTimes(GUARD_FRESH * period)  # (the guard's view of the arm: guard_state)
+        lead, holds, sends = SendLead(), HoldTimes(stall=STALL_STEP * period), CallTimes(GUARD_FRESH * period)  # (the guard's view of the arm: guard_state)
         observer = self._observer()
         pending = False
         running = False  # a checked chunk is being executed
@@ -373,7 +373,7 @@ class ClientRun:
                 # one: on a tick that plans a chunk, after the goal is sent, for as long as planning
                 # ticks' goals were held lately; else for the longest recent send-to-send time)
                 planning = chunk is not None
-                if observer is not None and (arm.fresh or not observer.has_reading):  # (a stale reading: the model runs on from the last fresh one)
+                if observer is not None and arm.fresh:  # (a stale reading: the model runs on from the last fresh one; the first reads are fresh)
                     observer.read(t_obs, q)
                 if not arm.fresh:
                     self.report.stale_reads += 1
