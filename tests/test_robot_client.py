@@ -382,43 +382,24 @@ class _SweepLink:
 
 
 class _StallingSim:
-    """The simulated SO-101 on the client's clock; the loop stalls once for ``stall`` s while
-    the arm moves fast (the clock jumps on; the servos hold their last goal meanwhile)."""
+    """The simulated SO-101 (the plugin's robot, in real time) whose read stalls once, for
+    ``stall`` s, while the arm moves fast; the servos hold their last goal meanwhile."""
 
-    action_features = _NoRobot.action_features
+    def __init__(self, seed, stall):
+        from racecli.sim.so101_record import make_sim_robot
 
-    def __init__(self, start, stall):
-        from racecli.sim.so101 import SO101Sim
-
-        self.sim = SO101Sim(record=True)
-        self.sim.reset(start)
-        self.stall, self.offset, self.t0 = stall, 0.0, None
-
-    def clock(self) -> float:
-        return time.perf_counter() + self.offset
+        self.robot = make_sim_robot(seed, realtime=True)
+        self.robot.connect()
+        self.sim, self.stall, self.action_features = self.robot.sim, stall, self.robot.action_features
 
     def get_observation(self) -> dict:
-        from racecli.sim.so101 import MOTORS, rad_to_percent
-
-        if self.t0 is None:
-            self.t0 = self.clock()
-        self.sim.advance_to(self.clock() - self.t0)
         if self.stall and np.abs(self.sim.data.qvel[:5]).max() > 1.2:
-            self.offset, self.stall = self.offset + self.stall, 0.0
-            self.stalled_at = self.sim.data.time
-            self.sim.advance_to(self.clock() - self.t0)
-        q = self.sim.joint_positions()
-        obs = {f"{m}.pos": float(np.degrees(q[i])) for i, m in enumerate(MOTORS[:5])}
-        obs["gripper.pos"] = float(rad_to_percent(q[5], self.sim.lower[5], self.sim.upper[5]))
-        return obs
+            time.sleep(self.stall)
+            self.stall = 0.0
+        return self.robot.get_observation()
 
     def send_action(self, action: dict) -> dict:
-        from racecli.sim.so101 import MOTORS, percent_to_rad
-
-        self.sim.advance_to(self.clock() - self.t0)
-        goal = np.radians([action[f"{m}.pos"] for m in MOTORS[:5]])
-        self.sim.command(np.append(goal, percent_to_rad(action["gripper.pos"], self.sim.lower[5], self.sim.upper[5])))
-        return action
+        return self.robot.send_action(action)
 
 
 class _Setpoints:
@@ -454,12 +435,15 @@ def test_a_stalled_loop_does_not_make_the_arm_chase_its_reference(pause, monkeyp
         monkeypatch.setattr(loop, "STALL_STEP", 1e9)
     profile = Robot.load("so101")
     start = start_pose(100)
-    robot = _StallingSim(start, stall=0.15)
+    robot = _StallingSim(100, stall=0.15)
     cfg = RobotClientConfig(method="race-async", duration=3.0, servo_kp=20.0, servo_kv=1.0, spare_waypoints=2)
     log = _Setpoints()
     run = loop.ClientRun(cfg, robot=robot, link=_SweepLink(start, 1 / cfg.fps), profile=profile,
-                         calibration=Calibration.identity(profile.joint_names), log=log, clock=robot.clock)
-    report = run.run()
+                         calibration=Calibration.identity(profile.joint_names), log=log)
+    try:
+        report = run.run()
+    finally:
+        robot.robot.disconnect()
     assert robot.stall == 0.0 and report.executed > 5  # (it stalled, at speed)
     step = float(np.max(np.abs(np.diff(np.array(log.q_des), axis=0))))
     most = 2.0 * cfg.margin * float(profile.limits.velocity.max()) / cfg.control_hz  # STALL_STEP periods at the limit

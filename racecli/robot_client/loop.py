@@ -156,7 +156,6 @@ class ClientRun:
         self._step = 0
         self._latency: deque = deque(maxlen=LATENCY_WINDOW)  # observation-to-chunk latencies of the last chunks (s)
         self._t0 = 0.0
-        self._paused = 0.0  # s the run clock stood still (``_pause``)
 
     def _new_executor(self):
         c = self.cfg
@@ -165,10 +164,11 @@ class ClientRun:
         return make_executor(c.method, dt=self.dt, robot=self.profile, best_of="smoothness" if c.n_samples > 1 else None,
                              lookahead=c.lookahead, smoothing=c.smoothing, settings=RetimeSettings(end_at_rest=c.end_at_rest))
 
-    def _run_time(self) -> float:
-        """The run clock (s since the start): the monotonic clock, less the time it stood still
-        at stalls (``_pause``). Plans, take-overs, chunks' times and the log run on it."""
-        return self.clock() - self._t0 - self._paused
+    def _run_time(self, now: float | None = None) -> float:
+        """The run clock (s since the start) at ``now`` on the monotonic clock (default: now): the
+        monotonic clock, less the time it stood still at stalls (``_pause``, ``report.paused_s``).
+        Plans, take-overs, chunks' times and the log run on it."""
+        return (self.clock() if now is None else now) - self._t0 - self.report.paused_s
 
     def _pause(self, gap: float, period: float) -> None:
         """A tick ``gap`` s after the last one moves the run clock on by the gap, at most
@@ -177,7 +177,6 @@ class ClientRun:
         instead of jumping ahead by the stall and making the servos chase it past the limits."""
         most = STALL_STEP * period
         if gap > most:
-            self._paused += gap - most
             self.report.stalls += 1
             self.report.paused_s += gap - most
 
@@ -309,7 +308,6 @@ class ClientRun:
         q, g = self.cal.to_profile(obs)
         self._warm_up(q)
         self._t0 = self.clock()
-        self._paused = 0.0
         worker = threading.Thread(target=self._infer_loop, name="race-inference", daemon=True)
         worker.start()  # (before the loop's thread turns real-time: a new thread inherits its scheduling)
         scheduling = ExitStack()
@@ -327,7 +325,7 @@ class ClientRun:
                 now = self.clock()
                 self._pause(now - last_tick, period)
                 last_tick = now
-                t = now - self._t0 - self._paused
+                t = self._run_time(now)
                 if self._stop.is_set():
                     self.report.stopped_by = "stop"
                     break
@@ -543,9 +541,8 @@ class ClientRun:
         again for the arm as it is now, up to ``GUARD_TRIES`` times: a goal made for an arm
         moving at speed, sent after a stall in which the arm slowed on its held goal, would push
         the servo past its torque limit. ``stale_guards`` counts the runs made again."""
-        start = self.clock()
         if observer is None:
-            return goal, start
+            return goal, self.clock()
         for _ in range(GUARD_TRIES):
             start = self.clock()
             q_at, qd_at = observer.predict(start + lead.lead(0.0))
