@@ -337,6 +337,17 @@ while True:
 """
 
 
+def stall_spec(spec: str) -> str:
+    """``--stalls`` as given, once it is MS,EVERY with both positive numbers."""
+    try:
+        ms, every = (float(x) for x in spec.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MS,EVERY (e.g. 120,3), found {spec!r}") from None
+    if not (ms > 0 and every > 0):
+        raise argparse.ArgumentTypeError(f"expected positive MS and EVERY, found {spec!r}")
+    return spec
+
+
 def start_stalls(spec: str) -> subprocess.Popen:
     """A process that stops this one for MS ms at exponentially distributed times, EVERY s apart
     on average (seeded), as a stalling machine holds up the control loop."""
@@ -364,7 +375,7 @@ def main():
                     help="race: the control loop's thread under SCHED_FIFO at this priority (see race robot-client)")
     ap.add_argument("--no-torque-guard", action="store_true", help="race: goals not held within the servo's torque limit")
     ap.add_argument("--trace", default=None, help="folder: every race episode's simulator record and torque-guard calls (npz)")
-    ap.add_argument("--stalls", default=None, metavar="MS,EVERY",
+    ap.add_argument("--stalls", default=None, metavar="MS,EVERY", type=stall_spec,
                     help="stress: stop this process (SIGSTOP) for MS milliseconds at random times, on average every EVERY s "
                          "(a machine that stalls the control loop; the policy server runs on)")
     ap.add_argument("--no-stall-pause", action="store_true",
